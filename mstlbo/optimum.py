@@ -39,11 +39,23 @@ not against the corner circles alone. Reflex corners never carry the path. The m
 
 Obstacles that can be overflown
 -------------------------------
-An obstacle whose ceiling is below ``z_max`` can be crossed above it, and the 3D optimum then
-trades climbing against detouring: no longer a 2D problem. Removing obstacles can only shorten the
-optimum, so the visibility result over the *blocking* obstacles alone is a lower bound, returned
-with ``exact=False``. If that lower-bound path happens to clear the overflyable obstacles too
-(passes beside or above them) it is feasible, hence the optimum, and ``exact=True`` again.
+An obstacle whose ceiling (height + margin) is below ``z_max`` can be crossed above it, and the 3D
+optimum then trades climbing against detouring: no longer a 2D problem. Take any feasible path and
+let ``t`` be the highest ceiling among the obstacles whose safe range its projection enters (``-inf``
+if none). It avoids, in projection, every blocking obstacle and every overflyable one with a ceiling
+above ``t``, so its horizontal length is at least ``L2(t)``, the 2D optimum among those alone; and
+it climbs from the start to at least ``t`` and comes down to the goal, so its altitude varies by at
+least ``V(t) = max(|dz|, (t - z_start)+ + (t - z_goal)+)``. By the same unrolling inequality its
+length is at least ``sqrt(L2(t)^2 + V(t)^2)``, and the optimum at least the least of these over the
+candidate ``t``: ``-inf`` and each overflyable ceiling. ``t = -inf`` is the path round everything,
+feasible and of exactly that length, so where it is the least the result is the optimum, ``exact``
+(for instance when overflying any obstacle costs more climbing than the detour it saves). Otherwise
+the least bound belongs to an overflight and is returned with ``exact=False``: a lower bound (the
+shortest overflight also stays above the ceiling all the way across the safe range, which the
+bound does not charge). ``V(t)`` never decreases with ``t`` and ``L2(t) >= L2`` with the blocking
+obstacles alone, so candidates are tried in rising ``t`` until ``sqrt(L2^2 + V(t)^2)`` cannot beat
+the best so far. As a fast path, if the 2D optimum among the blocking obstacles alone clears the
+overflyable ones too (passes beside or above them), it is the optimum.
 """
 from __future__ import annotations
 
@@ -78,24 +90,44 @@ class Optimum:
 
 def optimum(scenario: Scenario) -> Optimum:
     """The shortest collision-free start-goal path of ``scenario`` (see the module docstring)."""
-    ceilings = scenario.heights + scenario.safety_margin
-    blocking = ceilings >= scenario.z_max
-    prisms_blocking = np.array([q.height + scenario.safety_margin >= scenario.z_max for q in scenario.polygons], bool)
-    walls = [q for q, b in zip(scenario.polygons, prisms_blocking) if b]
-    centers = scenario.centers[blocking]
-    radii = scenario.safe_radii[blocking]
+    m = scenario.safety_margin
+    pole_ceil = scenario.heights + m
+    prism_ceil = np.array([q.height + m for q in scenario.polygons], float)
+    blocking, prisms_blocking = pole_ceil >= scenario.z_max, prism_ceil >= scenario.z_max
+    start, goal = scenario.start, scenario.goal
+    dz = float(goal[2] - start[2])
+    # The lower bound: the blocking obstacles alone. Where its path clears the others, it is the optimum.
+    length2d, pieces = _shortest_among(scenario, blocking, prisms_blocking)
+    path = _polyline(pieces, start, goal)
+    if (blocking.all() and prisms_blocking.all()) or _clears(path, scenario, ~blocking, ~prisms_blocking):
+        return Optimum(math.hypot(length2d, dz), True, path)
+    best = (math.inf, False, path)
+    for t in [-math.inf, *sorted(set(pole_ceil[~blocking]) | set(prism_ceil[~prisms_blocking]))]:
+        climb = abs(dz) if t == -math.inf else max(abs(dz), max(t - start[2], 0.0) + max(t - goal[2], 0.0))
+        if math.hypot(length2d, climb) >= best[0]:
+            break  # later candidates climb at least as much, and none is shorter in plan than length2d
+        try:
+            l2, pieces = _shortest_among(scenario, blocking | (pole_ceil > t), prisms_blocking | (prism_ceil > t))
+        except ValueError:  # round these obstacles there is no way (or the start is inside one)
+            continue
+        if math.hypot(l2, climb) < best[0]:
+            best = (math.hypot(l2, climb), t == -math.inf, _polyline(pieces, start, goal))
+    if best[0] == math.inf:  # the lower bound's own answer: only overflights remain, none bounded better
+        return Optimum(math.hypot(length2d, dz), False, path)
+    return Optimum(*best)
+
+
+def _shortest_among(scenario: Scenario, poles: np.ndarray, prisms_kept: np.ndarray):
+    """``shortest_2d`` among the poles and prisms selected by the two masks."""
+    walls = [q for q, keep in zip(scenario.polygons, prisms_kept) if keep]
+    centers, radii = scenario.centers[poles], scenario.safe_radii[poles]
     if walls:
         corners = np.concatenate([convex_corners(q) for q in walls])
         centers = np.concatenate([centers, corners])
         radii = np.concatenate([radii, np.full(len(corners), scenario.safety_margin)])
-    start, goal = scenario.start, scenario.goal
     box = (scenario.lower[:2], scenario.upper[:2])
     prisms = polygon_arrays(scenario, polygons=walls) if walls else None
-    length2d, pieces = shortest_2d(start[:2], goal[:2], centers, radii, box, prisms)
-    dz = float(goal[2] - start[2])
-    path = _polyline(pieces, start, goal)
-    exact = (bool(blocking.all()) and bool(prisms_blocking.all())) or _clears(path, scenario, ~blocking, ~prisms_blocking)
-    return Optimum(math.hypot(length2d, dz), exact, path)
+    return shortest_2d(scenario.start[:2], scenario.goal[:2], centers, radii, box, prisms)
 
 
 def _clears(path: np.ndarray, scenario: Scenario, which: np.ndarray, which_prisms=None) -> bool:

@@ -150,13 +150,18 @@ def test_wall_of_disks_has_no_path():
 
 
 def test_overflyable_obstacle_gives_a_lower_bound():
-    # A 4 m obstacle (ceiling 4.5 m) on the line in a band up to 20 m: it may be overflown, so the
-    # 2D visibility answer without it (the straight line) is only a lower bound.
+    # A 4 m obstacle (ceiling 4.5 m) on the line in a band up to 20 m, start and goal at 3 m: it may be
+    # overflown. Going over it climbs at least 1.5 m and comes down again, so no path is shorter than
+    # the straight line with 3 m of altitude change in quadrature; the way round is longer still.
     sc = make_scenario([(8.0, 0.0, 2.0, 4.0)], (16.0, 0.0, 3.0), (-3, -10, 19, 10), start_alt=3.0)
     opt = optimum(sc)
     assert not opt.exact
-    assert not check_path(sc, opt.path).feasible  # at 3 m the straight line hits it
-    assert opt.length == pytest.approx(straight(sc), abs=1e-9)
+    assert opt.length == pytest.approx(math.hypot(straight(sc), 3.0), abs=1e-9)
+    # ... and it is a bound: the overflight climbing to 4.5 m at the safe range's edge, level across it
+    # and down again is feasible and longer.
+    over = np.array([[0, 0, 3.0], [5.5, 0, 4.5 + 1e-6], [10.5, 0, 4.5 + 1e-6], [16, 0, 3.0]])
+    assert check_path(sc, over, tolerance=0.0).feasible
+    assert opt.length < polyline_length(over) < around_one_circle(8.0, 2.5)
     # Off the line, or below a line at 5 m, it is never met: the lower bound is feasible, so exact.
     sc = make_scenario([(8.0, 5.0, 2.0, 4.0)], (16.0, 0.0, 3.0), (-3, -10, 19, 10), start_alt=3.0)
     assert optimum(sc).exact
@@ -166,6 +171,42 @@ def test_overflyable_obstacle_gives_a_lower_bound():
     sc = make_scenario([(8.0, 0.0, 2.0, 19.5)], (16.0, 0.0, 5.0), (-3, -10, 19, 10))
     opt = optimum(sc)
     assert opt.exact and opt.length == pytest.approx(around_one_circle(8.0, 2.5), abs=1e-6)
+
+
+def test_overflying_dearer_than_the_detour_is_exact():
+    # A 14 m pole (ceiling 14.5 m) below the 20 m band top, on the line at 3 m: climbing over it
+    # costs at least sqrt(16^2 + 23^2) = 28 m, going round 16.8 m. So the way round is the optimum,
+    # although the pole could be overflown (before: reported as a lower bound, the straight line).
+    sc = make_scenario([(8.0, 0.0, 2.0, 14.0)], (16.0, 0.0, 3.0), (-3, -10, 19, 10), start_alt=3.0)
+    opt = optimum(sc)
+    assert opt.exact
+    assert opt.length == pytest.approx(around_one_circle(8.0, 2.5), abs=1e-6)
+    assert_feasible(sc, opt.path)
+    # Two low poles and a tall one: round all three, over the low pair, or over all three; the bound
+    # is the least of the three candidates, each checked here by hand.
+    obs = [(6.0, 0.0, 1.0, 3.5), (10.0, 0.2, 1.0, 4.0), (14.0, -0.1, 1.5, 16.0)]
+    sc = make_scenario(obs, (20.0, 0.0, 3.0), (-3, -10, 23, 10), start_alt=3.0)
+    opt = optimum(sc)
+    assert opt.length <= math.hypot(straight(sc), 2 * (16.5 - 3.0)) + 1e-9
+    assert opt.length >= math.hypot(straight(sc), 2 * (4.5 - 3.0)) - 1e-9
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_bound_never_above_a_feasible_plan(seed):
+    # Random scenes with overflyable poles: whatever the optimum reports, exact or a bound, no
+    # feasible path the planner finds is shorter.
+    from mstlbo.generate import random_scenario as random_scene
+    from mstlbo.planning import optimise
+
+    sc = random_scene(300 + seed)
+    opt = optimum(sc)
+    problem, result = optimise(sc, seed=seed, max_fes=20_000)
+    path = problem.paths(result.x)[0]
+    assert np.isfinite(sc.heights).any()  # the scenes of interest: some poles can be overflown
+    if check_path(sc, path).feasible:
+        assert opt.length <= polyline_length(path) + 1e-9
+    if opt.exact:
+        assert_feasible(sc, opt.path, tol=1e-6)
 
 
 # ---------------------------------------------------------------- the built-in scenario
