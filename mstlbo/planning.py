@@ -38,6 +38,8 @@ DEFAULT_RESTARTS = 20
 DEFAULT_POLISH = 0.3
 # Options of the short runs (restarts > 1 only; a single run keeps the algorithm's own defaults).
 RESTART_OPTIONS = {"mstlbo": {"pop_size": 50}}
+# The share of those runs that start from a roadmap route (mstlbo.routes); the others are all random.
+ROUTE_RUNS_SHARE = 0.5
 
 
 def polish_share(restarts: int, max_fes: int, polish: float | None = None) -> float:
@@ -51,11 +53,21 @@ def polish_share(restarts: int, max_fes: int, polish: float | None = None) -> fl
 
 
 def run_strategy(problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, seed=None, algorithm: str = "mstlbo",
-                 restarts: int = DEFAULT_RESTARTS, polish: float | None = None, progress=None) -> OptimizeResult:
-    """R runs of ``algorithm`` then a polish of the best (polish_share), all within ``max_fes``."""
+                 restarts: int = DEFAULT_RESTARTS, polish: float | None = None, progress=None,
+                 routes: bool | None = None) -> OptimizeResult:
+    """R runs of ``algorithm`` then a polish of the best (polish_share), all within ``max_fes``.
+
+    routes: start the first ROUTE_RUNS_SHARE of the runs from the roadmap's diverse routes
+    (mstlbo.routes); default: with restarts, not for the paper's single run."""
     share = polish_share(restarts, max_fes, polish)
     options = RESTART_OPTIONS.get(algorithm, {}) if restarts > 1 else {}
-    return explore_then_polish(ALGORITHMS[algorithm], problem, max_fes, seed, restarts, share, progress=progress, **options)
+    seeds = ()
+    if routes if routes is not None else restarts > 1:
+        from .routes import route_seeds
+
+        seeds = route_seeds(problem, max(1, int(restarts * ROUTE_RUNS_SHARE)))
+    return explore_then_polish(ALGORITHMS[algorithm], problem, max_fes, seed, restarts, share, progress=progress,
+                               routes=seeds, **options)
 
 
 def optimise(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_fes: int = DEFAULT_MAX_FES,

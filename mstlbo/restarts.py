@@ -19,9 +19,12 @@ def budget_shares(max_fes: int, runs: int) -> list[int]:
     return [base + (1 if j < extra else 0) for j in range(runs)]
 
 
-def with_restarts(algorithm, problem, max_fes: int, seed=None, runs: int = 1, progress=None, **options) -> OptimizeResult:
+def with_restarts(algorithm, problem, max_fes: int, seed=None, runs: int = 1, progress=None, routes=(),
+                  **options) -> OptimizeResult:
     """Run ``algorithm`` ``runs`` times on shares of ``max_fes``; run j is seeded with (seed, j).
 
+    routes: decision vectors (mstlbo.routes.route_seeds); run j < len(routes) starts from random
+    via-point paths with routes[j] among them (its population drawn from the generator (seed, j, 1)).
     runs=1 is exactly ``algorithm(problem, max_fes, seed)``. The result is the best run's, with the
     evaluations, iterations and wall time of all runs, and a history (fes, iteration, best so far)
     over the whole budget.
@@ -34,7 +37,11 @@ def with_restarts(algorithm, problem, max_fes: int, seed=None, runs: int = 1, pr
     for j, share in enumerate(budget_shares(max_fes, runs)):
         offset = used
         tick = None if progress is None else (lambda f, m, b, off=offset: progress(off + f, max_fes, min(b, best)))
-        r = algorithm(problem, max_fes=share, seed=None if seed is None else [seed, j], progress=tick, **options)
+        opts = options
+        if j < len(routes):
+            opts = {**options, "init": _seeded_population(algorithm, problem, routes[j], None if seed is None else [seed, j, 1],
+                                                           options)}
+        r = algorithm(problem, max_fes=share, seed=None if seed is None else [seed, j], progress=tick, **opts)
         for fes, it, cost in r.history:
             history.append((offset + fes, iterations + it, min(best, cost)))
         best = min(best, r.cost)
@@ -47,7 +54,8 @@ def with_restarts(algorithm, problem, max_fes: int, seed=None, runs: int = 1, pr
 
 
 def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int = 10, polish: float = 0.3,
-                        polish_noise: float = 0.005, progress=None, polish_options=None, **options) -> OptimizeResult:
+                        polish_noise: float = 0.005, progress=None, polish_options=None, routes=(),
+                        **options) -> OptimizeResult:
     """``runs`` short independent runs share ``1 - polish`` of the budget (each finds one way round
     the trees); then one run with the remaining ``polish`` share starts from the best of them (its
     population: that path and copies of it moved by ``polish_noise`` x the box, normal) and refines
@@ -56,14 +64,14 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
     polish_options: options for the polish run only (e.g. a smaller mutation_scale).
     """
     if polish <= 0:
-        return with_restarts(algorithm, problem, max_fes, seed, runs, progress, **options)
+        return with_restarts(algorithm, problem, max_fes, seed, runs, progress, routes, **options)
     if not 0 < polish < 1:
         raise ValueError(f"polish must be in [0, 1), got {polish}")
     polish_fes = int(round(polish * max_fes))
     explore_fes = max_fes - polish_fes
     if runs < 1 or runs > explore_fes or polish_fes < 1:
         raise ValueError(f"{runs} runs and a polish share of {polish} do not fit a budget of {max_fes}")
-    first = with_restarts(algorithm, problem, explore_fes, seed, runs, progress, **options)
+    first = with_restarts(algorithm, problem, explore_fes, seed, runs, progress, routes, **options)
     popts = {**options, **(polish_options or {})}
     n = popts.get("pop_size", popts.get("archive", _population_size(algorithm)))
     rng = np.random.default_rng(None if seed is None else [seed, runs])
@@ -79,6 +87,16 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
     return replace(top, fes=first.fes + second.fes, max_fes=max_fes, iterations=first.iterations + second.iterations,
                    seed=seed, history=history, wall_time=first.wall_time + second.wall_time,
                    initial_cost=first.initial_cost)
+
+
+def _seeded_population(algorithm, problem, route: np.ndarray, seed, options) -> np.ndarray:
+    """A run's initial population: random via-point paths, the route as its first member."""
+    from .algorithms.common import via_paths
+
+    n = options.get("pop_size", options.get("archive", _population_size(algorithm)))
+    x = via_paths(np.random.default_rng(seed), problem, n)
+    x[0] = route
+    return x
 
 
 def _population_size(algorithm) -> int:

@@ -1,0 +1,142 @@
+"""Diverse routes round the obstacles, as starting paths for the default plan's short runs.
+
+Path planning among trees is multimodal: each way round them (a homotopy class) is its own basin, and
+a population-based run settles in one basin early (docs/paper-notes.md). Random via-point paths find
+the wide ways easily and the narrow ones rarely: a corridor of a few decimetres between two safe
+ranges is hit by almost no random path, yet it can be the shortest way (held-out random-102). So
+before the runs start, a coarse roadmap of the free plane is searched for a handful of short routes
+that differ in which side of which obstacle they take, and each of the first runs gets one of them as
+one member of its initial population (the other members stay random, so the run may still leave it).
+
+The roadmap is generic, built from the geometry alone, and is not the reference optimum's tangent
+graph: its nodes are points a little outside each safe range at eight bearings and the middle of
+the gap between each obstacle and its nearest neighbours; its edges join nodes that see each other.
+Routes are found with Dijkstra; after each, the nodes it used cost more, so the next one tends to
+go another way. All obstacles count as blocking here (overflights are left to the random members)
+and the altitude goes linearly from start to goal. Costs nothing from the evaluation budget.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .optimum import _segments_free
+from .polygons import convex_corners, polygon_arrays
+from .problem import PathProblem
+
+BEARINGS = 8  # nodes round each safe range
+OUTSIDE = 1.05  # their distance from the centre, as a multiple of the safe radius (plus 5 cm)
+NEIGHBOURS = 4  # gap nodes between each obstacle and this many nearest others
+REUSE_PENALTY = 1.6  # a node a route used costs this much more to the next routes (per use)
+
+
+def route_seeds(problem: PathProblem, count: int) -> list[np.ndarray]:
+    """Up to ``count`` distinct decision vectors (D,), shortest route first; fewer where the roadmap
+    has fewer distinct routes, none where it joins start and goal by no route."""
+    sc = problem.scenario
+    centers, radii, prisms = _circles(sc)
+    box = (sc.lower[:2], sc.upper[:2])
+    nodes = _nodes(sc.start[:2], sc.goal[:2], centers, radii, box, prisms)
+    i, j = np.triu_indices(len(nodes), 1)
+    free = _segments_free(nodes[i], nodes[j], centers, radii, box, prisms)
+    i, j = i[free], j[free]
+    length = np.hypot(*(nodes[i] - nodes[j]).T)
+    uses = np.zeros(len(nodes))
+    seen, out = set(), []
+    for _ in range(3 * count):  # repeated routes are skipped; give up after 3 tries per route wanted
+        route = _dijkstra(len(nodes), i, j, length * REUSE_PENALTY ** (0.5 * (uses[i] + uses[j])))
+        if route is None:
+            break
+        uses[route[1:-1]] += 1
+        route = _pulled(route, nodes, centers, radii, box, prisms)
+        key = tuple(route)
+        if key not in seen:
+            seen.add(key)
+            out.append(_waypoints(nodes[route], problem))
+            if len(out) == count:
+                break
+    return out
+
+
+def _circles(sc):
+    """Safe discs of every pole (heights ignored) and of every prism's convex corners, and the
+    prisms' arrays for the segment checks (None without prisms)."""
+    centers, radii = sc.centers, sc.safe_radii
+    if not sc.polygons:
+        return centers, radii, None
+    corners = np.concatenate([convex_corners(q) for q in sc.polygons])
+    return (np.concatenate([centers, corners]), np.concatenate([radii, np.full(len(corners), sc.safety_margin)]),
+            polygon_arrays(sc))
+
+
+def _nodes(start, goal, centers, radii, box, prisms) -> np.ndarray:
+    """Start (0), goal (1), then the free points round and between the safe discs."""
+    pts = [start[None], goal[None]]
+    if len(radii):
+        angle = np.arange(BEARINGS) * (2 * np.pi / BEARINGS)
+        ring = (OUTSIDE * radii + 0.05)[:, None, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)[None]
+        pts.append((centers[:, None] + ring).reshape(-1, 2))
+        d = np.hypot(*(centers[:, None] - centers[None]).transpose(2, 0, 1))
+        np.fill_diagonal(d, np.inf)
+        for a in range(len(radii)):
+            for b in np.argsort(d[a])[:NEIGHBOURS]:
+                gap = d[a, b] - radii[a] - radii[b]
+                if np.isfinite(gap) and gap > 0 and a < b:
+                    u = (centers[b] - centers[a]) / d[a, b]
+                    pts.append((centers[a] + u * (radii[a] + 0.5 * gap))[None])
+    p = np.concatenate(pts)
+    lo, hi = box
+    keep = np.all((p >= lo) & (p <= hi), axis=1)
+    if len(radii):
+        keep &= np.all(np.hypot(*(p[:, None] - centers[None]).transpose(2, 0, 1)) >= radii, axis=1)
+    keep[:2] = True  # start and goal are the scenario's, valid by construction
+    return p[keep]
+
+
+def _dijkstra(n: int, i: np.ndarray, j: np.ndarray, w: np.ndarray):
+    """Node indices of the shortest route from node 0 to node 1, or None."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    graph = coo_matrix((w, (i, j)), shape=(n, n)).tocsr()
+    dist, pred = dijkstra(graph, directed=False, indices=0, return_predecessors=True)
+    if not np.isfinite(dist[1]):
+        return None
+    route = [1]
+    while route[-1] != 0:
+        route.append(int(pred[route[-1]]))
+    return np.array(route[::-1])
+
+
+def _pulled(route, nodes, centers, radii, box, prisms) -> np.ndarray:
+    """The route with every node it can see past dropped (from each kept node, on to the farthest
+    later node in sight): fewer corners, so that few waypoints can follow it."""
+    out, a = [route[0]], 0
+    while a < len(route) - 1:
+        later = route[a + 1:]
+        sight = _segments_free(np.repeat(nodes[route[a]][None], len(later), 0), nodes[later], centers, radii, box, prisms)
+        a += 1 + int(np.nonzero(sight)[0].max()) if sight.any() else 1
+        out.append(route[a])
+    return np.array(out)
+
+
+def _waypoints(xy: np.ndarray, problem: PathProblem) -> np.ndarray:
+    """The route's polyline as the problem's D waypoints: its corners first (they carry the way
+    round), the spare waypoints spread over the longest legs; evenly by length where the corners
+    outnumber the waypoints. Altitude linear from start to goal."""
+    sc, k = problem.scenario, problem.n_waypoints
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    corners = s[1:-1]
+    if len(corners) > k or s[-1] == 0:
+        at = np.linspace(0.0, s[-1], k + 2)[1:-1]
+    else:
+        spare = k - len(corners)
+        legs = np.diff(s)
+        extra = np.zeros(len(legs), int)
+        for _ in range(spare):  # each spare waypoint halves (thirds, ...) the longest remaining leg
+            extra[np.argmax(legs / (extra + 1))] += 1
+        at = np.sort(np.concatenate([corners] + [s[m] + legs[m] * np.arange(1, e + 1) / (e + 1)
+                                                 for m, e in enumerate(extra) if e]))
+    xyk = np.column_stack([np.interp(at, s, xy[:, 0]), np.interp(at, s, xy[:, 1])])
+    z = sc.start[2] + (at / s[-1] if s[-1] else 0.0) * (sc.goal[2] - sc.start[2])
+    x = np.column_stack([xyk, np.clip(z, sc.z_min, sc.z_max)]).ravel()
+    return np.clip(x, problem.lower, problem.upper)
