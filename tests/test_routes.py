@@ -1,0 +1,83 @@
+"""The roadmap routes that start the default plan's runs (mstlbo/routes.py)."""
+from __future__ import annotations
+
+import numpy as np
+
+from mstlbo.algorithms import mstlbo
+from mstlbo.generate import random_mixed_scenario_dict
+from mstlbo.optimum import optimum
+from mstlbo.problem import PathProblem, check_path
+from mstlbo.restarts import with_restarts
+from mstlbo.routes import route_seeds
+from mstlbo.scenario import scenario_from_dict
+from scenario_factory import enu_dict
+
+
+def corridor(width=0.4, waypoints=4):
+    """A wall of overlapping safe ranges across the way with one gap ``width`` wide, off the straight
+    line; round the wall's ends is far longer."""
+    r, margin = 1.5, 0.5
+    step = 2 * (r + margin) - 1.5  # neighbours overlap by 1.5 m: no cheap way through the wall
+    ys = [y for y in np.arange(-20, 20.01, step)]
+    gap_at = 3  # open a gap between wall poles gap_at and gap_at + 1 (north of the line)
+    obstacles = []
+    for k, y in enumerate(ys):
+        shift = 0.0
+        if k > len(ys) // 2 + gap_at:
+            shift = width + 1.5  # push the northern part of the wall up: a gap of ``width`` opens
+        obstacles.append((20.0, float(y + shift), r))
+    d = enu_dict(goal=(40, 0, 5), obstacles=obstacles, box=((-5, -24), (45, 24)), margin=margin, waypoints=waypoints)
+    return scenario_from_dict(d, "corridor")
+
+
+def test_a_route_goes_through_the_narrow_gap():
+    sc = corridor()
+    opt = optimum(sc)
+    assert opt.exact
+    problem = PathProblem(sc)
+    seeds = route_seeds(problem, 5)
+    assert seeds and all(s.shape == (problem.dim,) for s in seeds)
+    lengths = problem.terms(np.array(seeds))["length"]
+    feasible = [check_path(sc, problem.paths(s[None])[0]).feasible for s in seeds]
+    # The shortest route found threads the gap: within 2% of the optimum, and collision-free.
+    best = int(np.argmin(np.where(feasible, lengths, np.inf)))
+    assert feasible[best] and lengths[best] <= opt.length * 1.02
+    # The routes differ (distinct paths), and none leaves the box.
+    assert len({tuple(np.round(s, 6)) for s in seeds}) == len(seeds)
+    assert all(np.all((s >= problem.lower) & (s <= problem.upper)) for s in seeds)
+
+
+def test_routes_are_deterministic_and_cost_no_evaluations():
+    sc = corridor()
+    problem = PathProblem(sc)
+    a, b = route_seeds(problem, 4), route_seeds(problem, 4)
+    assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
+    r = with_restarts(mstlbo, problem, 6_000, seed=3, runs=3, routes=a[:2], pop_size=20)
+    assert r.fes == 6_000  # the seeded populations are evaluated inside the same budget
+    # The run that started from the shortest route began no worse than it.
+    assert r.initial_cost <= problem.cost(a[0][None])[0] + 1e-12
+
+
+def test_routes_with_buildings_avoid_the_grown_footprints():
+    d = random_mixed_scenario_dict(5, poles=15, buildings=4)
+    sc = scenario_from_dict(d, "mixed")
+    problem = PathProblem(sc)
+    seeds = route_seeds(problem, 3)
+    assert seeds
+    # The plan view of the first route keeps out of every prism's safe range (heights aside).
+    tall = scenario_from_dict({**d, "polygons": [{k: v for k, v in q.items() if k != "height"} for q in d["polygons"]]},
+                              "mixed")
+    path = PathProblem(tall).paths(seeds[0][None])[0]
+    from mstlbo.polygons import prism_gaps
+
+    assert np.all(prism_gaps(path, tall) >= -1e-6)
+
+
+def test_without_obstacles_the_route_is_the_straight_line():
+    sc = scenario_from_dict(enu_dict(goal=(25, 4, 8), box=((-5, -10), (30, 10)), waypoints=3), "empty")
+    problem = PathProblem(sc)
+    seeds = route_seeds(problem, 3)
+    assert len(seeds) == 1  # one route only: nothing to go round
+    path = problem.paths(seeds[0][None])[0]
+    assert abs(problem.terms(seeds[0][None])["length"][0] - np.linalg.norm(sc.goal - sc.start)) < 1e-9
+    assert np.allclose(np.diff(path[:, 2]), (sc.goal[2] - sc.start[2]) / 4)
