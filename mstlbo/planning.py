@@ -72,13 +72,13 @@ def run_strategy(problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, seed=None
 
 def optimise(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_fes: int = DEFAULT_MAX_FES,
              collision: str = "segment", weights: Weights | None = None, progress: bool = False,
-             restarts: int = 1, polish: float | None = None) -> tuple[PathProblem, OptimizeResult]:
+             restarts: int = 1, polish: float | None = None, routes: bool | None = None) -> tuple[PathProblem, OptimizeResult]:
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algorithm!r}; choose from {', '.join(ALGORITHMS)}")
     problem = PathProblem(scenario, collision=collision, weights=weights or Weights())
     bar = TqdmProgress(f"{algorithm} seed {seed}", max_fes, enabled=progress)
     try:
-        result = run_strategy(problem, max_fes, seed, algorithm, restarts, polish, progress=bar)
+        result = run_strategy(problem, max_fes, seed, algorithm, restarts, polish, progress=bar, routes=routes)
     finally:
         bar.close()
     return problem, result
@@ -109,15 +109,15 @@ def with_allowance(scenario: Scenario, allowance: float) -> Scenario:
 
 def plan(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_fes: int = DEFAULT_MAX_FES,
          collision: str = "segment", progress: bool = False, allowance: float = 0.0,
-         restarts: int = 1, polish: float | None = None) -> tuple[dict, OptimizeResult]:
-    """Optimise and return (the plan.json document, the optimiser's result).
+         restarts: int = 1, polish: float | None = None, routes: bool | None = None) -> tuple[dict, OptimizeResult]:
+    """Optimise and return (the plan.json document, the optimiser's result). routes: see run_strategy.
 
     The optimiser, the feasibility verdict and the reference optimum all use the scenario with its
     safe ranges grown by ``allowance``; plan.json keeps the scenario as given, and the allowance.
     """
     planning = with_allowance(scenario, allowance)
     problem, result = optimise(planning, algorithm, seed, max_fes, collision, progress=progress, restarts=restarts,
-                               polish=polish)
+                               polish=polish, routes=routes)
     try:
         opt = reference_optimum(planning)
     except ValueError:
@@ -126,6 +126,7 @@ def plan(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_fes: 
     doc["flight_allowance_m"] = allowance
     doc["restarts"] = restarts
     doc["polish"] = polish_share(restarts, max_fes, polish)
+    doc["routes"] = (restarts > 1) if routes is None else bool(routes)
     return doc, result
 
 

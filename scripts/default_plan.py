@@ -38,7 +38,8 @@ def job(spec):
         with_allowance(scenario, allowance)
     except ScenarioError:  # plan-and-fly refuses it (exit 2): plan it as given, and say so
         allowance = 0.0
-    doc, result = plan(scenario, seed=spec["seed"], allowance=allowance, restarts=spec["restarts"])
+    doc, result = plan(scenario, seed=spec["seed"], allowance=allowance, restarts=spec["restarts"],
+                       routes=spec.get("routes", True))
     return {"allowance": allowance,"gap": doc["gap_percent"] if doc["feasible"] else None, "feasible": doc["feasible"],
             "exact": doc["optimum"]["exact"] if doc.get("optimum") else None, "wall": result.wall_time,
             "fes": result.fes}
@@ -49,15 +50,17 @@ def main(argv=None) -> int:
     ap.add_argument("--scenarios", nargs="+", default=["builtin", "random:100-111"])
     ap.add_argument("--seeds", type=int, default=30)
     ap.add_argument("--restarts", type=int, default=DEFAULT_RESTARTS)
+    ap.add_argument("--no-routes", action="store_true", help="no roadmap routes (the default plan before them)")
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("--ray", default=None)
     ap.add_argument("--results", default=None, help="JSON-lines file to stream to and resume from")
     args = ap.parse_args(argv)
     names = scenario_names(args.scenarios)
-    specs = [{"scenario": s, "seed": k, "restarts": args.restarts, "allowance": DEFAULT_FLIGHT_ALLOWANCE}
-             for s in names for k in range(args.seeds)]
+    specs = [{"scenario": s, "seed": k, "restarts": args.restarts, "allowance": DEFAULT_FLIGHT_ALLOWANCE,
+              "routes": not args.no_routes} for s in names for k in range(args.seeds)]
     res = run_batch(job, specs, jobs=args.jobs, ray=args.ray, results=args.results, label="plans")
-    print(f"default plan (restarts {args.restarts}, allowance {DEFAULT_FLIGHT_ALLOWANCE} m), seeds 0-{args.seeds - 1}")
+    print(f"default plan (restarts {args.restarts}, allowance {DEFAULT_FLIGHT_ALLOWANCE} m, "
+          f"{'no routes' if args.no_routes else 'roadmap routes'}), seeds 0-{args.seeds - 1}")
     print("| scenario | reference | median gap | worst gap | worst above the best of these runs | feasible | plan time (median) |\n"
           "|---|---|---|---|---|---|---|")
     worst_all, med_all = [], []

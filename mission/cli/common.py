@@ -38,7 +38,8 @@ def plan_from_args(args):
     if not 1 <= args.restarts <= args.max_fes:
         raise UsageError(f"--restarts must be between 1 and --max-fes, got {args.restarts}")
     doc, result = plan(scenario, args.algorithm, args.seed, args.max_fes, args.collision,
-                       progress=not args.no_progress, allowance=args.flight_allowance, restarts=args.restarts)
+                       progress=not args.no_progress, allowance=args.flight_allowance, restarts=args.restarts,
+                       routes=False if getattr(args, "no_routes", False) else None)
     return scenario, doc, result
 
 

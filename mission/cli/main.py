@@ -52,6 +52,9 @@ def main_parser() -> argparse.ArgumentParser:
     p.add_argument("--restarts", type=int, default=DEFAULT_RESTARTS, metavar="R",
                    help=f"spend {100 - 100 * DEFAULT_POLISH:.0f}%% of the budget on R short independent runs, then polish the best "
                         f"with the rest (default: {DEFAULT_RESTARTS}; 1 = the paper's single run, no polish)")
+    p.add_argument("--no-routes", action="store_true",
+                   help="with --restarts > 1, start every run from random paths only (default: half of them start "
+                        "from a route of a roadmap round the obstacles, see README 'The default plan')")
     p.add_argument("--out", metavar="DIR", help="output/run directory (default: runs/TIMESTAMP-SCENARIO)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     fly = p.add_argument_group("flight")
