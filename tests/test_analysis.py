@@ -314,3 +314,36 @@ def test_flown_csv_frames_must_agree(tmp_path):
     r = analyze(tmp_path).report
     assert r["frame_check"]["max_m"] == pytest.approx(60.0 * math.sqrt(2), abs=1e-3)
     assert "frames_agree" in r["failed_checks"]
+
+
+def test_a_telemetry_gap_is_unknown_not_a_chord(tmp_path):
+    """A 10 s link cut beside an obstacle: the samples either side are clear of it, the straight chord
+    between them runs through it. The chord is no track: the clearance there is unknown, reported so,
+    and the flight cannot pass for it. (Before: judged on the chord, a collision the vehicle never had.)"""
+    sc = make_scenario(obstacles=[(30.0, 0.0, 2.0)])  # safe range 3 m
+    plan = [[0, 0, 5], [30, 6, 5], [60, 0, 5]]
+    flown = np.vstack([densify([[0, 0, 5], [26, 0, 5]], 0.1), densify([[34, 0, 5], [60, 0, 5]], 0.1)])
+    th = Thresholds(max_cross_track_m=10, p95_cross_track_m=10)
+    run = write_run(tmp_path, sc, plan, flown)
+    rows = list(csv.reader(open(run / "flown.csv")))
+    cut = len(densify([[0, 0, 5], [26, 0, 5]], 0.1))  # first row after the link came back
+    for r in rows[1 + cut:]:
+        r[0] = repr(float(r[0]) + 10.0)
+    with open(run / "flown.csv", "w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    r = analyze(run, th).report
+    g = r["telemetry_gaps"]
+    assert g["count"] == 1 and g["longest_s"] == pytest.approx(10.1, abs=1e-6)
+    assert g["gaps"][0]["chord_m"] == pytest.approx(8.0, abs=1e-6)
+    assert not r["entered_safe_range"] and r["min_clearance"] == pytest.approx(2.0, abs=1e-6)
+    assert r["failed_checks"] == ["telemetry_complete"]
+    from mission.analysis.report import summary_lines
+
+    assert any("clearance UNKNOWN for 10.1 s" in line for line in summary_lines(r))
+    # Without the gap (same samples, 0.1 s apart) the chord is a real 0.1 s leg: a collision.
+    write_run(tmp_path, sc, plan, flown)
+    r = analyze(run, th).report
+    assert r["telemetry_gaps"]["count"] == 0 and r["min_clearance"] < 0
+    assert {"safe_range", "obstacle_contact"} <= set(r["failed_checks"])
+    # A looser limit accepts the gap as telemetry, and then the chord is measured as flown.
+    assert analyze(run, Thresholds(max_cross_track_m=10, p95_cross_track_m=10, max_sample_gap_s=20)).report["telemetry_gaps"]["count"] == 0

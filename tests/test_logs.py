@@ -333,7 +333,8 @@ def test_an_unreadable_run_log_does_not_stop_the_analysis(tmp_path, plan):
     run = write_run_with_bin(tmp_path, plan)
     (run / "00000001.BIN").write_bytes(b"\xa3\x95\x80" + b"\0" * 100)
     r = analyze_run(run)
-    assert "error" in r["dataflash_check"] and r["passed"]
+    # Judged all the same; it fails only on the 1.55 s gap the fixture's flown.csv has, whose clearance is unknown.
+    assert "error" in r["dataflash_check"] and r["failed_checks"] == ["telemetry_complete"]
 
 
 def test_no_cut_or_corruption_of_a_log_gives_a_traceback(tmp_path, plan):

@@ -44,6 +44,9 @@ class Thresholds:
     max_band_violations: int = 0  # samples outside [z_min, z_max] in the measured part
     accept_radius_m: float = 1.0  # within this of the start (at altitude) / the goal counts as reached
     max_frame_disagreement_m: float = 0.5  # flown.csv's east/north/up against its own lat/lon/alt
+    # Samples further apart than this leave a stretch where nobody knows where the vehicle went: no
+    # clearance is measured across it (a straight chord is not a track) and the flight cannot pass.
+    max_sample_gap_s: float = 1.0
 
     def validate(self) -> None:
         for f in fields(self):
@@ -52,8 +55,9 @@ class Thresholds:
                 continue
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"threshold {f.name} must be a finite number >= 0, got {v!r}")
-        if self.accept_radius_m <= 0:
-            raise ValueError(f"threshold accept_radius_m must be > 0, got {self.accept_radius_m}")
+        for name in ("accept_radius_m", "max_sample_gap_s"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"threshold {name} must be > 0, got {getattr(self, name)}")
 
 
 @dataclass
@@ -233,16 +237,17 @@ def waypoint_approaches(planned, x, t) -> list[dict]:
     return out
 
 
-def obstacle_clearance(scenario: Scenario, planned, x, t) -> list[dict]:
+def obstacle_clearance(scenario: Scenario, planned, x, t, unseen=None) -> list[dict]:
     """Per obstacle: the planned and flown clearance to its surface and to its safe range. Poles
-    first, then prisms (``kind: polygon``, index continuing after the poles)."""
+    first, then prisms (``kind: polygon``, index continuing after the poles). ``unseen``: (S,) mask
+    of the sample-to-sample segments that span a telemetry gap; they are not measured."""
     if not scenario.obstacles:
-        return prism_clearance(scenario, planned, x, t)
+        return prism_clearance(scenario, planned, x, t, unseen)
     centers, radii, heights = scenario.centers, scenario.radii, scenario.heights
     safe = scenario.safe_radii
     a, b = as_segments(x)
-    surface = segment_axis_distance(a, b, centers, heights) - radii  # (S, K), inf above the obstacle
-    safe_gap = segment_axis_distance(a, b, centers, heights + scenario.safety_margin) - safe
+    surface = _unseen_out(segment_axis_distance(a, b, centers, heights) - radii, unseen)  # (S, K), inf above
+    safe_gap = _unseen_out(segment_axis_distance(a, b, centers, heights + scenario.safety_margin) - safe, unseen)
     plan_surface = (segment_axis_distance(planned[:-1], planned[1:], centers, heights) - radii).min(axis=0)
     out = []
     for k, o in enumerate(scenario.obstacles):
@@ -258,10 +263,30 @@ def obstacle_clearance(scenario: Scenario, planned, x, t) -> list[dict]:
             "t_closest": float(t[min(s, len(t) - 1)]) if math.isfinite(surface[s, k]) else None,
             "closest_point": [float(v) for v in x[min(s, len(x) - 1)]],
         })
-    return out + prism_clearance(scenario, planned, x, t)
+    return out + prism_clearance(scenario, planned, x, t, unseen)
 
 
-def prism_clearance(scenario: Scenario, planned, x, t) -> list[dict]:
+def _unseen_out(gaps: np.ndarray, unseen) -> np.ndarray:
+    """(S, K) clearances with the rows of unseen segments set to +inf (not measured)."""
+    if unseen is not None and len(unseen) == len(gaps) and unseen.any():
+        gaps = gaps.copy()
+        gaps[unseen] = np.inf
+    return gaps
+
+
+def telemetry_gaps(t, x, max_gap: float) -> dict:
+    """Where consecutive samples are more than ``max_gap`` seconds apart: the vehicle's track there is
+    unknown. ``unseen``: (S,) mask over the sample-to-sample segments (as_segments)."""
+    dt = np.diff(t)
+    unseen = dt > max_gap
+    gaps = [{"t_from": float(t[i]), "t_to": float(t[i + 1]), "duration_s": float(dt[i]),
+             "chord_m": float(np.linalg.norm(x[i + 1] - x[i]))} for i in np.nonzero(unseen)[0]]
+    return {"max_gap_s": max_gap, "count": len(gaps), "unknown_s": float(dt[unseen].sum()),
+            "longest_s": max((g["duration_s"] for g in gaps), default=0.0), "gaps": gaps[:MAX_LISTED_INTERVALS],
+            "unseen": unseen}
+
+
+def prism_clearance(scenario: Scenario, planned, x, t, unseen=None) -> list[dict]:
     """obstacle_clearance's entries for polygon obstacles, measured with shapely (mstlbo.polygons.prism_gaps):
     clearance = horizontal distance to the footprint where the vehicle is below the height (negative:
     depth inside); ``east``/``north`` = the footprint's point nearest the closest approach."""
@@ -274,8 +299,8 @@ def prism_clearance(scenario: Scenario, planned, x, t) -> list[dict]:
 
     x = np.asarray(x, float)
     path = x if len(x) > 1 else np.vstack([x, x])
-    surface = prism_gaps(path, scenario, margin=0.0)
-    safe_gap = prism_gaps(path, scenario)
+    surface = _unseen_out(prism_gaps(path, scenario, margin=0.0), unseen)
+    safe_gap = _unseen_out(prism_gaps(path, scenario), unseen)
     plan_surface = prism_gaps(planned, scenario, margin=0.0).min(axis=0)
     out = []
     for j, q in enumerate(scenario.polygons):
@@ -351,6 +376,8 @@ def evaluate(report: dict, th: Thresholds) -> list[dict]:
          report["altitude_band"]["violations"], th.max_band_violations, "samples outside the altitude band"),
         ("frames_agree", report["frame_check"]["max_m"] <= th.max_frame_disagreement_m, report["frame_check"]["max_m"],
          th.max_frame_disagreement_m, "flown.csv's east/north/up agree with its lat/lon/alt"),
+        ("telemetry_complete", report["telemetry_gaps"]["count"] == 0, report["telemetry_gaps"]["longest_s"],
+         th.max_sample_gap_s, "no telemetry gap longer than the limit: the clearance is known along the whole flight"),
     ]
     return [{"name": n, "passed": bool(ok), "value": v, "limit": lim, "what": what} for n, ok, v, lim, what in checks]
 
@@ -448,6 +475,8 @@ def _report(run_dir, doc, scenario, planned, log, run_info, win, th, arrays) -> 
     x, t = log.enu[w], log.t[w]
     length, speed, duration = lengths_and_speed(planned, x, t, None if log.vel is None else log.vel[w])
     i_max = int(np.argmax(dev)) if dev.size else None
+    gaps = telemetry_gaps(log.t, log.enu, th.max_sample_gap_s)
+    unseen = gaps.pop("unseen")
     report = {
         "format": REPORT_FORMAT, "run_dir": str(run_dir), "plan": "plan.json", "flown": "flown.csv",
         "algorithm": doc.get("algorithm"), "seed": doc.get("seed"), "scenario": scenario.name,
@@ -462,7 +491,8 @@ def _report(run_dir, doc, scenario, planned, log, run_info, win, th, arrays) -> 
         "per_leg": per_leg(dev, leg, len(planned) - 1),
         "waypoint_closest_approach": waypoint_approaches(planned, log.enu, log.t),  # whole flight, as clearance
         # Safety has no window: the whole flight, takeoff and landing included.
-        **clearance_summary(obstacle_clearance(scenario, planned, log.enu, log.t), scenario.safety_margin),
+        **clearance_summary(obstacle_clearance(scenario, planned, log.enu, log.t, unseen), scenario.safety_margin),
+        "telemetry_gaps": gaps,
         "altitude_band": band_violations(scenario, x[:, 2], t),
         "length": length, "flight_time_s": duration, "log_duration_s": float(log.t[-1] - log.t[0]),
         "speed": speed,

@@ -79,7 +79,7 @@ def truth_lines(r: dict) -> list[str]:
 
 def safety_line(r: dict) -> str:
     if r["min_clearance"] is None:
-        return "obstacles: none below the flight (no clearance to measure)"
+        return "obstacles: none below the flight (no clearance to measure)" + unknown_note(r)
     k = r["min_clearance_obstacle"]
     head = "SAFE RANGE ENTERED" if r["entered_safe_range"] else "clearance OK"
     if r["min_clearance"] < 0:
@@ -90,7 +90,17 @@ def safety_line(r: dict) -> str:
     o = r["obstacles"][k]
     which = f"obstacle {k} (polygon {o['name']!r})" if o.get("kind") == "polygon" else f"obstacle {k}"
     return (f"{head}: min clearance {r['min_clearance']:.2f} m to the surface of {which} at t {r['min_clearance_t']:.1f} s "
-            f"(safety margin {r['safety_margin']:g} m, plan had {plan}){extra}")
+            f"(safety margin {r['safety_margin']:g} m, plan had {plan}){extra}{unknown_note(r)}")
+
+
+def unknown_note(r: dict) -> str:
+    """What the clearance figures leave out: the stretches with no telemetry."""
+    g = r.get("telemetry_gaps")
+    if not g or not g["count"]:
+        return ""
+    first = g["gaps"][0]
+    return (f"; clearance UNKNOWN for {g['unknown_s']:.1f} s in {g['count']} telemetry gap(s) over {g['max_gap_s']:g} s "
+            f"(first at t {first['t_from']:.1f}-{first['t_to']:.1f} s), not measured there")
 
 
 # ---------------------------------------------------------------- hooks: what only a vehicle's log adds

@@ -84,6 +84,8 @@ def analyze_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-band-violations", type=int, default=d.max_band_violations, help=f"samples allowed outside the altitude band (default {d.max_band_violations})")
     p.add_argument("--accept-radius", type=float, default=d.accept_radius_m, help=f"distance at which the start/goal count as reached, m (default {d.accept_radius_m})")
     p.add_argument("--max-frame-disagreement", type=float, default=d.max_frame_disagreement_m, help=f"allowed east/north/up vs lat/lon/alt disagreement, m (default {d.max_frame_disagreement_m})")
+    p.add_argument("--max-sample-gap", type=float, default=d.max_sample_gap_s, help="telemetry gap (s) beyond which the track is "
+                   f"unknown: not measured, and the flight does not pass (default {d.max_sample_gap_s})")
     p.add_argument("--json", action="store_true", help="print report.json to stdout instead of the summary")
     return p
 
@@ -96,7 +98,7 @@ def analyze_command(argv: list[str]) -> int:
         print("plan-and-fly analyze: give RUN_DIR, or --plan plan.json --log FILE [--out DIR]", file=sys.stderr)
         return 2
     th = Thresholds(args.max_cross_track, args.p95_cross_track, args.allow_safe_range_entry,
-                    args.max_band_violations, args.accept_radius, args.max_frame_disagreement)
+                    args.max_band_violations, args.accept_radius, args.max_frame_disagreement, args.max_sample_gap)
     try:
         th.validate()
     except ValueError as exc:
