@@ -111,7 +111,7 @@ def optimum(scenario: Scenario) -> Optimum:
         except ValueError:  # round these obstacles there is no way (or the start is inside one)
             continue
         if math.hypot(l2, climb) < best[0]:
-            best = (math.hypot(l2, climb), t == -math.inf, _polyline(pieces, start, goal))
+            best = (math.hypot(l2, climb), bool(t == -math.inf), _polyline(pieces, start, goal))
     if best[0] == math.inf:  # the lower bound's own answer: only overflights remain, none bounded better
         return Optimum(math.hypot(length2d, dz), False, path)
     return Optimum(*best)

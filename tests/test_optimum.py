@@ -205,6 +205,7 @@ def test_bound_never_above_a_feasible_plan(seed):
     assert np.isfinite(sc.heights).any()  # the scenes of interest: some poles can be overflown
     if check_path(sc, path).feasible:
         assert opt.length <= polyline_length(path) + 1e-9
+    assert type(opt.exact) is bool  # plan.json and the benchmark's results are JSON
     if opt.exact:
         assert_feasible(sc, opt.path, tol=1e-6)
 
