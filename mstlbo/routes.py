@@ -9,8 +9,9 @@ that differ in which side of which obstacle they take, and each of the first run
 one member of its initial population (the other members stay random, so the run may still leave it).
 
 The roadmap is generic, built from the geometry alone, and is not the reference optimum's tangent
-graph: its nodes are points a little outside each safe range at eight bearings and the middle of
-the gap between each obstacle and its nearest neighbours; its edges join nodes that see each other.
+graph: its nodes are points a little outside each pole's safe range at eight bearings, the middle of
+the gap between each pole and its nearest neighbours, and a point off each convex corner of a
+building's grown footprint; its edges join nodes that see each other.
 Routes are found with Dijkstra; after each, the nodes it used cost more, so the next one tends to
 go another way. All obstacles count as blocking here (overflights are left to the random members)
 and the altitude goes linearly from start to goal. Costs nothing from the evaluation budget.
@@ -20,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from .optimum import _segments_free
-from .polygons import convex_corners, polygon_arrays
+from .polygons import polygon_arrays
 from .problem import PathProblem
 
 BEARINGS = 8  # nodes round each safe range
@@ -33,17 +34,18 @@ def route_seeds(problem: PathProblem, count: int) -> list[np.ndarray]:
     """Up to ``count`` distinct decision vectors (D,), shortest route first; fewer where the roadmap
     has fewer distinct routes, none where it joins start and goal by no route."""
     sc = problem.scenario
-    centers, radii, prisms = _circles(sc)
+    centers, radii, prisms, corner_nodes = _circles(sc)
     box = (sc.lower[:2], sc.upper[:2])
-    nodes = _nodes(sc.start[:2], sc.goal[:2], centers, radii, box, prisms)
+    nodes = _nodes(sc.start[:2], sc.goal[:2], centers, radii, corner_nodes, box, prisms)
     i, j = np.triu_indices(len(nodes), 1)
     free = _segments_free(nodes[i], nodes[j], centers, radii, box, prisms)
-    i, j = i[free], j[free]
-    length = np.hypot(*(nodes[i] - nodes[j]).T)
+    length = np.full((len(nodes), len(nodes)), np.inf)
+    length[i[free], j[free]] = length[j[free], i[free]] = np.hypot(*(nodes[i[free]] - nodes[j[free]]).T)
     uses = np.zeros(len(nodes))
     seen, out = set(), []
     for _ in range(3 * count):  # repeated routes are skipped; give up after 3 tries per route wanted
-        route = _dijkstra(len(nodes), i, j, length * REUSE_PENALTY ** (0.5 * (uses[i] + uses[j])))
+        penalty = REUSE_PENALTY ** (0.5 * (uses[:, None] + uses[None]))
+        route = _dijkstra(length * penalty)
         if route is None:
             break
         uses[route[1:-1]] += 1
@@ -58,47 +60,66 @@ def route_seeds(problem: PathProblem, count: int) -> list[np.ndarray]:
 
 
 def _circles(sc):
-    """Safe discs of every pole (heights ignored) and of every prism's convex corners, and the
-    prisms' arrays for the segment checks (None without prisms)."""
+    """Safe discs of every pole (heights ignored), the prisms' arrays for the segment checks (None
+    without prisms: their grown footprints, corners included, are checked by those), and one roadmap
+    node per convex corner, just outside the grown footprint on the corner's bisector."""
     centers, radii = sc.centers, sc.safe_radii
     if not sc.polygons:
-        return centers, radii, None
-    corners = np.concatenate([convex_corners(q) for q in sc.polygons])
-    return (np.concatenate([centers, corners]), np.concatenate([radii, np.full(len(corners), sc.safety_margin)]),
-            polygon_arrays(sc))
+        return centers, radii, None, np.empty((0, 2))
+    nodes = []
+    for q in sc.polygons:
+        xy = np.asarray(q.xy, float)
+        u = xy - np.roll(xy, 1, axis=0)
+        w = np.roll(xy, -1, axis=0) - xy
+        convex = u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0] > 1e-12  # as mstlbo.polygons.convex_corners
+        u /= np.hypot(*u.T)[:, None]
+        w /= np.hypot(*w.T)[:, None]
+        out = u - w  # away from the footprint at a convex corner of a counter-clockwise outline
+        out /= np.maximum(np.hypot(*out.T), 1e-12)[:, None]
+        nodes.append(xy[convex] + out[convex] * (OUTSIDE * sc.safety_margin + 0.05))
+    return centers, radii, polygon_arrays(sc), np.concatenate(nodes)
 
 
-def _nodes(start, goal, centers, radii, box, prisms) -> np.ndarray:
-    """Start (0), goal (1), then the free points round and between the safe discs."""
-    pts = [start[None], goal[None]]
-    if len(radii):
+def _nodes(start, goal, c, r, corner_nodes, box, prisms) -> np.ndarray:
+    """Start (0), goal (1), then the free points round the poles' safe discs, between each pole and
+    its nearest neighbours, and off the prisms' corners."""
+    pts = [start[None], goal[None], corner_nodes]
+    if len(r):
         angle = np.arange(BEARINGS) * (2 * np.pi / BEARINGS)
-        ring = (OUTSIDE * radii + 0.05)[:, None, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)[None]
-        pts.append((centers[:, None] + ring).reshape(-1, 2))
-        d = np.hypot(*(centers[:, None] - centers[None]).transpose(2, 0, 1))
+        ring = (OUTSIDE * r + 0.05)[:, None, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)[None]
+        pts.append((c[:, None] + ring).reshape(-1, 2))
+        d = np.hypot(*(c[:, None] - c[None]).transpose(2, 0, 1))
         np.fill_diagonal(d, np.inf)
-        for a in range(len(radii)):
+        for a in range(len(r)):
             for b in np.argsort(d[a])[:NEIGHBOURS]:
-                gap = d[a, b] - radii[a] - radii[b]
-                if np.isfinite(gap) and gap > 0 and a < b:
-                    u = (centers[b] - centers[a]) / d[a, b]
-                    pts.append((centers[a] + u * (radii[a] + 0.5 * gap))[None])
-    p = np.concatenate(pts)
-    lo, hi = box
-    keep = np.all((p >= lo) & (p <= hi), axis=1)
-    if len(radii):
-        keep &= np.all(np.hypot(*(p[:, None] - centers[None]).transpose(2, 0, 1)) >= radii, axis=1)
+                gap = d[a, b] - r[a] - r[b]
+                if np.isfinite(gap) and gap > 0:
+                    u = (c[b] - c[a]) / d[a, b]
+                    pts.append((c[a] + u * (r[a] + 0.5 * gap))[None])
+    p = np.unique(np.concatenate(pts)[2:], axis=0)
+    p = np.concatenate([start[None], goal[None], p])
+    keep = _segments_free(p, p, c, r, box, prisms)  # a point is a zero-length segment
     keep[:2] = True  # start and goal are the scenario's, valid by construction
     return p[keep]
 
 
-def _dijkstra(n: int, i: np.ndarray, j: np.ndarray, w: np.ndarray):
-    """Node indices of the shortest route from node 0 to node 1, or None."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
-
-    graph = coo_matrix((w, (i, j)), shape=(n, n)).tocsr()
-    dist, pred = dijkstra(graph, directed=False, indices=0, return_predecessors=True)
+def _dijkstra(w: np.ndarray):
+    """Node indices of the shortest route from node 0 to node 1 over the dense (n, n) weights
+    (inf: no edge), or None. O(n^2) in numpy: a few ms for the few hundred nodes of a roadmap."""
+    n = len(w)
+    dist = np.full(n, np.inf)
+    pred = np.full(n, -1)
+    done = np.zeros(n, bool)
+    dist[0] = 0.0
+    for _ in range(n):
+        u = int(np.argmin(np.where(done, np.inf, dist)))
+        if not np.isfinite(dist[u]) or u == 1:
+            break
+        done[u] = True
+        alt = dist[u] + w[u]
+        better = (alt < dist) & ~done
+        dist[better] = alt[better]
+        pred[better] = u
     if not np.isfinite(dist[1]):
         return None
     route = [1]
