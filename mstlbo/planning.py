@@ -36,6 +36,9 @@ class TqdmProgress:
 # and 200-211 only (scripts/tune_default.py, docs/paper-notes.md); benchmarks default to one run.
 DEFAULT_RESTARTS = 20
 DEFAULT_POLISH = 0.3
+# How many of the best short runs share the polish (each its equal part): with roadmap routes the
+# best run after the short stage is not always on the best way round (docs/paper-notes.md).
+DEFAULT_POLISH_TOP = 2
 # Options of the short runs (restarts > 1 only; a single run keeps the algorithm's own defaults).
 RESTART_OPTIONS = {"mstlbo": {"pop_size": 50}}
 # The share of those runs that start from a roadmap route (mstlbo.routes); the others are all random.
@@ -67,7 +70,7 @@ def run_strategy(problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, seed=None
 
         seeds = route_seeds(problem, max(1, int(restarts * ROUTE_RUNS_SHARE)))
     return explore_then_polish(ALGORITHMS[algorithm], problem, max_fes, seed, restarts, share, progress=progress,
-                               routes=seeds, **options)
+                               routes=seeds, polish_top=DEFAULT_POLISH_TOP if seeds else 1, **options)
 
 
 def optimise(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_fes: int = DEFAULT_MAX_FES,

@@ -31,9 +31,16 @@ def with_restarts(algorithm, problem, max_fes: int, seed=None, runs: int = 1, pr
     """
     if runs < 1 or runs > max_fes:
         raise ValueError(f"restarts must be between 1 and max_fes ({max_fes}), got {runs}")
-    if runs == 1:
+    if runs == 1 and not routes:
         return algorithm(problem, max_fes=max_fes, seed=seed, progress=progress, **options)
-    results, history, used, iterations, best = [], [], 0, 0, float("inf")
+    return _combined(_independent_runs(algorithm, problem, max_fes, seed, runs, progress, routes, options), max_fes, seed)
+
+
+def _independent_runs(algorithm, problem, max_fes, seed, runs, progress, routes, options) -> list[OptimizeResult]:
+    """The ``runs`` runs of with_restarts, each with its history shifted to its place in the budget."""
+    if runs < 1 or runs > max_fes:
+        raise ValueError(f"restarts must be between 1 and max_fes ({max_fes}), got {runs}")
+    results, used, iterations, best = [], 0, 0, float("inf")
     for j, share in enumerate(budget_shares(max_fes, runs)):
         offset = used
         tick = None if progress is None else (lambda f, m, b, off=offset: progress(off + f, max_fes, min(b, best)))
@@ -42,26 +49,37 @@ def with_restarts(algorithm, problem, max_fes: int, seed=None, runs: int = 1, pr
             opts = {**options, "init": _seeded_population(algorithm, problem, routes[j], None if seed is None else [seed, j, 1],
                                                            options)}
         r = algorithm(problem, max_fes=share, seed=None if seed is None else [seed, j], progress=tick, **opts)
-        for fes, it, cost in r.history:
-            history.append((offset + fes, iterations + it, min(best, cost)))
+        history = [(offset + fes, iterations + it, min(best, cost)) for fes, it, cost in r.history]
         best = min(best, r.cost)
-        results.append(r)
+        results.append(replace(r, history=history))
         used += r.fes
         iterations += r.iterations
-    top = min(results, key=lambda r: (not r.feasible, r.cost))  # a feasible run beats a cheaper infeasible one
-    return replace(top, fes=used, max_fes=max_fes, iterations=iterations, seed=seed, history=history,
+    return results
+
+
+def _ranked(results):
+    """Best first; a feasible run beats a cheaper infeasible one."""
+    return sorted(results, key=lambda r: (not r.feasible, r.cost))
+
+
+def _combined(results: list[OptimizeResult], max_fes: int, seed) -> OptimizeResult:
+    """The best of consecutive runs, carrying all their evaluations, iterations, time and history."""
+    top = _ranked(results)[0]
+    return replace(top, fes=sum(r.fes for r in results), max_fes=max_fes, iterations=sum(r.iterations for r in results),
+                   seed=seed, history=[h for r in results for h in r.history],
                    wall_time=sum(r.wall_time for r in results), initial_cost=min(r.initial_cost for r in results))
 
 
 def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int = 10, polish: float = 0.3,
-                        polish_noise: float = 0.005, progress=None, polish_options=None, routes=(),
+                        polish_noise: float = 0.005, progress=None, polish_options=None, routes=(), polish_top: int = 1,
                         **options) -> OptimizeResult:
     """``runs`` short independent runs share ``1 - polish`` of the budget (each finds one way round
-    the trees); then one run with the remaining ``polish`` share starts from the best of them (its
-    population: that path and copies of it moved by ``polish_noise`` x the box, normal) and refines
-    it. Every evaluation of both stages counts against the one ``max_fes``.
+    the trees); then the best ``polish_top`` of them are refined, one after another, each by one run
+    with an equal part of the remaining ``polish`` share, started from it (its population: that path
+    and copies of it moved by ``polish_noise`` x the box, normal). Every evaluation of both stages
+    counts against the one ``max_fes``. The best run of either stage is the result.
 
-    polish_options: options for the polish run only (e.g. a smaller mutation_scale).
+    polish_options: options for the polish runs only (e.g. a smaller mutation_scale).
     """
     if polish <= 0:
         return with_restarts(algorithm, problem, max_fes, seed, runs, progress, routes, **options)
@@ -69,24 +87,30 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
         raise ValueError(f"polish must be in [0, 1), got {polish}")
     polish_fes = int(round(polish * max_fes))
     explore_fes = max_fes - polish_fes
-    if runs < 1 or runs > explore_fes or polish_fes < 1:
+    polish_top = max(1, min(polish_top, runs))
+    if runs < 1 or runs > explore_fes or polish_fes < polish_top:
         raise ValueError(f"{runs} runs and a polish share of {polish} do not fit a budget of {max_fes}")
-    first = with_restarts(algorithm, problem, explore_fes, seed, runs, progress, routes, **options)
+    explored = _independent_runs(algorithm, problem, explore_fes, seed, runs, progress, routes, options)
+    done = list(explored)
     popts = {**options, **(polish_options or {})}
     n = popts.get("pop_size", popts.get("archive", _population_size(algorithm)))
-    rng = np.random.default_rng(None if seed is None else [seed, runs])
-    span = problem.upper - problem.lower
-    x0 = first.x[None] + rng.normal(0.0, polish_noise, (n, problem.dim)) * span
-    x0[0] = first.x  # the best path itself, unperturbed: the polish can only improve on it
-    popts["init"] = x0
-    tick = None if progress is None else (lambda f, m, b: progress(explore_fes + f, max_fes, min(b, first.cost)))
-    second = algorithm(problem, max_fes=polish_fes, seed=None if seed is None else [seed, runs], progress=tick, **popts)
-    history = list(first.history) + [(explore_fes + f, first.iterations + it, min(c, first.cost))
-                                     for f, it, c in second.history]
-    top = min((first, second), key=lambda r: (not r.feasible, r.cost))
-    return replace(top, fes=first.fes + second.fes, max_fes=max_fes, iterations=first.iterations + second.iterations,
-                   seed=seed, history=history, wall_time=first.wall_time + second.wall_time,
-                   initial_cost=first.initial_cost)
+    best = _ranked(explored)[0].cost
+    offset, iterations = explore_fes, sum(r.iterations for r in explored)
+    for k, (start, share) in enumerate(zip(_ranked(explored)[:polish_top], budget_shares(polish_fes, polish_top))):
+        # The first polish keeps the generator (seed, runs) of the single-polish plans before polish_top.
+        stream = None if seed is None else ([seed, runs] if k == 0 else [seed, runs, k])
+        rng = np.random.default_rng(stream)
+        x0 = start.x[None] + rng.normal(0.0, polish_noise, (n, problem.dim)) * (problem.upper - problem.lower)
+        x0[0] = start.x  # the path itself, unperturbed: the polish can only improve on it
+        tick = None if progress is None else (lambda f, m, b, off=offset, best=best: progress(off + f, max_fes, min(b, best)))
+        r = algorithm(problem, max_fes=share, seed=stream, progress=tick, **{**popts, "init": x0})
+        history = [(offset + f, iterations + it, min(c, best)) for f, it, c in r.history]
+        best = min(best, r.cost)
+        done.append(replace(r, history=history))
+        offset += r.fes
+        iterations += r.iterations
+    result = _combined(done, max_fes, seed)
+    return replace(result, initial_cost=min(r.initial_cost for r in explored))
 
 
 def _seeded_population(algorithm, problem, route: np.ndarray, seed, options) -> np.ndarray:
