@@ -139,3 +139,23 @@ def test_one_restart_is_the_plain_algorithm(builtin):
     a = with_restarts(ALGORITHMS["ga"], p, 3000, seed=9, runs=1)
     b = ALGORITHMS["ga"](p, max_fes=3000, seed=9)
     np.testing.assert_array_equal(a.x, b.x)
+
+
+@pytest.mark.parametrize("top", [1, 2, 3])
+def test_polishing_the_best_runs_stays_in_the_budget_and_keeps_the_best(builtin, top):
+    from mstlbo.restarts import budget_shares, explore_then_polish
+
+    CountingProblem.rows = 0
+    p = CountingProblem(builtin)
+    r = explore_then_polish(ALGORITHMS["mstlbo"], p, 12_000, seed=5, runs=4, polish=0.25, polish_top=top, pop_size=20)
+    assert CountingProblem.rows == r.fes == 12_000
+    # The explored runs alone, as the polish saw them: the result is at least as good as the best of them,
+    # and (its own run counted) the polish of the k-th best can only improve on that run.
+    explored = [ALGORITHMS["mstlbo"](PathProblem(builtin), max_fes=s, seed=[5, j], pop_size=20)
+                for j, s in enumerate(budget_shares(9_000, 4))]
+    assert r.cost <= min(e.cost for e in explored if e.feasible) + 1e-12
+    fes = [h[0] for h in r.history]
+    best = [h[2] for h in r.history]
+    assert fes == sorted(fes) and fes[-1] == 12_000
+    assert all(a >= b for a, b in zip(best, best[1:])) and best[-1] == pytest.approx(r.cost)
+    assert r.iterations == len(r.history)
