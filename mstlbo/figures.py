@@ -95,7 +95,9 @@ def plan_figure(path: str | Path, scenario: Scenario, document: dict, optimum_pa
     conv.set_ylabel("best cost J")
     conv.set_title("convergence")
     conv.grid(alpha=0.3)
-    fig.tight_layout()
+    # Fixed margins, not tight_layout: measuring every label's extent to place the axes was 0.13 s of
+    # plan-only's 1 s (docs/profile.md); the top view keeps its equal aspect inside its box.
+    fig.subplots_adjust(left=0.06, right=0.985, bottom=0.1, top=0.93, wspace=0.16)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     atomic_write(path, buf.getvalue())

@@ -28,6 +28,47 @@ try:
 except ImportError:  # the numpy reference still works; PathProblem(backend='auto') falls back to it
     numba = None
 
+
+def _numba_without_scipy_probe() -> None:
+    """Import numba.np.arraymath (numba loads it before the first compiled call, cached or not)
+    without its BLAS probe importing scipy.linalg.
+
+    Loading a cached kernel makes numba initialise its CPU target, which imports numba.np.arraymath,
+    whose module-level ``_check_blas()`` imports scipy.linalg only to learn whether np.dot could be
+    compiled: 0.1-0.2 s of `plan-and-fly --plan-only`'s start-up (docs/profile.md), for kernels that
+    use no BLAS. The probe is answered from whether scipy is installed (what it finds out, without
+    the import) and numba's own ensure_blas is put back at once, so compiling linear algebra later
+    still imports and checks scipy as numba does. Any surprise in numba's internals: leave it to numba.
+    """
+    import importlib
+    import importlib.util
+    import sys
+
+    if numba is None or "numba.np.arraymath" in sys.modules:
+        return
+    try:
+        from numba.np import linalg
+    except ImportError:
+        return
+    real = getattr(linalg, "ensure_blas", None)
+    if real is None:
+        return
+
+    def probe():
+        if importlib.util.find_spec("scipy") is None:
+            raise ImportError("scipy is not installed")
+
+    linalg.ensure_blas = probe
+    try:
+        importlib.import_module("numba.np.arraymath")
+    except Exception:  # noqa: BLE001 - numba imports it again itself, with its own probe
+        sys.modules.pop("numba.np.arraymath", None)
+    finally:
+        linalg.ensure_blas = real
+
+
+_numba_without_scipy_probe()
+
 # Must equal mstlbo.problem.GROUND_PENALTY (a test checks); not imported to keep this module a leaf.
 GROUND_PENALTY = 1.0e4
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
