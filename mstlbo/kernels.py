@@ -205,8 +205,9 @@ def cost(x, args, weights) -> np.ndarray:
     return out
 
 
-def warm_up() -> float:
-    """Compile (or load from the on-disk cache) the kernel; returns the seconds it took."""
+def warm_up(baselines: bool = True) -> float:
+    """Compile (or load from the on-disk cache) the kernels: the cost and MS-TLBO's, and with
+    ``baselines`` those of GA, ACO_R, PSO and TLBO too; returns the seconds it took."""
     t0 = time.perf_counter()
     x = np.zeros((1, 3))
     for paper in (False, True):
@@ -214,8 +215,15 @@ def warm_up() -> float:
         terms(x, *args)
         cost(x, args, (1.0, 1.0, 1.0))
     u = np.full((2, 3), 0.5)
-    learner_candidates(u, np.zeros(2), u, u, np.zeros(3), np.ones(3))
+    lo, hi, f, idx = np.zeros(3), np.ones(3), np.zeros(2), np.zeros(2, dtype=np.int64)
+    learner_candidates(u, f, u, u, lo, hi)
     logistic(0.3, np.empty(3))
+    if baselines:
+        aco_samples(u, idx, aco_sigma(u, idx, 0.5), u, lo, hi)
+        ga_children(u, f, idx, idx, u[:1], u[:1], u[:1], f[:1], u[:1], 0.9, u, u, u, u, 0.1, lo, hi)
+        pso_move(u.copy(), u.copy(), u, lo, u, u, 0.7, 1.5, 1.5, hi, lo, hi)
+        tlbo_teacher(u, u, lo, f, lo, lo, hi)
+        tlbo_learner(u, f, idx, u, lo, hi)
     return time.perf_counter() - t0
 
 
@@ -279,10 +287,18 @@ def logistic(x0, out) -> int:
 # ---------------------------------------------------------------- ACO_R's per-iteration work
 
 def _aco_sigma(x, kernel, xi, out):
-    """sigma[a, j] = xi * mean over the archive of |x[e, j] - x[kernel[a], j]| (Socha & Dorigo)."""
+    """sigma[a, j] = xi * mean over the archive of |x[e, j] - x[kernel[a], j]| (Socha & Dorigo),
+    computed once per archive member however many ants chose it (a repeat copies the first row)."""
     k, d = x.shape
+    first = np.full(k, -1, dtype=np.int64)
     for a in range(kernel.shape[0]):
         g = kernel[a]
+        b = first[g]
+        if b >= 0:
+            for j in range(d):
+                out[a, j] = out[b, j]
+            continue
+        first[g] = a
         for j in range(d):
             s = 0.0
             for e in range(k):
@@ -293,11 +309,175 @@ def _aco_sigma(x, kernel, xi, out):
 _aco_sigma = _jit(_aco_sigma)
 
 
+def aco_sigma_numpy(x, kernel, xi):
+    return xi * np.abs(x[None, :, :] - x[kernel][:, None, :]).sum(axis=1) / (x.shape[0] - 1)
+
+
 def aco_sigma(x, kernel, xi):
     out = np.empty((kernel.shape[0], x.shape[1]))
     _aco_sigma(np.ascontiguousarray(x), np.ascontiguousarray(kernel, dtype=np.int64), float(xi), out)
     return out
 
 
-def aco_sigma_numpy(x, kernel, xi):
-    return xi * np.abs(x[None, :, :] - x[kernel][:, None, :]).sum(axis=1) / (x.shape[0] - 1)
+# ---------------------------------------------------------------- the baselines' per-iteration work
+# With the cost compiled, GA, ACO_R, PSO and TLBO spent most of a run in numpy's per-call overhead
+# on (N, D) arrays of 50-100 x 30 (docs/profile.md). These loops do the same arithmetic, element by
+# element in the same order, on the random numbers the optimiser draws from its seeded Generator as
+# before, so a run gives the same result as with the numpy operators (kept beside each kernel as the
+# reference; tests/test_kernels.py holds the two bit-for-bit equal). No fastmath here: contracting
+# a * b + c into one rounding would change the results. Powers stay in numpy (the callers compute
+# them): numpy's SIMD pow differs from libm's in the last bit for about 5% of arguments.
+
+def _jit_exact(fn):
+    return fn if numba is None else numba.njit(cache=True, nogil=True)(fn)
+
+
+def _clip(v, lo, hi):
+    """np.clip's own rule for one float (numpy's clip.cpp): NaN stays, max then min by > and <."""
+    if v != v:
+        return v
+    v = v if v > lo else lo
+    return v if v < hi else hi
+
+
+_clip = _jit_exact(_clip)
+
+
+def _aco_samples(x, kernel, sigma, z, lower, upper, out):
+    for a in range(kernel.shape[0]):
+        g = kernel[a]
+        for j in range(x.shape[1]):
+            out[a, j] = _clip(x[g, j] + sigma[a, j] * z[a, j], lower[j], upper[j])
+
+
+_aco_samples = _jit_exact(_aco_samples)
+
+
+def aco_samples(x, kernel, sigma, z, lower, upper):
+    """ACO_R's ants: clip(x[kernel] + sigma * z) to the box."""
+    out = np.empty_like(sigma)
+    _aco_samples(x, kernel, sigma, z, lower, upper, out)
+    return out
+
+
+def aco_samples_numpy(x, kernel, sigma, z, lower, upper):
+    return np.clip(x[kernel] + sigma * z, lower, upper)
+
+
+def _ga_children(x, f, i, j, u, pa, pb, cross, swap, p_cross, um, ma, mb, mutate, p_mut, lower, upper, span, out):
+    """GA's generation: binary tournaments (parent r: x[i[r]] if it is better than x[j[r]], else
+    x[j[r]]), SBX of the first half of the parents with the second, clipped, then polynomial
+    mutation, clipped: 2 * half children into out. u, cross, swap: SBX's uniforms; pa, pb: the two
+    branches of its spread factor, (2u)^e and (1/(2(1-u)))^e; um, mutate: the mutation's uniforms;
+    ma, mb: the two branches of its step, (2um)^e and (2(1-um))^e (powers computed in numpy)."""
+    half, d = u.shape
+    for r in range(half):
+        a = i[r] if f[i[r]] < f[j[r]] else j[r]
+        b = i[r + half] if f[i[r + half]] < f[j[r + half]] else j[r + half]
+        crossed = cross[r] < p_cross
+        for c in range(d):
+            beta = pa[r, c] if u[r, c] <= 0.5 else pb[r, c]
+            if not (crossed and swap[r, c] < 0.5):
+                beta = 1.0
+            xa, xb = x[a, c], x[b, c]
+            out[r, c] = _clip(0.5 * ((1 + beta) * xa + (1 - beta) * xb), lower[c], upper[c])
+            out[r + half, c] = _clip(0.5 * ((1 - beta) * xa + (1 + beta) * xb), lower[c], upper[c])
+    for r in range(2 * half):
+        for c in range(d):
+            delta = ma[r, c] - 1 if um[r, c] < 0.5 else 1 - mb[r, c]
+            step = delta * span[c] if mutate[r, c] < p_mut else 0.0
+            out[r, c] = _clip(out[r, c] + step, lower[c], upper[c])
+
+
+_ga_children = _jit_exact(_ga_children)
+
+
+def ga_children(x, f, i, j, u, pa, pb, cross, swap, p_cross, um, ma, mb, mutate, p_mut, lower, upper):
+    out = np.empty((2 * u.shape[0], x.shape[1]))
+    _ga_children(x, f, i, j, u, pa, pb, cross, swap, float(p_cross), um, ma, mb, mutate, float(p_mut), lower, upper,
+                 upper - lower, out)
+    return out
+
+
+def ga_children_numpy(x, f, i, j, u, pa, pb, cross, swap, p_cross, um, ma, mb, mutate, p_mut, lower, upper):
+    """The same in numpy: GA's operators as they were written before the kernel (the reference)."""
+    half = u.shape[0]
+    parents = x[np.where(f[i] < f[j], i, j)]
+    a, b = parents[:half], parents[half:2 * half]
+    beta = np.where(u <= 0.5, pa, pb)
+    beta = np.where((cross[:, None] < p_cross) & (swap < 0.5), beta, 1.0)
+    c1 = 0.5 * ((1 + beta) * a + (1 - beta) * b)
+    c2 = 0.5 * ((1 - beta) * a + (1 + beta) * b)
+    children = np.clip(np.vstack([c1, c2]), lower, upper)
+    delta = np.where(um < 0.5, ma - 1, 1 - mb)
+    return np.clip(children + np.where(mutate < p_mut, delta * (upper - lower), 0.0), lower, upper)
+
+
+def _pso_move(x, v, best_x, g, r1, r2, chi, c1, c2, vlim, lower, upper):
+    """PSO's velocity (constriction, clamped to +-vlim) and position (clipped to the box), in place."""
+    n, d = x.shape
+    for p in range(n):
+        for c in range(d):
+            xv = x[p, c]
+            w = chi * (v[p, c] + c1 * r1[p, c] * (best_x[p, c] - xv) + c2 * r2[p, c] * (g[c] - xv))
+            w = _clip(w, -vlim[c], vlim[c])
+            v[p, c] = w
+            x[p, c] = _clip(xv + w, lower[c], upper[c])
+
+
+_pso_move = _jit_exact(_pso_move)
+
+
+def pso_move(x, v, best_x, g, r1, r2, chi, c1, c2, vlim, lower, upper):
+    _pso_move(x, v, best_x, g, r1, r2, float(chi), float(c1), float(c2), vlim, lower, upper)
+
+
+def pso_move_numpy(x, v, best_x, g, r1, r2, chi, c1, c2, vlim, lower, upper):
+    v[...] = np.clip(chi * (v + c1 * r1 * (best_x - x) + c2 * r2 * (g - x)), -vlim, vlim)
+    x[...] = np.clip(x + v, lower, upper)
+
+
+def _tlbo_teacher(x, r, teacher, tf, mean, lower, upper, out):
+    n, d = x.shape
+    for p in range(n):
+        for c in range(d):
+            out[p, c] = _clip(x[p, c] + r[p, c] * (teacher[c] - tf[p] * mean[c]), lower[c], upper[c])
+
+
+_tlbo_teacher = _jit_exact(_tlbo_teacher)
+
+
+def tlbo_teacher(x, r, teacher, tf, mean, lower, upper):
+    """TLBO's teacher phase (eq. 5): clip(x + r (T - T_F M)); tf: (N,) teaching factors as floats."""
+    out = np.empty_like(x)
+    _tlbo_teacher(x, r, teacher, tf, mean, lower, upper, out)
+    return out
+
+
+def tlbo_teacher_numpy(x, r, teacher, tf, mean, lower, upper):
+    return np.clip(x + r * (teacher - tf[:, None] * mean), lower, upper)
+
+
+def _tlbo_learner(x, f, partner, r, lower, upper, out):
+    n, d = x.shape
+    for p in range(n):
+        k = partner[p]
+        away = f[p] < f[k]
+        for c in range(d):
+            toward = x[k, c] - x[p, c]
+            out[p, c] = _clip(x[p, c] + r[p, c] * (-toward if away else toward), lower[c], upper[c])
+
+
+_tlbo_learner = _jit_exact(_tlbo_learner)
+
+
+def tlbo_learner(x, f, partner, r, lower, upper):
+    """TLBO's learner phase (eq. 6): towards a better partner, away from a worse one, clipped."""
+    out = np.empty_like(x)
+    _tlbo_learner(x, f, partner, r, lower, upper, out)
+    return out
+
+
+def tlbo_learner_numpy(x, f, partner, r, lower, upper):
+    toward = x[partner] - x
+    return np.clip(x + r * np.where((f < f[partner])[:, None], -toward, toward), lower, upper)

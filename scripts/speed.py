@@ -128,7 +128,7 @@ from mstlbo.planning import DEFAULT_FLIGHT_ALLOWANCE, DEFAULT_RESTARTS, plan, wr
 from mstlbo.scenario import load_scenario
 s = load_scenario(None)
 t2 = c()
-kernels.warm_up()
+kernels.warm_up(baselines=False)  # what the plan loads; the baselines have their own
 t3 = c()
 doc, res = plan(s, seed=int(sys.argv[1]), allowance=DEFAULT_FLIGHT_ALLOWANCE, restarts=DEFAULT_RESTARTS)
 t4 = c()

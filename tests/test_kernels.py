@@ -153,5 +153,103 @@ def test_aco_spread_kernel_equals_numpy():
     rng = np.random.default_rng(9)
     x = rng.normal(size=(50, 30))
     kernel = rng.integers(0, 50, size=50)
-    np.testing.assert_allclose(kernels.aco_sigma(x, kernel, 0.85), kernels.aco_sigma_numpy(x, kernel, 0.85),
-                               rtol=1e-12, atol=1e-12)
+    kernel[:20] = kernel[0]  # many ants on one archive member: its spread is computed once, copied
+    a = kernels.aco_sigma(x, kernel, 0.85)
+    np.testing.assert_allclose(a, kernels.aco_sigma_numpy(x, kernel, 0.85), rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(a[:20], np.broadcast_to(a[0], (20, 30)))
+
+
+def _box_population(rng, n, d):
+    """A population partly outside its box [-1, 1] (so every clip is exercised), with ties."""
+    x = rng.normal(scale=1.2, size=(n, d))
+    x[0, :] = 1.0  # exactly on the bound
+    return x, np.full(d, -1.0), np.full(d, 1.0)
+
+
+def test_baseline_kernels_equal_their_numpy_operators_bit_for_bit():
+    """GA's, PSO's, TLBO's and ACO_R's compiled operators give the very numbers of their numpy
+    operators (same arithmetic in the same order, no fastmath), so a seeded run of any baseline gives
+    the same result compiled or not."""
+    rng = np.random.default_rng(21)
+    for n, d in ((4, 3), (51, 7), (100, 30)):
+        x, lo, hi = _box_population(rng, n, d)
+        f = rng.normal(size=n)
+        f[: n // 3] = f[0]  # equal costs: the tournament and the learner's direction ties
+        half = n // 2
+        i, j = rng.integers(0, n, size=(2, n))
+        u, swap, um, mutate = rng.random((half, d)), rng.random((half, d)), rng.random((2 * half, d)), rng.random((2 * half, d))
+        u[0, :2] = 0.5  # the branch point of SBX's spread factor
+        um[0, :2] = 0.5
+        cross = rng.random(half)
+        pa, pb = (2 * u) ** (1 / 16), (1 / (2 * (1 - u))) ** (1 / 16)
+        ma, mb = (2 * um) ** (1 / 21), (2 * (1 - um)) ** (1 / 21)
+        args = (x, f, i, j, u, pa, pb, cross, swap, 0.9, um, ma, mb, mutate, 0.3, lo, hi)
+        np.testing.assert_array_equal(kernels.ga_children(*args), kernels.ga_children_numpy(*args))
+
+        r1, r2, r = rng.random((n, d)), rng.random((n, d)), rng.random((n, d))
+        v0 = rng.normal(size=(n, d))
+        best_x = rng.normal(size=(n, d))
+        g, vlim = best_x[1].copy(), np.full(d, 0.4)
+        xa, va, xb, vb = x.copy(), v0.copy(), x.copy(), v0.copy()
+        kernels.pso_move(xa, va, best_x, g, r1, r2, 0.7298, 1.49618, 1.49618, vlim, lo, hi)
+        kernels.pso_move_numpy(xb, vb, best_x, g, r1, r2, 0.7298, 1.49618, 1.49618, vlim, lo, hi)
+        np.testing.assert_array_equal(va, vb)
+        np.testing.assert_array_equal(xa, xb)
+
+        tf = rng.integers(1, 3, size=n).astype(float)
+        mean, teacher = x.mean(axis=0), x[np.argmin(f)]
+        np.testing.assert_array_equal(kernels.tlbo_teacher(x, r, teacher, tf, mean, lo, hi),
+                                      kernels.tlbo_teacher_numpy(x, r, teacher, tf, mean, lo, hi))
+        partner = (np.arange(n) + rng.integers(1, n, size=n)) % n
+        np.testing.assert_array_equal(kernels.tlbo_learner(x, f, partner, r, lo, hi),
+                                      kernels.tlbo_learner_numpy(x, f, partner, r, lo, hi))
+
+        kernel = rng.integers(0, n, size=n)
+        sigma = kernels.aco_sigma(x, kernel, 0.85)
+        z = rng.standard_normal((n, d))
+        np.testing.assert_array_equal(kernels.aco_samples(x, kernel, sigma, z, lo, hi),
+                                      kernels.aco_samples_numpy(x, kernel, sigma, z, lo, hi))
+
+
+def test_the_baselines_draw_their_random_numbers_as_before():
+    """ACO_R's kernel choice by its cumulative weights is Generator.choice with p (same indices,
+    same generator state after), and one draw of uniforms is the separate draws GA made before."""
+    k = 50
+    w = np.exp(-(np.arange(k) ** 2) / (2 * (0.1 * k) ** 2))
+    p = w / w.sum()
+    cdf = p.cumsum()
+    cdf /= cdf[-1]
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    for _ in range(200):
+        np.testing.assert_array_equal(a.choice(k, size=50, p=p), cdf.searchsorted(b.random(50), side="right"))
+    assert a.random() == b.random()
+    a, b = np.random.default_rng(4), np.random.default_rng(4)
+    parts = [a.random((50, 30)), a.random((50, 1)), a.random((100, 30))]
+    np.testing.assert_array_equal(np.concatenate([q.ravel() for q in parts]), b.random(1500 + 50 + 3000))
+
+
+def test_baseline_runs_agree_between_backends():
+    """Whole seeded GA, ACO_R, PSO and TLBO runs make the same decisions with the compiled
+    operators and cost as with the numpy ones (the costs agree to 1e-9, the operators exactly)."""
+    from mstlbo.algorithms import ALGORITHMS
+
+    s = random_scenario(4)
+    for name in ("ga", "aco", "pso", "tlbo"):
+        a = ALGORITHMS[name](PathProblem(s, backend="numpy"), max_fes=3000, seed=5)
+        b = ALGORITHMS[name](PathProblem(s, backend="numba"), max_fes=3000, seed=5)
+        assert a.cost == pytest.approx(b.cost, rel=1e-9), name
+        np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-6, err_msg=name)
+
+
+def test_loading_the_kernels_does_not_import_scipy_linalg_and_numba_still_compiles_blas():
+    """numba's BLAS probe is answered without importing scipy.linalg (start-up time), and numba's
+    own check is back in place: a jitted np.dot still compiles, importing scipy as numba does."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from mstlbo import kernels; kernels.warm_up(baselines=False); "
+            "assert 'scipy.linalg' not in sys.modules, 'scipy.linalg imported'; "
+            "import numba, numpy as np; import numba.np.arraymath as am; assert am._HAVE_BLAS; "
+            "assert numba.njit(lambda a, b: np.dot(a, b))(np.ones(3), np.ones(3)) == 3.0; "
+            "assert 'scipy.linalg' in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

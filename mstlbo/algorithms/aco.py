@@ -22,14 +22,20 @@ def aco(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, in
     rank = np.arange(k)
     w = np.exp(-(rank ** 2) / (2 * (q * k) ** 2))
     p = w / w.sum()
-    # The (ants, archive, D) distance sum is most of a run in numpy: compiled where numba is.
+    # rng.choice(k, ants, p=p) without its per-call checks of p: the same cumulative weights and
+    # the same search on the same uniforms (numpy's Generator.choice), the same kernels.
+    cdf = p.cumsum()
+    cdf /= cdf[-1]
+    # The (ants, archive, D) distance sum and the sampling were most of a run in numpy: compiled
+    # where numba is (the numpy reference: aco_sigma_numpy, aco_samples_numpy).
     compiled = kernels.AVAILABLE and getattr(problem, "backend", "auto") != "numpy"
     spread = kernels.aco_sigma if compiled else kernels.aco_sigma_numpy
+    sample = kernels.aco_samples if compiled else kernels.aco_samples_numpy
     while ev.remaining > 0:
-        kernel = rng.choice(k, size=ants, p=p)
+        kernel = cdf.searchsorted(rng.random(ants), side="right")
         # sigma_l = xi * mean |s_e - s_l| over the archive, per dimension.
         sigma = spread(x, kernel, xi)
-        samples = run.clip(x[kernel] + sigma * rng.standard_normal((ants, d)))
+        samples = sample(x, kernel, sigma, rng.standard_normal((ants, d)), run.lower, run.upper)
         fs = ev(samples)
         allx, allf = np.vstack([x, samples]), np.concatenate([f, fs])
         best = np.argsort(allf)[:k]

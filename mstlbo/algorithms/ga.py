@@ -4,25 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import kernels
 from .common import DEFAULT_MAX_FES, OptimizeResult, Run
-
-
-def _sbx(rng, a, b, lo, hi, eta, p_cross):
-    u = rng.random(a.shape)
-    beta = np.where(u <= 0.5, (2 * u) ** (1 / (eta + 1)), (1 / (2 * (1 - u))) ** (1 / (eta + 1)))
-    cross = rng.random((a.shape[0], 1)) < p_cross
-    beta = np.where(cross & (rng.random(a.shape) < 0.5), beta, 1.0)
-    c1 = 0.5 * ((1 + beta) * a + (1 - beta) * b)
-    c2 = 0.5 * ((1 - beta) * a + (1 + beta) * b)
-    return np.clip(np.vstack([c1, c2]), lo, hi)
-
-
-def _polynomial_mutation(rng, x, lo, hi, eta, p_mut):
-    span = hi - lo
-    u = rng.random(x.shape)
-    delta = np.where(u < 0.5, (2 * u) ** (1 / (eta + 1)) - 1, 1 - (2 * (1 - u)) ** (1 / (eta + 1)))
-    mutate = rng.random(x.shape) < p_mut
-    return np.clip(x + np.where(mutate, delta * span, 0.0), lo, hi)
 
 
 def ga(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, init: str = "via", pop_size: int = 100,
@@ -32,13 +15,25 @@ def ga(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, ini
     n, d = pop_size, problem.dim
     x, f = run.initial_population(n, init)
     p_mut = 1.0 / d
+    half = n // 2
+    hd, cd = half * d, 2 * half * d
+    # The operators' arithmetic is compiled where numba is (kernels.ga_children; the numpy
+    # reference is kernels.ga_children_numpy): per-call overhead on (100, 30) arrays was most of a run.
+    compiled = kernels.AVAILABLE and getattr(problem, "backend", "auto") != "numpy"
+    children_of = kernels.ga_children if compiled else kernels.ga_children_numpy
     while ev.remaining > 0:
         # Binary tournaments pick n parents; pairs make n children.
         i, j = rng.integers(0, n, size=(2, n))
-        parents = x[np.where(f[i] < f[j], i, j)]
-        half = n // 2
-        children = _sbx(rng, parents[:half], parents[half:2 * half], run.lower, run.upper, eta_cross, p_cross)
-        children = _polynomial_mutation(rng, children, run.lower, run.upper, eta_mut, p_mut)
+        # Every uniform of the generation in one draw, in the order the operators use them (SBX's
+        # u, crossover and swap flags, then the mutation's u and flags): the same numbers as one
+        # draw per array (each double takes one output of the generator).
+        r = rng.random(2 * hd + half + 2 * cd)
+        u, cross, swap = r[:hd].reshape(half, d), r[hd:hd + half], r[hd + half:2 * hd + half].reshape(half, d)
+        um, mutate = r[2 * hd + half:2 * hd + half + cd].reshape(2 * half, d), r[2 * hd + half + cd:].reshape(2 * half, d)
+        # The powers in numpy (its SIMD pow, which the kernel could not reproduce to the last bit).
+        pa, pb = (2 * u) ** (1 / (eta_cross + 1)), (1 / (2 * (1 - u))) ** (1 / (eta_cross + 1))
+        ma, mb = (2 * um) ** (1 / (eta_mut + 1)), (2 * (1 - um)) ** (1 / (eta_mut + 1))
+        children = children_of(x, f, i, j, u, pa, pb, cross, swap, p_cross, um, ma, mb, mutate, p_mut, run.lower, run.upper)
         fc = ev(children)
         # Elitism: the best few parents survive, the rest of the generation is the best children.
         keep = np.argsort(f)[:elites]

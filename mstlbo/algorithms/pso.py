@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import kernels
 from .common import DEFAULT_MAX_FES, OptimizeResult, Run
 
 
@@ -15,11 +16,13 @@ def pso(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, in
     v = np.zeros_like(x)
     best_x, best_f = x.copy(), f.copy()
     vlim = v_max * run.span
+    # The move is compiled where numba is (kernels.pso_move; the numpy reference: pso_move_numpy).
+    compiled = kernels.AVAILABLE and getattr(problem, "backend", "auto") != "numpy"
+    move = kernels.pso_move if compiled else kernels.pso_move_numpy
     while ev.remaining > 0:
         g = best_x[np.argmin(best_f)]
         r1, r2 = rng.random((2, n, d))
-        v = np.clip(chi * (v + c1 * r1 * (best_x - x) + c2 * r2 * (g - x)), -vlim, vlim)
-        x = run.clip(x + v)
+        move(x, v, best_x, g, r1, r2, chi, c1, c2, vlim, run.lower, run.upper)  # v and x in place
         f = ev(x)
         better = f < best_f
         best_x[better], best_f[better] = x[better], f[better]
