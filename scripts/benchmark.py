@@ -83,12 +83,10 @@ def scenario_table(scenario, opt, args, table, tests, peer_wall) -> str:
 def convergence_png(path, results, opt_len):
     import io
 
-    import matplotlib
+    from matplotlib.figure import Figure  # no pyplot: its backend machinery is a second of start-up here
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 5))
+    fig = Figure(figsize=(8, 5))
+    ax = fig.subplots()
     for name, runs in results.items():
         runs = [r for r in runs if r.get("history")]
         if not runs:
@@ -110,7 +108,6 @@ def convergence_png(path, results, opt_len):
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
     atomic_write(path, buf.getvalue())
 
 

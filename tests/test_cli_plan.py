@@ -105,3 +105,23 @@ def test_malformed_json_exits_2(tmp_path):
     f.write_text("not json")
     r = run("--plan-only", "--scenario", str(f))
     assert r.returncode == 2 and "x.json: json:" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_plan_only_from_python_leaves_the_garbage_collector_as_it_was(tmp_path):
+    """The command line pauses the cyclic collector for --plan-only and freezes the heap at its end
+    (start-up and shutdown time); main() called from Python (tests, scripts) must do neither."""
+    import gc
+
+    from mission.cli import main
+
+    frozen = gc.get_freeze_count()
+    assert main(["--plan-only", "--no-progress", "--max-fes", "600", "--restarts", "2", "--out", str(tmp_path)]) == 0
+    assert gc.isenabled() and gc.get_freeze_count() == frozen
+
+
+def test_plan_only_as_a_command_freezes_the_heap_at_its_end(tmp_path):
+    code = ("import gc, sys; from mission.cli import main; assert gc.isenabled(); "
+            f"sys.argv = ['plan-and-fly', '--plan-only', '--no-progress', '--max-fes', '600', '--restarts', '2', '--out', {str(tmp_path)!r}]; "
+            "code = main(); print(code, gc.isenabled(), gc.get_freeze_count() > 0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.split()[-3:] == ["0", "True", "True"]

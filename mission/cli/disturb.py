@@ -8,7 +8,6 @@ and gps_error.csv keeps what was sent. Everything, seeds included, goes into run
 """
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import shutil
 from pathlib import Path
@@ -16,7 +15,6 @@ from pathlib import Path
 from sitl.disturbance import GPS_MODELS, Disturbance, glitch_params
 from sitl.profiles import PROFILES, profile
 
-from ..vehicle.gps_error import drive_gps_error
 from .common import UsageError
 
 GPS_DRIVE_PERIOD_S = 0.1  # wall seconds between updates: 2 Hz of vehicle time at --speedup 5
@@ -80,6 +78,10 @@ def sitl_setup(args, disturbance: dict, run_dir: Path, lat: float) -> tuple[str,
 async def gps_error_running(link, disturbance: dict | None, lat: float, run_dir: Path, record: dict, last_seq: int = 1 << 30):
     """Drive the GPS error into the SITL for as long as the block runs; gps_error.csv afterwards.
     ``disturbance`` is a Disturbance's to_dict(), or None."""
+    import asyncio  # here, not at the top: main_parser imports this module, and --plan-only flies nothing
+
+    from ..vehicle.gps_error import drive_gps_error
+
     process = None if disturbance is None else Disturbance.from_dict(disturbance).gps_process()
     if process is None:
         yield

@@ -16,6 +16,8 @@ prerequisite (one line on stderr, no traceback), 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import gc
 import sys
 
 from mstlbo.algorithms import ALGORITHMS
@@ -125,12 +127,35 @@ def subcommand(argv) -> int:
     return sitl_command(rest)
 
 
+@contextlib.contextmanager
+def batch_collector(active: bool):
+    """For `plan-and-fly --plan-only` run as a command: a batch job of about a second that makes no
+    garbage cycles worth collecting (numpy arrays, freed by reference counting), while the cyclic
+    collector would scan matplotlib's and numba's hundreds of thousands of objects again and again,
+    and once more at shutdown: 0.3-0.5 s of CPU time (docs/profile.md). So the collector is paused for
+    the command and everything is frozen at its end (gc.freeze: the shutdown collection skips it).
+    Not for flights (long asyncio runs make cycles) and not when main() is called from Python."""
+    if not active:
+        yield
+        return
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.freeze()
+        if collecting:
+            gc.enable()
+
+
 def main(argv=None) -> int:
+    command_line = argv is None
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         if argv and argv[0] in SUBCOMMANDS:
             return subcommand(argv)
-        return run_main(argv)
+        with batch_collector(command_line and "--plan-only" in argv):
+            return run_main(argv)
     except (ScenarioError, UsageError) as exc:
         return die(str(exc))
     except KeyboardInterrupt:
