@@ -109,33 +109,45 @@ def main(argv=None) -> int:
         print(f"plan-and-fly --plan-only end to end (defaults, start-up included): median {statistics.median(times):.2f} s wall "
               f"(min {min(times):.2f}, max {max(times):.2f}), median {statistics.median(cpus):.2f} s CPU, over {args.cli} runs")
     for k in range(args.phases):
+        import resource
         import subprocess
 
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         out = subprocess.run([sys.executable, "-c", PHASES, str(k + 1)], check=True, capture_output=True, text=True)
-        print("plan-only phases, CPU time:", out.stdout.strip())
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        total = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+        inside = float(out.stdout.split("inside")[1])
+        print("plan-only phases, CPU time:", out.stdout.split(";")[0].strip(),
+              f"| the rest (interpreter start, shutdown) {total - inside:.2f} s, process total {total:.2f} s")
     return 0
 
 
-# What `plan-and-fly --plan-only` does, phase by phase, in a fresh process (import costs included).
+# What `plan-and-fly --plan-only` does, phase by phase, in a fresh process (import costs included, every file
+# it writes); the rest of the process's CPU time (interpreter start-up, shutdown) is printed apart.
 PHASES = """
 import sys, tempfile, time
 c = time.process_time
 t0 = c()
 import mission.cli  # noqa: F401
 t1 = c()
+from mission.cli.common import write_plan_files
+from mission.cli.main import batch_collector
+from mission.items import DEFAULT_END, DEFAULT_SPEED_M_S, build_mission
 from mstlbo import kernels
-from mstlbo.planning import DEFAULT_FLIGHT_ALLOWANCE, DEFAULT_RESTARTS, plan, write_outputs
+from mstlbo.planning import DEFAULT_FLIGHT_ALLOWANCE, DEFAULT_RESTARTS, plan
 from mstlbo.scenario import load_scenario
-s = load_scenario(None)
-t2 = c()
-kernels.warm_up(baselines=False)  # what the plan loads; the baselines have their own
-t3 = c()
-doc, res = plan(s, seed=int(sys.argv[1]), allowance=DEFAULT_FLIGHT_ALLOWANCE, restarts=DEFAULT_RESTARTS)
-t4 = c()
-with tempfile.TemporaryDirectory() as tmp:
-    write_outputs(tmp, doc, s, res)
-t5 = c()
-print(f"import CLI {t1 - t0:.2f} s, load kernels {t3 - t2:.2f} s, plan {t4 - t3:.2f} s, outputs {t5 - t4:.2f} s")
+with batch_collector(True):  # as the command runs it
+    s = load_scenario(None)
+    t2 = c()
+    kernels.warm_up(baselines=False)  # what the plan loads; the baselines have their own
+    t3 = c()
+    doc, res = plan(s, seed=int(sys.argv[1]), allowance=DEFAULT_FLIGHT_ALLOWANCE, restarts=DEFAULT_RESTARTS)
+    t4 = c()
+    with tempfile.TemporaryDirectory() as tmp:
+        from pathlib import Path
+        write_plan_files(Path(tmp), doc, s, build_mission(doc["waypoints"], DEFAULT_SPEED_M_S, DEFAULT_END), res)
+    t5 = c()
+print(f"import CLI {t2 - t0:.2f} s, load kernels {t3 - t2:.2f} s, plan {t4 - t3:.2f} s, outputs {t5 - t4:.2f} s; inside {t5 - t0:.4f}")
 """
 
 
