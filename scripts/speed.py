@@ -2,11 +2,13 @@
 """Speed of the cost and of one MS-TLBO run, numpy reference against the compiled kernel, side by side.
 
     python scripts/speed.py [--repeats 7] [--max-fes 150000] [--scenario FILE|random:SEED]
+    python scripts/speed.py --cli 9 --phases 5 [--against OTHER_CHECKOUT]
 
 Prints: the kernel's first-call time (compile, or load from numba's disk cache) apart from run time;
 ns per segment-obstacle pair of each backend on one population; and the median wall time of full
 150,000-evaluation MS-TLBO runs with each backend, interleaved so that both see the same load.
-One process, one core. Quote medians: the machine is shared and noisy.
+One process, one core. Quote medians: the machine is shared and noisy. --cli and --phases time
+`plan-and-fly --plan-only` in fresh processes; with --against, interleaved with another checkout's code.
 """
 from __future__ import annotations
 
@@ -18,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
 from mstlbo import kernels  # noqa: E402
 
@@ -34,6 +37,8 @@ def main(argv=None) -> int:
                     help="also time the phases of --plan-only (CPU time) in K fresh processes")
     ap.add_argument("--cli", type=int, default=0, metavar="K",
                     help="also time `plan-and-fly --plan-only` end to end (start-up included) K times")
+    ap.add_argument("--against", metavar="DIR", help="time --cli and --phases interleaved with another checkout too "
+                    "(e.g. `git worktree add /tmp/before COMMIT`): its code runs with this environment")
     args = ap.parse_args(argv)
     c0 = time.process_time()
     warm = kernels.warm_up()
@@ -89,37 +94,58 @@ def main(argv=None) -> int:
             pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(8)
             print(f"--- profile, backend {b} (tottime: time inside the function itself)")
             print("\n".join(line for line in buf.getvalue().splitlines() if line.strip())[-1400:])
+    trees = {"this checkout": ROOT}
+    if args.against:
+        trees = {f"against {args.against}": Path(args.against).resolve(), **trees}
+    if args.cli or args.phases:
+        for root in trees.values():
+            plan_only_once(root, 0)  # untimed: fills a fresh checkout's numba cache (a first run compiles)
     if args.cli:
-        import subprocess
-        import tempfile
-
-        import resource
-
-        exe = Path(sys.executable).with_name("plan-and-fly")
-        times, cpus = [], []
-        for k in range(args.cli):
-            with tempfile.TemporaryDirectory() as tmp:
-                before = resource.getrusage(resource.RUSAGE_CHILDREN)
-                t0 = time.perf_counter()
-                subprocess.run([str(exe), "--plan-only", "--no-progress", "--seed", str(k + 1), "--out", tmp],
-                               check=True, capture_output=True)
-                times.append(time.perf_counter() - t0)
-                after = resource.getrusage(resource.RUSAGE_CHILDREN)
-                cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
-        print(f"plan-and-fly --plan-only end to end (defaults, start-up included): median {statistics.median(times):.2f} s wall "
-              f"(min {min(times):.2f}, max {max(times):.2f}), median {statistics.median(cpus):.2f} s CPU, over {args.cli} runs")
+        runs = {t: ([], []) for t in trees}
+        for k in range(args.cli):  # interleaved: both checkouts see the same load
+            for t, root in trees.items():
+                runs[t][0].append(0.0)
+                runs[t][1].append(0.0)
+                runs[t][0][-1], runs[t][1][-1] = plan_only_once(root, k + 1)
+        for t, (times, cpus) in runs.items():
+            print(f"plan-and-fly --plan-only end to end (defaults, start-up included){' ' + t if args.against else ''}: "
+                  f"median {statistics.median(times):.2f} s wall (min {min(times):.2f}, max {max(times):.2f}), "
+                  f"median {statistics.median(cpus):.2f} s CPU (min {min(cpus):.2f}), over {args.cli} runs")
     for k in range(args.phases):
-        import resource
-        import subprocess
-
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        out = subprocess.run([sys.executable, "-c", PHASES, str(k + 1)], check=True, capture_output=True, text=True)
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        total = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
-        inside = float(out.stdout.split("inside")[1])
-        print("plan-only phases, CPU time:", out.stdout.split(";")[0].strip(),
-              f"| the rest (interpreter start, shutdown) {total - inside:.2f} s, process total {total:.2f} s")
+        for t, root in trees.items():
+            print(f"plan-only phases, CPU time{' (' + t + ')' if args.against else ''}:", phases_once(root, k + 1))
     return 0
+
+
+def _child(root: Path, cmd: list[str]):
+    """Run cmd with root's packages first on the path: (completed process, wall s, CPU s)."""
+    import os
+    import resource
+    import subprocess
+
+    env = dict(os.environ, PYTHONPATH=str(root))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env, cwd=root)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return out, wall, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+
+
+def plan_only_once(root: Path, seed: int) -> tuple[float, float]:
+    """`plan-and-fly --plan-only` (the installed command, running root's code): (wall s, CPU s)."""
+    import tempfile
+
+    exe = Path(sys.executable).with_name("plan-and-fly")
+    with tempfile.TemporaryDirectory() as tmp:
+        _, wall, cpu = _child(root, [str(exe), "--plan-only", "--no-progress", "--seed", str(seed), "--out", tmp])
+    return wall, cpu
+
+
+def phases_once(root: Path, seed: int) -> str:
+    out, _, total = _child(root, [sys.executable, "-c", PHASES, str(seed)])
+    inside = float(out.stdout.split("inside")[1])
+    return f"{out.stdout.split(';')[0].strip()} | the rest (interpreter start, shutdown) {total - inside:.2f} s, process total {total:.2f} s"
 
 
 # What `plan-and-fly --plan-only` does, phase by phase, in a fresh process (import costs included, every file
@@ -131,7 +157,11 @@ t0 = c()
 import mission.cli  # noqa: F401
 t1 = c()
 from mission.cli.common import write_plan_files
-from mission.cli.main import batch_collector
+import contextlib
+try:
+    from mission.cli.main import batch_collector
+except ImportError:  # a checkout from before it (--against)
+    batch_collector = lambda active: contextlib.nullcontext()  # noqa: E731
 from mission.items import DEFAULT_END, DEFAULT_SPEED_M_S, build_mission
 from mstlbo import kernels
 from mstlbo.planning import DEFAULT_FLIGHT_ALLOWANCE, DEFAULT_RESTARTS, plan
@@ -139,7 +169,8 @@ from mstlbo.scenario import load_scenario
 with batch_collector(True):  # as the command runs it
     s = load_scenario(None)
     t2 = c()
-    kernels.warm_up(baselines=False)  # what the plan loads; the baselines have their own
+    # What the plan loads; the baselines have their own (older checkouts loaded only the plan's).
+    kernels.warm_up(**({"baselines": False} if "baselines" in kernels.warm_up.__code__.co_varnames else {}))
     t3 = c()
     doc, res = plan(s, seed=int(sys.argv[1]), allowance=DEFAULT_FLIGHT_ALLOWANCE, restarts=DEFAULT_RESTARTS)
     t4 = c()
