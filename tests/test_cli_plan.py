@@ -125,3 +125,15 @@ def test_plan_only_as_a_command_freezes_the_heap_at_its_end(tmp_path):
             "code = main(); print(code, gc.isenabled(), gc.get_freeze_count() > 0)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert out.stdout.split()[-3:] == ["0", "True", "True"]
+
+
+def test_plan_only_loads_no_vehicle_layer_and_none_of_the_heavy_modules_it_does_not_use(tmp_path):
+    """Start-up time: --plan-only flies nothing and draws with matplotlib's Figure, so MAVSDK,
+    pymavlink, rerun and pyplot stay unimported, and loading the kernels does not import scipy.linalg."""
+    code = ("import sys; from mission.cli import main; "
+            f"main(['--plan-only', '--no-progress', '--max-fes', '600', '--restarts', '2', '--out', {str(tmp_path)!r}]); "
+            "print(sorted(m for m in ('mavsdk', 'pymavlink', 'rerun', 'matplotlib.pyplot', 'scipy.linalg', 'mission.vehicle') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "[]"
+    assert (tmp_path / "plan.png").stat().st_size > 0
