@@ -52,9 +52,9 @@ feasible and of exactly that length, so where it is the least the result is the 
 (for instance when overflying any obstacle costs more climbing than the detour it saves). Otherwise
 the least bound belongs to an overflight and is returned with ``exact=False``: a lower bound (the
 shortest overflight also stays above the ceiling all the way across the safe range, which the
-bound does not charge). ``V(t)`` never decreases with ``t`` and ``L2(t) >= L2`` with the blocking
-obstacles alone, so candidates are tried in rising ``t`` until ``sqrt(L2^2 + V(t)^2)`` cannot beat
-the best so far. As a fast path, if the 2D optimum among the blocking obstacles alone clears the
+bound does not charge). ``V(t)`` never decreases with ``t`` and ``L2(t)`` never increases, so a
+branch and bound over the sorted candidates finds the least without a 2D search for each: no
+candidate strictly between ``t_i`` and ``t_j`` beats ``sqrt(L2(t_j)^2 + V(t_i+1)^2)``. As a fast path, if the 2D optimum among the blocking obstacles alone clears the
 overflyable ones too (passes beside or above them), it is the optimum.
 """
 from __future__ import annotations
@@ -101,20 +101,37 @@ def optimum(scenario: Scenario) -> Optimum:
     path = _polyline(pieces, start, goal)
     if (blocking.all() and prisms_blocking.all()) or _clears(path, scenario, ~blocking, ~prisms_blocking):
         return Optimum(math.hypot(length2d, dz), True, path)
-    best = (math.inf, False, path)
-    for t in [-math.inf, *sorted(set(pole_ceil[~blocking]) | set(prism_ceil[~prisms_blocking]))]:
-        climb = abs(dz) if t == -math.inf else max(abs(dz), max(t - start[2], 0.0) + max(t - goal[2], 0.0))
-        if math.hypot(length2d, climb) >= best[0]:
-            break  # later candidates climb at least as much, and none is shorter in plan than length2d
-        try:
-            l2, pieces = _shortest_among(scenario, blocking | (pole_ceil > t), prisms_blocking | (prism_ceil > t))
-        except ValueError:  # round these obstacles there is no way (or the start is inside one)
+    ts = [-math.inf, *sorted(set(pole_ceil[~blocking]) | set(prism_ceil[~prisms_blocking]))]
+    plan_lengths = {len(ts) - 1: (length2d, pieces)}  # the highest candidate keeps the blocking ones alone
+
+    def plan_length(k):  # L2(t_k) and its pieces; inf where no way round those obstacles exists
+        if k not in plan_lengths:
+            try:
+                plan_lengths[k] = _shortest_among(scenario, blocking | (pole_ceil > ts[k]), prisms_blocking | (prism_ceil > ts[k]))
+            except ValueError:  # round these obstacles there is no way (or the start is inside one)
+                plan_lengths[k] = (math.inf, None)
+        return plan_lengths[k][0]
+
+    def climb(k):
+        t = ts[k]
+        return abs(dz) if t == -math.inf else max(abs(dz), max(t - start[2], 0.0) + max(t - goal[2], 0.0))
+
+    # The least of hypot(L2(t_k), V(t_k)) over k, by branch and bound: L2 never grows with k and V
+    # never shrinks, so no k strictly between i and j beats hypot(L2(t_j), V(t_{i+1})).
+    best_k = min((0, len(ts) - 1), key=lambda k: math.hypot(plan_length(k), climb(k)))
+    best = math.hypot(plan_length(best_k), climb(best_k))
+    stack = [(0, len(ts) - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j - i <= 1 or math.hypot(plan_length(j), climb(i + 1)) >= best:
             continue
-        if math.hypot(l2, climb) < best[0]:
-            best = (math.hypot(l2, climb), bool(t == -math.inf), _polyline(pieces, start, goal))
-    if best[0] == math.inf:  # the lower bound's own answer: only overflights remain, none bounded better
+        mid = (i + j) // 2
+        if math.hypot(plan_length(mid), climb(mid)) < best:
+            best_k, best = mid, math.hypot(plan_length(mid), climb(mid))
+        stack += [(i, mid), (mid, j)]
+    if not math.isfinite(best):  # no candidate has a way round: the lower bound's own answer
         return Optimum(math.hypot(length2d, dz), False, path)
-    return Optimum(*best)
+    return Optimum(best, best_k == 0, _polyline(plan_lengths[best_k][1], start, goal))
 
 
 def _shortest_among(scenario: Scenario, poles: np.ndarray, prisms_kept: np.ndarray):
