@@ -343,3 +343,25 @@ def test_matches_a_fine_grid_search(seed):
     assert opt.length - 1e-9 <= grid <= opt.length * 1.02
     pulled = polyline_length(shortcut(sc, path))
     assert opt.length - 1e-9 <= pulled <= opt.length * 1.01
+
+
+@pytest.mark.parametrize("seed", range(0, 40, 4))
+def test_bound_equals_the_least_over_every_candidate(seed):
+    # The branch and bound skips candidates; it must give the least bound a plain loop over every
+    # candidate ceiling gives (random scenes with some overflyable poles).
+    from mstlbo.generate import random_scenario as random_scene
+    from mstlbo.optimum import _shortest_among
+
+    sc = random_scene(seed)
+    ceil = sc.heights + sc.safety_margin
+    blocking = ceil >= sc.z_max
+    dz = sc.goal[2] - sc.start[2]
+    least = math.inf
+    for t in [-math.inf, *sorted(set(ceil[~blocking]))]:
+        try:
+            l2, _ = _shortest_among(sc, blocking | (ceil > t), np.zeros(0, bool))
+        except ValueError:
+            continue
+        climb = abs(dz) if t == -math.inf else max(abs(dz), max(t - sc.start[2], 0) + max(t - sc.goal[2], 0))
+        least = min(least, math.hypot(l2, climb))
+    assert optimum(sc).length == pytest.approx(least, abs=1e-9)
