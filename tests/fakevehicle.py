@@ -659,7 +659,10 @@ class FakeVehicle:
         if done:
             if c not in (mavlink.MAV_CMD_DO_CHANGE_SPEED,):
                 self.send(self.mav.mission_item_reached_encode(self.current))
-            self.current += 1
+            if self.current < len(items) - 1:
+                self.current += 1
+            else:  # as ArduPilot: the mission is over, MISSION_CURRENT stays on its last item
+                self.running_mission = False
 
     def _descend(self, dt: float) -> bool:
         self.rel_alt = max(0.0, self.rel_alt - 1.0 * dt)

@@ -158,7 +158,7 @@ def test_qgc_plan_refusals_name_the_item():
         items_from_qgc_plan({"fileType": "Mission"}, "x.plan")
 
 
-def test_a_qgc_plan_flown_around_a_building(fake_vehicle, tmp_path):
+def test_a_qgc_plan_flown_around_a_building(fake_vehicle, tmp_path, capsys):
     """Plan, then fly the written mission.plan with --plan: the same items go up, the analysis
     measures the building, and plan.kml / plan.geojson gain the flown track."""
     from fakevehicle import FakeVehicle  # noqa: F401  (the fixture's vehicle)
@@ -171,6 +171,10 @@ def test_a_qgc_plan_flown_around_a_building(fake_vehicle, tmp_path):
                  "--out", str(run), "--no-progress", "--yes"])
     record = json.loads((run / "run.json").read_text())
     assert code == 0, record.get("error")
+    # The mission ends on its last item, as ArduPilot reports it (the test vehicle once ran one past it).
+    last = record["mission_items"][-1]["seq"]
+    assert record["flight"]["current"] == last
+    assert f"last mission item {last}/{last}" in capsys.readouterr().out
     assert HOME[:2] == pytest.approx(load_scenario(scenario_file).start_geo[:2])
     sent = load_qgc_plan(out / "mission.plan")
     assert [(i["command"], i["x"], i["y"]) for i in record["mission_items"]] == [(i.command, i.x, i.y) for i in sent]
