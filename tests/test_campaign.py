@@ -19,6 +19,7 @@ from mission.cli import main
 from mission_plans import AROUND, HOME, THROUGH, write_plan
 
 ROOT = Path(__file__).resolve().parents[1]
+MAV_CMD_ARM = 400
 
 
 def verify_argv(vehicles, plan, out, runs, *extra):
@@ -94,6 +95,39 @@ def test_a_failed_run_is_recorded_and_the_others_go_on(vehicles, tmp_path):
     assert all("refused to start the mission" in e["error"] for e in failed)
     assert doc["summary"]["failed"] == len(failed) and doc["summary"]["completed"] == 4 - len(failed)
     assert not any(v.armed for v in vehicles)  # the failed ones were disarmed on the ground
+
+
+def test_a_takeoff_refusal_is_recorded_as_refused_not_failed(tmp_path):
+    """One vehicle's home is 6.3 m from the start (inside --max-home-distance), where the straight climb-out to
+    the first waypoint passes 0.52 m inside the pole's safe range: the take-off check refuses that flight
+    before arming, and the campaign says so, apart from the machinery's failures."""
+    from scenario_factory import geo
+
+    displaced = geo(6.0, -2.0)
+    vs = [FakeVehicle(home=HOME, time_scale=10.0).start(),
+          FakeVehicle(home=(displaced["lat"], displaced["lon"], HOME[2]), time_scale=10.0).start()]
+    try:
+        plan = write_plan(tmp_path / "in", AROUND)
+        out = tmp_path / "camp"
+        r = run_verify(verify_argv(vs, plan, out, 2))
+    finally:
+        for v in vs:
+            v.stop()
+    assert r.returncode == 1, r.stdout + r.stderr
+    doc = json.loads((out / "campaign.json").read_text())
+    by_status = {e["status"]: e for e in doc["runs"]}
+    assert sorted(by_status) == ["ok", "refused"], [e["status"] for e in doc["runs"]]
+    refused = by_status["refused"]
+    assert "take-off" in refused["error"] and "inside the safe range" in refused["error"]
+    assert not refused["analysed"] and refused["exit_code"] == 1
+    s = doc["summary"]
+    assert (s["completed"], s["refused"], s["failed"], s["analysed"]) == (1, 1, 0, 1)
+    md = (out / "campaign.md").read_text()
+    assert "1 refused before take-off (safety check)" in md and "0 failed" in md
+    assert "| refused before take-off (safety check): the take-off" in md
+    assert "1 refused before take-off (safety check)" in r.stdout
+    assert "refused before take-off (safety check): the take-off" in r.stderr
+    assert vs[1].commands(MAV_CMD_ARM) == [] and vs[1].got("MISSION_COUNT") == []  # nothing armed, nothing sent
 
 
 def test_a_vehicle_that_is_not_there(tmp_path):

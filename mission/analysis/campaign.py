@@ -22,6 +22,17 @@ from ..flown import FlightLogError, read_flown
 from .measure import truth_log
 
 CAMPAIGN_FORMAT = 1
+# A run whose flight process refused to take off: a safety check of mission.vehicle.safety (home, take-off,
+# RTL line, firmware, consent) said no before arming. That is the gate working, not the machinery failing,
+# so it is counted apart from "failed" and named so wherever a run's status is shown.
+REFUSED = "refused"
+STATUS_TEXT = {REFUSED: "refused before take-off (safety check)"}
+NOT_FAILURES = ("ok", "check failed", "interrupted", "not started", REFUSED)
+
+
+def status_text(status: str) -> str:
+    """A run's status as campaign.md and the progress line say it."""
+    return STATUS_TEXT.get(status, status)
 # Per-run figures whose distribution across runs the summary gives: (name, path in a run entry).
 DISTRIBUTED = (("cross_track_mean", ("cross_track", "mean")), ("cross_track_rms", ("cross_track", "rms")),
                ("cross_track_p95", ("cross_track", "p95")), ("cross_track_max", ("cross_track", "max")),
@@ -93,7 +104,8 @@ def summarize(runs: list[dict], planned_runs: int) -> dict:
     entered = sum(1 for r in analysed if r["entered_safe_range"])
     return {
         "runs": planned_runs, "started": len(runs), "completed": len(completed), "analysed": len(analysed),
-        "failed": sum(1 for r in runs if r["status"] not in ("ok", "check failed", "interrupted", "not started")),
+        "failed": sum(1 for r in runs if r["status"] not in NOT_FAILURES),
+        "refused": sum(1 for r in runs if r["status"] == REFUSED),
         "interrupted": sum(1 for r in runs if r["status"] == "interrupted"),
         "passed": sum(1 for r in analysed if r["passed"]),
         "entered": entered, "entered_fraction": entered / len(analysed) if analysed else None,
@@ -156,7 +168,8 @@ def markdown(doc: dict) -> str:
     lines = [
         "# Verification campaign\n",
         f"Plan `{doc['plan']}`, {s['runs']} runs asked, {s['started']} started, {s['completed']} completed, "
-        f"{s['analysed']} analysed, {s['failed']} failed, {s['interrupted']} interrupted; {doc.get('jobs', 1)} at once; "
+        f"{s['analysed']} analysed, {s['failed']} failed, {s.get('refused', 0)} {status_text(REFUSED)}, "
+        f"{s['interrupted']} interrupted; {doc.get('jobs', 1)} at once; "
         f"campaign seed {doc.get('seed')}; wall {_m(doc.get('wall_s'), 1)} s.\n",
         f"Disturbance: wind {d.get('wind_speed', 0):g} m/s (from {'a direction drawn per run' if d.get('wind_dir') is None else str(d.get('wind_dir')) + ' deg'}), "
         f"turbulence {d.get('turbulence', 0):g} m/s, GPS error {d.get('gps', 'none')}; vehicle {doc.get('vehicle', 'quad')}.\n",
@@ -177,7 +190,8 @@ def markdown(doc: dict) -> str:
         ct = r["cross_track"] or {}
         nav = _get(r, ("navigation_error", "horizontal", "p95"))
         entered = "n/a" if r["entered_safe_range"] is None else ("**YES**" if r["entered_safe_range"] else "no")
-        lines.append(f"| {r['index']} | {r['seed']} | {r['status']}{': ' + str(r['error'])[:80] if r['error'] and r['status'] == 'failed' else ''} | "
+        why = f": {str(r['error'])[:80] if r['status'] == 'failed' else r['error']}" if r['error'] and r['status'] in ('failed', REFUSED) else ""
+        lines.append(f"| {r['index']} | {r['seed']} | {status_text(r['status'])}{why} | "
                      f"{_m(ct.get('mean'))} | {_m(ct.get('p95'))} | {_m(ct.get('max'))} | {_m(r['min_clearance'])} | {entered} | "
                      f"{_m(r['flight_time_s'], 1)} | {_m(nav)} | `{r['run_dir']}` |")
     lines += ["", "Per-run figures are copied from each run's report.json (`plan-and-fly analyze RUN_DIR` gives the same). "

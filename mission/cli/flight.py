@@ -271,6 +271,8 @@ async def _session(job: Job, url: str):
                                      job.scenario.start_geo[0], job.run_dir, rec.get("disturbance") or {},
                                      job.items[-1].seq):
             return await _mission(job, job.link)  # the link stays open until _close, after the analysis
+    except SafetyError as exc:  # every check that raises it runs before arming: nothing took off
+        return EXIT_FAILED, "refused", str(exc)
     except FAILURES as exc:
         return EXIT_FAILED, "failed", str(exc)
 

@@ -46,7 +46,7 @@ import numpy as np
 
 from sitl.disturbance import derive_seed
 
-from ..analysis.campaign import run_entry, summarize, write_campaign
+from ..analysis.campaign import NOT_FAILURES, REFUSED, run_entry, status_text, summarize, write_campaign
 from ..items import build_mission
 from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UsageError, default_run_dir, plan_from_args, write_plan_files
 from .rundir import tool_version
@@ -337,7 +337,7 @@ def _fly_all(camp: Campaign, targets: list[str]) -> int:
     todo = deque(range(camp.vargs.runs))
     previous = signal.signal(signal.SIGINT, lambda *_: _interrupt(camp, slots))
     bar = tqdm(total=camp.vargs.runs, desc="campaign", unit="run", file=sys.stderr, disable=camp.args.no_progress)
-    failures = entered = 0
+    failures = refused = entered = 0
     try:
         while (todo and not camp.interrupts) or any(s.proc for s in slots):
             for s in slots:
@@ -349,10 +349,13 @@ def _fly_all(camp: Campaign, targets: list[str]) -> int:
                     continue
                 if s.proc.poll() is not None:
                     e = _collect(camp, s)
-                    failures += e["status"] not in ("ok", "check failed")
+                    failures += e["status"] not in NOT_FAILURES
+                    refused += e["status"] == REFUSED
                     entered += bool(e["entered_safe_range"])
                     bar.update(1)
-                    bar.set_postfix(failed=failures, entered=entered)
+                    bar.set_postfix(failed=failures, refused=refused, entered=entered)
+                    if e["status"] in ("failed", REFUSED):  # said as it happens, not only in campaign.md
+                        tqdm.write(f"run {e['index']:03d}: {status_text(e['status'])}: {e['error']}", file=sys.stderr)
                     _write_json(camp)
                 else:
                     _watch_timeout(camp, s)
@@ -418,7 +421,8 @@ def _print_summary(camp: Campaign, doc: dict) -> None:
     s = doc["summary"]
     ci = s["entered_ci95"]
     ct = s["distributions"]["cross_track_p95"]
-    print(f"campaign: {s['completed']}/{s['runs']} completed, {s['failed']} failed, {s['interrupted']} interrupted; "
+    print(f"campaign: {s['completed']}/{s['runs']} completed, {s['failed']} failed, {s['refused']} {status_text(REFUSED)}, "
+          f"{s['interrupted']} interrupted; "
           f"entered a safe range {s['entered']}/{s['analysed']}"
           + ("" if ci is None else f" (95% CI {ci[0]:.2f}-{ci[1]:.2f})")
           + ("" if ct is None else f"; cross-track p95 median {ct['median']:.2f} m, max over runs "
