@@ -220,7 +220,8 @@ def write_figure(path: Path, scenario, planned, flown, doc: dict) -> None:
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     s = doc["summary"]
-    ax.set_title(f"{len(flown)} flown tracks over the plan ({s['entered']} entered a safe range)")
+    refused = f", {s['refused']} {status_text(REFUSED)}" if s.get("refused") else ""
+    ax.set_title(f"{len(flown)} flown tracks over the plan ({s['entered']} entered a safe range{refused})", fontsize=10)
     ax.legend(loc="best", fontsize=8)
     clear = [r["min_clearance"] for r, _ in flown if r["min_clearance"] is not None]
     if clear:
