@@ -33,6 +33,8 @@ NOT_FAILURES = ("ok", "check failed", "interrupted", "not started", REFUSED)
 def status_text(status: str) -> str:
     """A run's status as campaign.md and the progress line say it."""
     return STATUS_TEXT.get(status, status)
+
+
 # Per-run figures whose distribution across runs the summary gives: (name, path in a run entry).
 DISTRIBUTED = (("cross_track_mean", ("cross_track", "mean")), ("cross_track_rms", ("cross_track", "rms")),
                ("cross_track_p95", ("cross_track", "p95")), ("cross_track_max", ("cross_track", "max")),
