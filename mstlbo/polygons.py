@@ -76,10 +76,18 @@ def polygon_arrays(scenario, margin: float | None = None, polygons=None) -> Poly
 def convex_corners(prism) -> np.ndarray:
     """(C, 2) the footprint's convex vertices (it is stored counter-clockwise): where the grown
     polygon's boundary is an arc of radius margin; straight runs and reflex vertices have none."""
+    return convex_corners_outward(prism)[0]
+
+
+def convex_corners_outward(prism) -> tuple[np.ndarray, np.ndarray]:
+    """convex_corners, and at each the unit vector out of the footprint along the corner's bisector."""
     xy = np.asarray(prism.xy, float)
     u = xy - np.roll(xy, 1, axis=0)
     w = np.roll(xy, -1, axis=0) - xy
-    return xy[u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0] > 1e-12]
+    convex = u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0] > 1e-12
+    out = u / np.hypot(*u.T)[:, None] - w / np.hypot(*w.T)[:, None]  # away from a counter-clockwise outline
+    out /= np.maximum(np.hypot(*out.T), 1e-12)[:, None]
+    return xy[convex], out[convex]
 
 
 def half_perimeters(scenario, margin: float | None = None) -> np.ndarray:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from .optimum import _segments_free
-from .polygons import polygon_arrays
+from .polygons import convex_corners_outward, polygon_arrays
 from .problem import PathProblem
 
 BEARINGS = 8  # nodes round each safe range
@@ -68,15 +68,8 @@ def _circles(sc):
         return centers, radii, None, np.empty((0, 2))
     nodes = []
     for q in sc.polygons:
-        xy = np.asarray(q.xy, float)
-        u = xy - np.roll(xy, 1, axis=0)
-        w = np.roll(xy, -1, axis=0) - xy
-        convex = u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0] > 1e-12  # as mstlbo.polygons.convex_corners
-        u /= np.hypot(*u.T)[:, None]
-        w /= np.hypot(*w.T)[:, None]
-        out = u - w  # away from the footprint at a convex corner of a counter-clockwise outline
-        out /= np.maximum(np.hypot(*out.T), 1e-12)[:, None]
-        nodes.append(xy[convex] + out[convex] * (OUTSIDE * sc.safety_margin + 0.05))
+        corners, out = convex_corners_outward(q)
+        nodes.append(corners + out * (OUTSIDE * sc.safety_margin + 0.05))
     return centers, radii, polygon_arrays(sc), np.concatenate(nodes)
 
 
