@@ -94,9 +94,10 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
     done = list(explored)
     popts = {**options, **(polish_options or {})}
     n = popts.get("pop_size", popts.get("archive", _population_size(algorithm)))
-    best = _ranked(explored)[0].cost
+    ranked = _ranked(explored)
+    best = ranked[0].cost
     offset, iterations = explore_fes, sum(r.iterations for r in explored)
-    for k, (start, share) in enumerate(zip(_ranked(explored)[:polish_top], budget_shares(polish_fes, polish_top))):
+    for k, (start, share) in enumerate(zip(ranked[:polish_top], budget_shares(polish_fes, polish_top))):
         # The first polish keeps the generator (seed, runs) of the single-polish plans before polish_top.
         stream = None if seed is None else ([seed, runs] if k == 0 else [seed, runs, k])
         rng = np.random.default_rng(stream)
