@@ -25,18 +25,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def _segment_disc_gaps(a, b, centers, radii):
-    ab = b - a
-    t = np.clip(((centers[None] - a[:, None]) * ab[:, None]).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12)[:, None], 0, 1)
-    q = a[:, None] + t[..., None] * ab[:, None]
-    return (np.hypot(*(q - centers[None]).transpose(2, 0, 1)) - radii).ravel()
-
-
 def best_n_waypoint_path(sc, tries: int = 3):
     from scipy.optimize import minimize
 
     from mstlbo.optimum import _polyline, shortest_2d
-    from mstlbo.problem import check_path
+    from mstlbo.problem import check_path, segment_axis_distance
 
     n = sc.n_waypoints
     _, pieces = shortest_2d(sc.start[:2], sc.goal[:2], sc.centers, sc.safe_radii, (sc.lower[:2], sc.upper[:2]))
@@ -51,9 +44,11 @@ def best_n_waypoint_path(sc, tries: int = 3):
     def length(x):
         return float(np.linalg.norm(np.diff(points(x), axis=0), axis=1).sum())
 
+    tall = np.full(len(sc.safe_radii), np.inf)  # heights ignored: the plan view, as the optimum's way round
+
     def clear(x):
         p = points(x)
-        return _segment_disc_gaps(p[:-1, :2], p[1:, :2], sc.centers, sc.safe_radii)
+        return (segment_axis_distance(p[:-1], p[1:], sc.centers, tall) - sc.safe_radii).ravel()
 
     best = None
     for k in range(tries):
