@@ -6,7 +6,21 @@ import socket
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
+
+
+@contextmanager
+def cli_process(args):
+    """A command (plan-and-fly) as a subprocess, stdout and stderr merged as text; killed and reaped if
+    it is still running when the block ends, whatever the test did."""
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
 
 
 def free_udp_port() -> int:

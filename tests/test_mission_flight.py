@@ -5,7 +5,6 @@ import asyncio
 import io
 import json
 import signal
-import subprocess
 import sys
 import time
 
@@ -23,6 +22,7 @@ from mission.vehicle.recorder import Recorder
 from mission.vehicle.upload import upload_verified
 from mission_plans import AROUND, HOME, THROUGH, plan_doc, write_plan
 from mstlbo.scenario import scenario_from_dict
+from sitl_support import cli_process
 
 MAV_CMD_DO_SET_MODE, MAV_CMD_ARM, MAV_CMD_MISSION_START, MAV_CMD_SET_INTERVAL = 176, 400, 300, 511
 
@@ -146,10 +146,8 @@ def test_ctrl_c_on_the_command_line(tmp_path):
     plan = write_plan(tmp_path / "in", AROUND)
     out = tmp_path / "run"
     with FakeVehicle(home=HOME, time_scale=1.0) as vehicle:
-        proc = subprocess.Popen([sys.executable, "-m", "mission.cli", "--connect", vehicle.url, "--plan", str(plan),
-                                 "--out", str(out), "--yes", "--speed", "2", "--no-progress"],
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        try:
+        with cli_process([sys.executable, "-m", "mission.cli", "--connect", vehicle.url, "--plan", str(plan),
+                          "--out", str(out), "--yes", "--speed", "2", "--no-progress"]) as proc:
             deadline = time.monotonic() + 60
             while not (vehicle.rel_alt > 3.0 and (out / "flown.csv").exists()
                        and len((out / "flown.csv").read_text().splitlines()) > 3):
@@ -157,9 +155,6 @@ def test_ctrl_c_on_the_command_line(tmp_path):
                 time.sleep(0.05)
             proc.send_signal(signal.SIGINT)
             output, _ = proc.communicate(timeout=30)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
         assert proc.returncode == 130, output
         assert vehicle.mode == COPTER_MODES["LOITER"] and vehicle.armed
     run = json.loads((out / "run.json").read_text())

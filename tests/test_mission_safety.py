@@ -4,10 +4,10 @@ loss, the second Ctrl-C, the fence's action and polygon, the returns the vehicle
 run.json during a flight. Each test states the behaviour expected of a safe ground station."""
 import json
 import signal
-import subprocess
 import sys
 import threading
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -17,6 +17,7 @@ from mission.cli import main
 from mission.flown import read_flown
 from mission_plans import AROUND, HOME, SCENARIO, plan_doc, write_plan
 from scenario_factory import enu_dict
+from sitl_support import cli_process
 
 MAV_CMD_DO_SET_MODE = 176
 LOITER, ALT_HOLD, RTL, SMART_RTL, LAND = (COPTER_MODES[m] for m in ("LOITER", "ALT_HOLD", "RTL", "SMART_RTL", "LAND"))
@@ -131,12 +132,14 @@ def test_a_vehicle_chosen_rtl_during_link_loss_is_left_alone(tmp_path, capsys):
 
 # ---------------------------------------------------------------- 3. Ctrl-C at each moment
 
+@contextmanager
 def start_cli(vehicle, tmp_path, *extra):
+    """(the CLI flying AROUND as a subprocess, its run directory); killed if still running at the end."""
     plan = write_plan(tmp_path / "in", AROUND)
     out = tmp_path / "run"
-    proc = subprocess.Popen([*CLI, "--connect", vehicle.url, "--plan", str(plan), "--out", str(out), "--yes", "--speed", "2",
-                             "--no-progress", *extra], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    return proc, out
+    with cli_process([*CLI, "--connect", vehicle.url, "--plan", str(plan), "--out", str(out), "--yes", "--speed", "2",
+                      "--no-progress", *extra]) as proc:
+        yield proc, out
 
 
 def wait_for(condition, proc, timeout=60.0):
@@ -150,17 +153,13 @@ def wait_for(condition, proc, timeout=60.0):
 
 def test_second_ctrl_c_after_loiter_returns_and_the_analysis_finishes(tmp_path):
     with FakeVehicle(home=HOME, time_scale=1.0) as vehicle:
-        proc, out = start_cli(vehicle, tmp_path)
-        try:
+        with start_cli(vehicle, tmp_path) as (proc, out):
             wait_for(lambda: vehicle.rel_alt > 3.0 and (out / "flown.csv").exists(), proc)
             proc.send_signal(signal.SIGINT)
             wait_for(lambda: vehicle.mode == LOITER, proc, 20)
             time.sleep(1.0)
             proc.send_signal(signal.SIGINT)
             output, _ = proc.communicate(timeout=60)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
         mode = vehicle.mode
     assert proc.returncode == 130, output
     assert modes_sent(vehicle, SMART_RTL), output
@@ -173,14 +172,10 @@ def test_second_ctrl_c_after_loiter_returns_and_the_analysis_finishes(tmp_path):
 def test_ctrl_c_during_the_upload_arms_nothing_and_restores_the_fence(tmp_path):
     with FakeVehicle(home=HOME, time_scale=1.0) as vehicle:
         vehicle.delay_s = 0.3  # a slow link: the mission upload takes seconds
-        proc, out = start_cli(vehicle, tmp_path)
-        try:
+        with start_cli(vehicle, tmp_path) as (proc, out):
             wait_for(lambda: [m for m in vehicle.got("MISSION_COUNT") if m.get("mission_type", 0) == 0], proc)
             proc.send_signal(signal.SIGINT)
             output, _ = proc.communicate(timeout=60)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
     assert proc.returncode == 130, output
     assert vehicle.commands(400) == [] and not vehicle.armed
     assert vehicle.params["FENCE_ENABLE"] == 0 and vehicle.params["FENCE_ACTION"] == 1.0
@@ -236,15 +231,11 @@ def test_failsafe_returns_are_checked_for_every_end_action(tmp_path, capsys):
 def test_run_json_is_on_disk_during_the_flight(tmp_path):
     """SIGKILL mid-flight (or MAVSDK crashing) must still leave a run.json saying where it was."""
     with FakeVehicle(home=HOME, time_scale=1.0) as vehicle:
-        proc, out = start_cli(vehicle, tmp_path)
-        try:
+        with start_cli(vehicle, tmp_path) as (proc, out):
             wait_for(lambda: vehicle.rel_alt > 3.0 and (out / "flown.csv").exists(), proc)
             time.sleep(1.5)
             proc.kill()
             proc.communicate(timeout=10)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
     run = json.loads((out / "run.json").read_text())
     assert run["status"] == "running" and run["phase"] == "flight"
     assert run["verify"]["verified"] and run["flight"]["armed"] and run["flight"]["samples"] > 0
@@ -253,15 +244,11 @@ def test_run_json_is_on_disk_during_the_flight(tmp_path):
 def test_ctrl_c_while_the_vehicle_is_ready_sends_nothing(tmp_path):
     """Before any upload: no fence parameter touched, nothing armed, exit 130, run.json written."""
     with FakeVehicle(home=HOME, time_scale=1.0, ekf_s=1e9) as vehicle:  # never ready: waits in readiness
-        proc, out = start_cli(vehicle, tmp_path)
-        try:
+        with start_cli(vehicle, tmp_path) as (proc, out):
             wait_for(lambda: vehicle.got("HEARTBEAT") and (out / "run.json").exists(), proc)
             time.sleep(0.5)
             proc.send_signal(signal.SIGINT)
             output, _ = proc.communicate(timeout=30)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
     assert proc.returncode == 130, output
     assert vehicle.param_log == [] and vehicle.commands(400) == [] and vehicle.got("MISSION_COUNT") == []
     run = json.loads((out / "run.json").read_text())
@@ -272,8 +259,7 @@ def test_ctrl_c_while_watching_a_vehicle_someone_else_flies(tmp_path):
     """Taken over (ALT_HOLD by a second GCS) and watched: Ctrl-C stops watching, sends no mode, and says
     plainly that the vehicle is left flying and unwatched."""
     with FakeVehicle(home=HOME, time_scale=1.0) as vehicle:
-        proc, out = start_cli(vehicle, tmp_path)
-        try:
+        with start_cli(vehicle, tmp_path) as (proc, out):
             wait_for(lambda: vehicle.rel_alt > 3.0 and vehicle.current >= 3, proc)
             vehicle.other_gcs_mode("ALT_HOLD")
             time.sleep(2.0)
@@ -281,9 +267,6 @@ def test_ctrl_c_while_watching_a_vehicle_someone_else_flies(tmp_path):
             time.sleep(1.0)
             proc.send_signal(signal.SIGINT)  # and the second Ctrl-C must not take it back either
             output, _ = proc.communicate(timeout=30)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
         mode = vehicle.mode
     assert proc.returncode == 130, output
     assert mode == ALT_HOLD and modes_sent(vehicle, LOITER) == [] and modes_sent(vehicle, SMART_RTL) == []

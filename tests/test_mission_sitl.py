@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from mission.flown import COLUMNS, read_flown
-from sitl_support import processes_in, wait_gone
+from sitl_support import cli_process, processes_in, wait_gone
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 CLI = [sys.executable, "-m", "mission.cli"]
@@ -67,9 +67,7 @@ def test_flies_the_plan_and_lands_at_the_goal(two_runs, index):
 def test_ctrl_c_mid_flight_leaves_loiter_and_the_recording(two_runs, sitl_binary, tmp_path):
     plan = two_runs[0][0] / "plan.json"
     out = tmp_path / "run"
-    proc = subprocess.Popen(sitl_cmd(sitl_binary, out, 0, "--plan", str(plan), "--speed", "3"),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
+    with cli_process(sitl_cmd(sitl_binary, out, 0, "--plan", str(plan), "--speed", "3")) as proc:
         deadline = time.monotonic() + 120
         while True:
             assert proc.poll() is None and time.monotonic() < deadline, "the flight never reached altitude"
@@ -80,9 +78,6 @@ def test_ctrl_c_mid_flight_leaves_loiter_and_the_recording(two_runs, sitl_binary
             time.sleep(0.1)
         proc.send_signal(signal.SIGINT)
         output, _ = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     assert proc.returncode == 130, output
     run = json.loads((out / "run.json").read_text())
     assert run["status"] == "interrupted"

@@ -16,7 +16,7 @@ import pytest
 
 from mission.flown import COLUMNS, read_flown
 from mstlbo.scenario import load_scenario
-from sitl_support import free_instance, free_udp_port, processes_in
+from sitl_support import cli_process, free_instance, free_udp_port, processes_in
 from sololink import solo_stand_in
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
@@ -215,12 +215,10 @@ def test_second_ctrl_c_returns_by_smart_rtl(sitl_binary, built_in_plan, tmp_path
             lines.append(line)
 
     with solo_stand_in(sitl_binary, tmp_path / "solo", instance, START, dest_port=port) as relay:
-        proc = subprocess.Popen([*CLI, "--udp", f"127.0.0.1:{port}", "--yes", "--plan", str(built_in_plan), "--out",
-                                 str(tmp_path / "run"), "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                text=True)
-        reader = threading.Thread(target=read, args=(proc,), daemon=True)
-        reader.start()
-        try:
+        with cli_process([*CLI, "--udp", f"127.0.0.1:{port}", "--yes", "--plan", str(built_in_plan), "--out",
+                          str(tmp_path / "run"), "--no-progress"]) as proc:
+            reader = threading.Thread(target=read, args=(proc,), daemon=True)
+            reader.start()
             csv = tmp_path / "run" / "flown.csv"
             deadline = time.monotonic() + 120
             while not (csv.exists() and (rows := csv.read_text().splitlines()[1:])
@@ -236,10 +234,6 @@ def test_second_ctrl_c_returns_by_smart_rtl(sitl_binary, built_in_plan, tmp_path
             proc.wait(timeout=90)
             reader.join(timeout=10)
             output = "".join(lines)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.communicate()
     print(output)
     run = json.loads((tmp_path / "run" / "run.json").read_text())
     assert proc.returncode == 130, output
