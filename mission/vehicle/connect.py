@@ -42,10 +42,8 @@ async def open_link(url: str, timeout: float = 30.0, mavlink: str = "auto", solo
         if mavlink == "2" and lock.mavlink == 1:
             raise LinkError(mavlink1_refusal(lock))
         if mavlink == "1" or (mavlink == "auto" and lock.mavlink == 1):
-            lock.mavlink = 1 if mavlink == "1" else lock.mavlink
+            lock.mavlink = 1
             return PymavlinkLink(transport, lock)
-        if kind == "tcpout":  # not reached: TCP goes to MAVSDK directly above
-            raise LinkError("internal: MAVSDK over a probed TCP link")
         gate = Gate(transport)
         return await MavsdkLink.open(await gate.open(), timeout, gate=gate, lock=lock)
     except BaseException:

@@ -16,7 +16,7 @@ import time
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ..items import Item
-from .link import MAV_RESULT_NAMES, Link, LinkError, Lock, TransferError
+from .link import Link, LinkError, Lock, TransferError
 from .transport import GCS_COMPID, GCS_SYSID, Transport
 
 RETRY_S = 1.5  # resend a request that got no answer after this long
@@ -30,7 +30,6 @@ class PymavlinkLink(Link):
     def __init__(self, transport: Transport, lock: Lock):
         super().__init__(lock)
         self.t = self.transport = transport
-        self.wire = lock.mavlink or 2
         self.mav = mavlink.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
         transport.on_message = self._on_message
         self._heartbeat = asyncio.create_task(self._send_heartbeats(), name="gcs-heartbeat")
@@ -180,7 +179,3 @@ class PymavlinkLink(Link):
                             lambda m: True, time.monotonic() + timeout)
         if int(m["type"]) != 0:
             raise TransferError("clear_mission", MISSION_RESULTS.get(int(m["type"]), str(m["type"])))
-
-
-def result_name(result: int) -> str:
-    return MAV_RESULT_NAMES.get(result, str(result))
