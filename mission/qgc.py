@@ -21,8 +21,8 @@ from pathlib import Path
 
 from mstlbo.scenario import ScenarioError
 
-from .items import (DO_CHANGE_SPEED, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT,
-                    FRAME_MISSION, NAV_LAND, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT, SAME_FRAME,
+from .items import (DEFAULT_SPEED_M_S, DO_CHANGE_SPEED, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT,
+                    END_OF, FRAME_MISSION, NAV_LAND, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT, SAME_FRAME,
                     Item, e7)
 
 FIRMWARE_ARDUPILOT = 3  # MAV_AUTOPILOT_ARDUPILOTMEGA
@@ -36,11 +36,9 @@ def _num(v: float):
     return None if isinstance(v, float) and math.isnan(v) else v
 
 
-def to_qgc_plan(items: list[Item], fence: list[tuple[float, float]] | None = None, speed: float | None = None,
-                home_amsl: float = 0.0) -> dict:
+def to_qgc_plan(items: list[Item], fence: list[tuple[float, float]] | None = None) -> dict:
     """The plan document for ``items`` (as built by mission.items.build_mission), with the area's
-    corners as an inclusion fence. ``home_amsl``: the start's ground altitude above sea level where
-    known (QGroundControl draws home there; the items' altitudes stay relative)."""
+    corners as an inclusion fence. Home is drawn at altitude 0 (the items' altitudes are relative)."""
     home = items[0]
     out = []
     for i in items[1:]:
@@ -51,7 +49,7 @@ def to_qgc_plan(items: list[Item], fence: list[tuple[float, float]] | None = Non
         if frame == FRAME_GLOBAL_RELATIVE_ALT:
             entry.update(AMSLAltAboveTerrain=None, Altitude=i.z, AltitudeMode=ALTITUDE_MODE_RELATIVE)
         out.append(entry)
-    hover = speed if speed is not None else next((i.param2 for i in items if i.command == DO_CHANGE_SPEED), 5.0)
+    hover = next((i.param2 for i in items if i.command == DO_CHANGE_SPEED), DEFAULT_SPEED_M_S)
     polygons = [] if not fence else [{"inclusion": True, "polygon": [[lat, lon] for lat, lon in fence], "version": 1}]
     return {
         "fileType": "Plan",
@@ -64,18 +62,12 @@ def to_qgc_plan(items: list[Item], fence: list[tuple[float, float]] | None = Non
             "cruiseSpeed": hover,
             "hoverSpeed": hover,
             "globalPlanAltitudeMode": ALTITUDE_MODE_RELATIVE,
-            "plannedHomePosition": [home.x / 1e7, home.y / 1e7, home_amsl],
+            "plannedHomePosition": [home.x / 1e7, home.y / 1e7, 0.0],
             "items": out,
         },
         "geoFence": {"version": 2, "circles": [], "polygons": polygons},
         "rallyPoints": {"version": 2, "points": []},
     }
-
-
-def write_qgc_plan(path, document: dict) -> None:
-    from mstlbo.export import atomic_write
-
-    atomic_write(path, json.dumps(document, indent=2, allow_nan=False) + "\n")
 
 
 def items_from_qgc_plan(doc, source: str = "<plan>") -> list[Item]:
@@ -140,7 +132,7 @@ def waypoints_from_items(items: list[Item], source: str = "<plan>") -> tuple[lis
     speed = None
     wps = [{"lat": home.x / 1e7, "lon": home.y / 1e7, "alt": float(items[1].z)}]
     body, last = items[2:], items[-1]
-    end = {NAV_LAND: "land", NAV_LOITER_UNLIM: "loiter", NAV_RETURN_TO_LAUNCH: "rtl"}.get(last.command)
+    end = END_OF.get(last.command)
     if end is None:
         raise ScenarioError(source, f"mission.items[{last.seq - 1}].command", "the mission must end with NAV_LAND, "
                             "NAV_LOITER_UNLIM or NAV_RETURN_TO_LAUNCH")

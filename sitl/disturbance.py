@@ -200,12 +200,13 @@ class Disturbance:
             p.update(glitch_params(process.at(0.0), lat_deg))
         return p
 
-    def parm_text(self, lat_deg: float) -> str:
-        """A SITL --defaults file with :meth:`boot_params` (lines under 100 characters)."""
+    def parm_text(self, lat_deg: float, params: dict[str, float] | None = None) -> str:
+        """A SITL --defaults file with :meth:`boot_params` (lines under 100 characters); ``params``: those
+        already computed (each computation runs the GPS error process's burn-in)."""
         lines = ["# plan-and-fly: this run's disturbance (sitl/disturbance.py), loaded after the vehicle's .parm",
                  f"# seed {self.seed}, wind {self.wind_speed:g} m/s from {self.wind_dir:g} deg, turbulence "
                  f"{self.turbulence:g} m/s, gps {self.gps}"]
-        lines += [f"{k:<18} {v:.10g}" for k, v in self.boot_params(lat_deg).items()]
+        lines += [f"{k:<18} {v:.10g}" for k, v in (params if params is not None else self.boot_params(lat_deg)).items()]
         return "\n".join(lines) + "\n"
 
     def to_dict(self) -> dict:

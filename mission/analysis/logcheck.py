@@ -22,12 +22,10 @@ import numpy as np
 
 from mstlbo.export import load_plan
 
-from ..items import (DEFAULT_SPEED_M_S, DO_CHANGE_SPEED, NAV_LAND, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, build_mission,
-                     compare, items_from_dicts)
+from ..items import DEFAULT_SPEED_M_S, DO_CHANGE_SPEED, END_OF, build_mission, compare, items_from_dicts
 from .logs import VehicleLog, VehicleLogError, read_vehicle_log
 from .measure import Analysis, Thresholds, measure, stats
 
-END_OF = {NAV_LAND: "land", NAV_LOITER_UNLIM: "loiter", NAV_RETURN_TO_LAUNCH: "rtl"}
 FIX_TYPES = {0: "no GPS", 1: "no fix", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK float", 6: "RTK fixed", 7: "static", 8: "PPP"}
 GAP_FACTOR, GAP_MIN_S = 3.0, 0.3  # a flown.csv gap: this many median intervals and at least this long
 

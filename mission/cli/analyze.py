@@ -11,29 +11,30 @@ from pathlib import Path
 from mstlbo.scenario import ScenarioError
 
 from ..analysis.logcheck import analyze_log, check_run_log
-from ..analysis.measure import Analysis, Thresholds, analyze, read_run_info
+from ..analysis.measure import Analysis, Thresholds, load_run, measure
 from ..analysis.report import summary_lines, write_reports
+from .common import die
 
 
 def analyze_and_report(run_dir: Path, thresholds: Thresholds | None = None, run_info: dict | None = None) -> Analysis:
     """Analyse a run directory and write report.json, report.md and report.png into it; returns the analysis.
     A run with its own DataFlash log (SITL keeps one) is also checked against it (report.json ``dataflash_check``),
     with ``run_info`` (the flight's record while run.json is not yet written) or run.json."""
-    result = analyze(run_dir, thresholds)
-    if run_info is None:
-        run_info = read_run_info(Path(run_dir) / "run.json")
-    found = check_run_log(Path(run_dir), result, run_info, thresholds)
+    run_dir = Path(run_dir)
+    doc, scenario, planned, log, on_disk = load_run(run_dir)  # run.json read once, for all three uses
+    result = measure(run_dir, doc, scenario, planned, log, on_disk, thresholds)
+    found = check_run_log(run_dir, result, on_disk if run_info is None else run_info, thresholds)
     if found is not None:
         result.report["dataflash_check"] = found
-    write_reports(Path(run_dir), result)
-    write_flown_geo_files(Path(run_dir), result)
+    write_reports(run_dir, result)
+    write_flown_geo_files(run_dir, result, on_disk.get("started"))
     return result
 
 
-def write_flown_geo_files(run_dir: Path, result: Analysis) -> list[Path]:
+def write_flown_geo_files(run_dir: Path, result: Analysis, started=None) -> list[Path]:
     """plan.geojson and plan.kml again, with the flown track. KML timestamps are flown.csv's t (the
-    vehicle's clock since the mission start) added to run.json's ``started`` (when the run began,
-    a little before the mission), or to the Unix epoch when there is no run.json."""
+    vehicle's clock since the mission start) added to ``started``, run.json's ISO time of when the run
+    began (a little before the mission), or to the Unix epoch without one."""
     import datetime as dt
 
     import numpy as np
@@ -41,10 +42,9 @@ def write_flown_geo_files(run_dir: Path, result: Analysis) -> list[Path]:
     from mstlbo.geofiles import write_geo_files
 
     log = result.log
-    start = None
     try:
-        start = dt.datetime.fromisoformat(json.loads((run_dir / "run.json").read_text())["started"])
-    except (OSError, ValueError, KeyError, TypeError):
+        start = dt.datetime.fromisoformat(started)
+    except (ValueError, TypeError):
         start = None
     return write_geo_files(run_dir, result.scenario, result.plan_doc["waypoints"], np.column_stack([log.t, log.geo]), start)
 
@@ -111,11 +111,9 @@ def analyze_command(argv: list[str]) -> int:
         else:
             report = analyze_log_and_report(Path(args.plan), Path(args.log), out, th).report
     except ScenarioError as exc:  # FlightLogError and VehicleLogError too: one line naming the file and the field
-        print(f"plan-and-fly: {exc}", file=sys.stderr)
-        return 2
+        return die(str(exc))
     except OSError as exc:  # e.g. a read-only run directory
-        print(f"plan-and-fly: {exc.filename or out}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+        return die(f"{exc.filename or out}: {exc.strerror or exc}")
     if args.json:
         print(json.dumps(report, indent=2))
     else:

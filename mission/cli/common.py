@@ -43,9 +43,9 @@ def plan_from_args(args):
     return scenario, doc, result
 
 
-def run_dir_for(args, scenario) -> Path:
+def run_dir_for(args, name: str) -> Path:
     """--out, or runs/TIMESTAMP-NAME; refused up front if it cannot be a directory."""
-    out = Path(args.out) if args.out else default_run_dir(scenario.name)
+    out = Path(args.out) if args.out else default_run_dir(name)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out: {out} exists and is not a directory")
     return out
@@ -55,16 +55,16 @@ def write_plan_files(out: Path, doc, scenario, items: list[Item], result=None) -
     """plan.json and plan.png (mstlbo); mission.waypoints and mission.plan (QGroundControl) written
     from the items that are uploaded; plan.geojson and plan.kml (the flown track is added to both
     after a flight, by the analysis)."""
-    from mstlbo.export import atomic_write
+    from mstlbo.export import atomic_write, write_plan
     from mstlbo.geofiles import write_geo_files
     from mstlbo.planning import write_outputs
 
-    from ..qgc import to_qgc_plan, write_qgc_plan
+    from ..qgc import to_qgc_plan
 
     try:
         files = write_outputs(out, doc, scenario, result)
         atomic_write(out / "mission.waypoints", to_wpl(items))
-        write_qgc_plan(out / "mission.plan", to_qgc_plan(items, area_corners(scenario)))
+        write_plan(out / "mission.plan", to_qgc_plan(items, area_corners(scenario)))
         geo = write_geo_files(out, scenario, doc["waypoints"])
         return [*files, out / "mission.waypoints", out / "mission.plan", *geo]
     except OSError as exc:

@@ -68,9 +68,9 @@ def sitl_setup(args, disturbance: dict, run_dir: Path, lat: float) -> tuple[str,
     if disturbance.active:
         path = run_dir / "sitl" / "disturbance.parm"
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(disturbance.parm_text(lat), encoding="utf-8")
-        params.append(path)
         record["boot_params"] = disturbance.boot_params(lat)
+        path.write_text(disturbance.parm_text(lat, record["boot_params"]), encoding="utf-8")
+        params.append(path)
     return model, params, record
 
 

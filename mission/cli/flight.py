@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import shutil
 import signal
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +17,7 @@ from pathlib import Path
 from mstlbo.scenario import ScenarioError
 
 from ..items import build_mission, waypoint_seqs
-from ..vehicle.fence import describe_fence, install_fence, restore_fence
+from ..vehicle.fence import describe_fence, flight_fence_action, install_fence, restore_fence
 from ..vehicle.connect import open_link
 from ..vehicle.firmware import refusal
 from ..vehicle.fly import AIRBORNE_M, FlightError, configure_streams, fly, flight_limit_s, new_state, return_to_launch
@@ -29,7 +28,8 @@ from ..vehicle.recorder import Recorder
 from ..vehicle.safety import (SafetyError, check_home, check_plan, check_rtl, check_takeoff, confirm_async,
                               failsafe_returns, flight_summary, path_length, rtl_altitude)
 from ..vehicle.upload import UploadError, upload_verified
-from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError, plan_from_args, run_dir_for, write_plan_files
+from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError, die, plan_from_args, run_dir_for,
+                     write_plan_files)
 from .rundir import RunRecord
 
 CONNECT_TIMEOUT_S = 30.0
@@ -118,7 +118,7 @@ def _prepare(args) -> Job:
     else:
         scenario, doc, result = plan_from_args(args)
         path_enu = result.path
-    run_dir = run_dir_for(args, scenario)
+    run_dir = run_dir_for(args, scenario.name)
     items = build_mission(doc["waypoints"], args.speed, args.end)
     write_plan_files(run_dir, doc, scenario, items, result)
     first, goal = waypoint_seqs(items)
@@ -137,7 +137,7 @@ def _end(job: Job, status: str, code: int, error: str | None = None) -> int:
     job.record["wall_s"] = round(time.monotonic() - job.t0, 3)
     job.record.finish(status, code, error)
     if error:
-        print(f"plan-and-fly: {error}", file=sys.stderr)
+        die(error)
     return code
 
 
@@ -302,8 +302,8 @@ async def _mission(job: Job, link: Link):
     rtl = rtl_altitude(params.get("RTL_ALT", 1500.0), scenario.z_max, params.get("FENCE_MARGIN", 2.0))
     if args.end == "rtl":
         check_rtl(scenario, ready.home, job.path_enu, rtl)
-    fence_action = params.get("FENCE_ACTION")
-    returns = failsafe_returns(scenario, ready.home, job.path_enu, {**params, "FENCE_ACTION": 2 if fence_action == 0 else fence_action}, rtl)
+    returns = failsafe_returns(scenario, ready.home, job.path_enu,
+                               {**params, "FENCE_ACTION": flight_fence_action(params.get("FENCE_ACTION"))}, rtl)
     rec["failsafe_returns"] = returns
     for w in returns["warnings"]:
         say(f"WARNING: {w}")

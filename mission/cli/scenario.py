@@ -4,13 +4,12 @@ and written into the scenario's description."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from mstlbo.scenario import ScenarioError
 
-from .common import EXIT_OK, EXIT_USAGE, UsageError
+from .common import EXIT_OK, EXIT_USAGE, UsageError, die
 
 
 def _floats(text: str, n: int, flag: str) -> tuple[float, ...]:
@@ -53,7 +52,7 @@ def scenario_command(argv: list[str]) -> int:
     if not argv or argv[0] != "import":
         print("plan-and-fly scenario: usage: plan-and-fly scenario import FILE... --start LAT,LON --goal LAT,LON", file=sys.stderr)
         return EXIT_USAGE
-    from mstlbo.export import atomic_write
+    from mstlbo.export import write_plan
     from mstlbo.importers import ImportOptions
     from mstlbo.scenario_import import scenario_dict_from_files
 
@@ -71,13 +70,11 @@ def scenario_command(argv: list[str]) -> int:
             None if args.area is None else _floats(args.area, 4, "--area"), args.name, args.start_alt, args.goal_alt,
             _floats(args.altitude, 2, "--altitude"), args.safety_margin, args.waypoints,
             ImportOptions(args.tree_radius, args.level_height, args.building_height))
-        atomic_write(out, json.dumps(data, indent=2, allow_nan=False) + "\n")
+        write_plan(out, data)  # the JSON writer of plan.json
     except (ScenarioError, UsageError) as exc:
-        print(f"plan-and-fly: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return die(str(exc))
     except OSError as exc:
-        print(f"plan-and-fly: --out: cannot write {exc.filename or args.out}: {exc.strerror or exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return die(f"--out: cannot write {exc.filename or args.out}: {exc.strerror or exc}")
     for line in lines:
         print(line)
     print(f"wrote {out}: {len(data['obstacles'])} pole(s), {len(data.get('polygons', []))} polygon(s)")

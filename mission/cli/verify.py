@@ -48,7 +48,7 @@ from sitl.disturbance import derive_seed
 
 from ..analysis.campaign import NOT_FAILURES, REFUSED, run_entry, status_text, summarize, write_campaign
 from ..items import build_mission
-from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UsageError, default_run_dir, plan_from_args, write_plan_files
+from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UsageError, plan_from_args, run_dir_for, write_plan_files
 from .rundir import tool_version
 
 POLL_S = 0.2
@@ -112,9 +112,7 @@ def verify_command(argv: list[str], main_parser) -> int:
     from .flight import _check_args
 
     _check_args(args)  # speeds, the SITL binary, the disturbance options: one line before any planning
-    camp = Campaign(Path(args.out) if args.out else default_run_dir("verify"), Path(), args, vargs, argv)
-    if camp.out.exists() and not camp.out.is_dir():
-        raise UsageError(f"--out: {camp.out} exists and is not a directory")
+    camp = Campaign(run_dir_for(args, "verify"), Path(), args, vargs, argv)
     if auto:
         if args.plan:
             raise UsageError("--flight-allowance auto plans again each round: give --scenario (or nothing), not --plan")
@@ -205,8 +203,6 @@ def next_allowance(current: float, losses: list[float]) -> float:
     flight that loses exactly the allowance touches the safe range), and at least one step more than now. Why p95: a plan whose tightest obstacle keeps this much clearance beyond its safe range
     keeps 19 of 20 flights like these out of it; the max would chase one outlier gust or GPS excursion
     (and with 20 runs the p95 is already near the max)."""
-    import numpy as np
-
     need = float(np.percentile(losses, 95)) if losses else current + AUTO_STEP_M
     step = AUTO_STEP_M
     return max(current + step, math.ceil(need / step - 1e-9) * step + step)

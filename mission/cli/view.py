@@ -2,13 +2,13 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from mstlbo.scenario import ScenarioError
 
 from ..analysis.recording import write_recording
 from ..analysis.viewer import has_display, open_viewer
+from .common import die
 
 
 def view_parser() -> argparse.ArgumentParser:
@@ -28,8 +28,7 @@ def view_command(argv: list[str]) -> int:
         try:
             rrd = write_recording(run_dir)
         except ScenarioError as exc:  # one line naming the file and the field
-            print(f"plan-and-fly: {exc}", file=sys.stderr)
-            return 2
+            return die(str(exc))
         print(f"wrote {rrd}")
     if args.no_viewer:
         print(f"recording: {rrd}")
@@ -38,7 +37,6 @@ def view_command(argv: list[str]) -> int:
         print(f"no display (DISPLAY/WAYLAND_DISPLAY unset): recording at {rrd}; open it with `rerun {rrd}`")
         return 0
     if not open_viewer(rrd):
-        print(f"plan-and-fly: no rerun viewer found (rerun-sdk's rerun_cli or `rerun` on PATH); recording at {rrd}", file=sys.stderr)
-        return 2
+        return die(f"no rerun viewer found (rerun-sdk's rerun_cli or `rerun` on PATH); recording at {rrd}")
     print(f"opened the rerun viewer on {rrd}")
     return 0

@@ -30,6 +30,11 @@ FENCE_ACTION_LAND = 2
 POINT_TOLERANCE_DEG = 1e-5  # FENCE_POINT carries float32 degrees
 
 
+def flight_fence_action(action):
+    """The FENCE_ACTION a flight runs with: install_fence replaces "report only" (0) by LAND."""
+    return FENCE_ACTION_LAND if action == 0 else action
+
+
 def describe_fence(scenario, link: Link | None = None) -> str:
     how = ""
     if link is not None and uses_points(link):
@@ -77,8 +82,9 @@ async def install_fence(link: Link, scenario, say=print, record: dict | None = N
             "home instead")
     record["params"], record["previous"] = {}, {}
     try:
-        if await link.get_param("FENCE_ACTION") == 0:
-            wanted["FENCE_ACTION"] = FENCE_ACTION_LAND  # report only would protect nothing
+        action = await link.get_param("FENCE_ACTION")
+        if flight_fence_action(action) != action:
+            wanted["FENCE_ACTION"] = flight_fence_action(action)  # report only would protect nothing
     except LinkError as exc:
         record["error"] = str(exc)
     wanted["FENCE_ENABLE"] = 1

@@ -18,7 +18,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, field
 
-from ..items import NAV_LAND, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, Item
+from ..items import END_OF, Item
 from .link import (AUTO, LOITER, MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_ACCEPTED, MAV_RESULT_NAMES,
                    MAV_RESULT_UNSUPPORTED, MSG_GLOBAL_POSITION_INT, MSG_MISSION_CURRENT, RTL, Link, LinkError, TransferError)
 
@@ -126,8 +126,7 @@ async def disarm(link: Link) -> bool:
 
 
 def new_state(items: list[Item]) -> FlightState:
-    end = {NAV_LAND: "land", NAV_LOITER_UNLIM: "loiter", NAV_RETURN_TO_LAUNCH: "rtl"}[items[-1].command]
-    return FlightState(last_seq=items[-1].seq, end=end)
+    return FlightState(last_seq=items[-1].seq, end=END_OF[items[-1].command])
 
 
 async def fly(link: Link, items: list[Item], recorder, limit_s: float, goal: dict, state: FlightState | None = None,
