@@ -37,9 +37,7 @@ def with_restarts(algorithm, problem, max_fes: int, seed=None, runs: int = 1, pr
 
 
 def _independent_runs(algorithm, problem, max_fes, seed, runs, progress, routes, options) -> list[OptimizeResult]:
-    """The ``runs`` runs of with_restarts, each with its history shifted to its place in the budget."""
-    if runs < 1 or runs > max_fes:
-        raise ValueError(f"restarts must be between 1 and max_fes ({max_fes}), got {runs}")
+    """The ``runs`` runs of with_restarts (its callers check ``runs``), each with its history placed."""
     results, used, iterations, best = [], 0, 0, float("inf")
     for j, share in enumerate(budget_shares(max_fes, runs)):
         offset = used
@@ -49,12 +47,17 @@ def _independent_runs(algorithm, problem, max_fes, seed, runs, progress, routes,
             opts = {**options, "init": _seeded_population(algorithm, problem, routes[j], None if seed is None else [seed, j, 1],
                                                            options)}
         r = algorithm(problem, max_fes=share, seed=None if seed is None else [seed, j], progress=tick, **opts)
-        history = [(offset + fes, iterations + it, min(best, cost)) for fes, it, cost in r.history]
+        results.append(_placed(r, offset, iterations, best))
         best = min(best, r.cost)
-        results.append(replace(r, history=history))
         used += r.fes
         iterations += r.iterations
     return results
+
+
+def _placed(r: OptimizeResult, offset: int, iterations: int, best: float) -> OptimizeResult:
+    """``r`` with its history moved to where it ran in the whole budget (after ``offset`` evaluations
+    and ``iterations`` iterations), its best-so-far starting from ``best``."""
+    return replace(r, history=[(offset + f, iterations + it, min(best, c)) for f, it, c in r.history])
 
 
 def _ranked(results):
@@ -93,7 +96,7 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
     explored = _independent_runs(algorithm, problem, explore_fes, seed, runs, progress, routes, options)
     done = list(explored)
     popts = {**options, **(polish_options or {})}
-    n = popts.get("pop_size", popts.get("archive", _population_size(algorithm)))
+    n = _population(algorithm, popts)
     ranked = _ranked(explored)
     best = ranked[0].cost
     offset, iterations = explore_fes, sum(r.iterations for r in explored)
@@ -105,9 +108,8 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
         x0[0] = start.x  # the path itself, unperturbed: the polish can only improve on it
         tick = None if progress is None else (lambda f, m, b, off=offset, best=best: progress(off + f, max_fes, min(b, best)))
         r = algorithm(problem, max_fes=share, seed=stream, progress=tick, **{**popts, "init": x0})
-        history = [(offset + f, iterations + it, min(c, best)) for f, it, c in r.history]
+        done.append(_placed(r, offset, iterations, best))
         best = min(best, r.cost)
-        done.append(replace(r, history=history))
         offset += r.fes
         iterations += r.iterations
     result = _combined(done, max_fes, seed)
@@ -118,10 +120,14 @@ def _seeded_population(algorithm, problem, route: np.ndarray, seed, options) -> 
     """A run's initial population: random via-point paths, the route as its first member."""
     from .algorithms.common import via_paths
 
-    n = options.get("pop_size", options.get("archive", _population_size(algorithm)))
-    x = via_paths(np.random.default_rng(seed), problem, n)
+    x = via_paths(np.random.default_rng(seed), problem, _population(algorithm, options))
     x[0] = route
     return x
+
+
+def _population(algorithm, options) -> int:
+    """The population (or archive) size a run of ``algorithm`` with ``options`` has."""
+    return options.get("pop_size", options.get("archive", _population_size(algorithm)))
 
 
 def _population_size(algorithm) -> int:
