@@ -82,6 +82,11 @@ def _jit(fn):
     return numba.njit(cache=True, fastmath=FASTMATH, nogil=True)(fn)
 
 
+def _jit_exact(fn):
+    """Compiled with IEEE arithmetic, no fastmath (see the optimisers' operators below, and _logistic)."""
+    return fn if numba is None else numba.njit(cache=True, nogil=True)(fn)
+
+
 def _violation(z, z_min, z_max):
     if z <= 0.0:
         return GROUND_PENALTY
@@ -261,7 +266,7 @@ def _logistic(x0, out):
 
 
 # No fastmath for the chaotic map: it amplifies every rounding difference, so keep IEEE arithmetic.
-_logistic = _logistic if numba is None else numba.njit(cache=True, nogil=True)(_logistic)
+_logistic = _jit_exact(_logistic)
 
 
 def learner_candidates(x, f, u_partner, u_step, lower, upper):
@@ -327,10 +332,6 @@ def aco_sigma(x, kernel, xi):
 # reference; tests/test_kernels.py holds the two bit-for-bit equal). No fastmath here: contracting
 # a * b + c into one rounding would change the results. Powers stay in numpy (the callers compute
 # them): numpy's SIMD pow differs from libm's in the last bit for about 5% of arguments.
-
-def _jit_exact(fn):
-    return fn if numba is None else numba.njit(cache=True, nogil=True)(fn)
-
 
 def _clip(v, lo, hi):
     """np.clip's own rule for one float (numpy's clip.cpp): NaN stays, max then min by > and <."""

@@ -19,6 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernels
+from .kernels import _jit_exact
+
 # Points sampled along a crossing segment to find its deepest point, besides the midpoints of its
 # chords inside the footprint (these catch thin walls that uniform samples step over).
 DEPTH_SAMPLES = 5
@@ -248,16 +251,8 @@ def prism_gaps(path, scenario, margin: float | None = None) -> np.ndarray:
 
 # ---------------------------------------------------------------- the compiled cost term (numba)
 
-try:
-    import numba
-except ImportError:  # the numpy version above still works; PathProblem falls back to it
-    numba = None
-
-
-def _jit(fn):
-    # No fastmath: ceilings are +inf for prisms taller than the box and the kernel compares them.
-    return fn if numba is None else numba.njit(cache=True, nogil=True)(fn)
-
+# Compiled without fastmath (kernels._jit_exact): ceilings are +inf for prisms taller than the box and
+# the kernel compares them.
 
 def _pt_seg(px, py, ax, ay, bx, by):
     dx, dy = bx - ax, by - ay
@@ -268,7 +263,7 @@ def _pt_seg(px, py, ax, ay, bx, by):
     return math.sqrt(ex * ex + ey * ey)
 
 
-_pt_seg = _jit(_pt_seg)
+_pt_seg = _jit_exact(_pt_seg)
 
 
 def _inside_1(px, py, e0, e1, p, ne):
@@ -282,7 +277,7 @@ def _inside_1(px, py, e0, e1, p, ne):
     return hits % 2 == 1
 
 
-_inside_1 = _jit(_inside_1)
+_inside_1 = _jit_exact(_inside_1)
 
 
 def _sd_1(ax, ay, bx, by, e0, e1, p, ne, tbuf):
@@ -322,7 +317,7 @@ def _sd_1(ax, ay, bx, by, e0, e1, p, ne, tbuf):
     return -depth
 
 
-_sd_1 = _jit(_sd_1)
+_sd_1 = _jit_exact(_sd_1)
 
 
 def _penalty_kernel(x, start, goal, e0, e1, nedges, centers, bounds, ceilings, rho, margin, paper, out):
@@ -368,9 +363,9 @@ def _penalty_kernel(x, start, goal, e0, e1, nedges, centers, bounds, ceilings, r
         out[i] = total
 
 
-_penalty_kernel = _jit(_penalty_kernel)
+_penalty_kernel = _jit_exact(_penalty_kernel)
 
-AVAILABLE = numba is not None
+AVAILABLE = kernels.AVAILABLE
 
 
 def polygon_penalty_x(x, start, goal, arrays: PolygonArrays, model: str = "segment") -> np.ndarray:
