@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kernels
-from .common import DEFAULT_MAX_FES, OptimizeResult, Run
+from .common import DEFAULT_MAX_FES, OptimizeResult, Run, compiled_operators
 
 
 def aco(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, init: str = "via", archive: int = 50,
@@ -28,7 +28,7 @@ def aco(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, in
     cdf /= cdf[-1]
     # The (ants, archive, D) distance sum and the sampling were most of a run in numpy: compiled
     # where numba is (the numpy reference: aco_sigma_numpy, aco_samples_numpy).
-    compiled = kernels.AVAILABLE and getattr(problem, "backend", "auto") != "numpy"
+    compiled = compiled_operators(problem)
     spread = kernels.aco_sigma if compiled else kernels.aco_sigma_numpy
     sample = kernels.aco_samples if compiled else kernels.aco_samples_numpy
     while ev.remaining > 0:

@@ -5,10 +5,17 @@ import time
 
 import numpy as np
 
+from .. import kernels
 from ..budget import DEFAULT_MAX_FES, Evaluator, OptimizeResult, finish
 from ..problem import PathProblem
 
 __all__ = ["DEFAULT_MAX_FES", "Run", "OptimizeResult"]
+
+
+def compiled_operators(problem) -> bool:
+    """Whether an optimiser uses its compiled operators (mstlbo.kernels) on ``problem``: where numba is,
+    unless the problem asks for the numpy reference (``backend="numpy"``)."""
+    return kernels.AVAILABLE and getattr(problem, "backend", "auto") != "numpy"
 
 
 class Run:

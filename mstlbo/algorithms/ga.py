@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kernels
-from .common import DEFAULT_MAX_FES, OptimizeResult, Run
+from .common import DEFAULT_MAX_FES, OptimizeResult, Run, compiled_operators
 
 
 def ga(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, init: str = "via", pop_size: int = 100,
@@ -19,7 +19,7 @@ def ga(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, ini
     hd, cd = half * d, 2 * half * d
     # The operators' arithmetic is compiled where numba is (kernels.ga_children; the numpy
     # reference is kernels.ga_children_numpy): per-call overhead on (100, 30) arrays was most of a run.
-    compiled = kernels.AVAILABLE and getattr(problem, "backend", "auto") != "numpy"
+    compiled = compiled_operators(problem)
     children_of = kernels.ga_children if compiled else kernels.ga_children_numpy
     while ev.remaining > 0:
         # Binary tournaments pick n parents; pairs make n children.

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kernels
-from .common import DEFAULT_MAX_FES, OptimizeResult, Run
+from .common import DEFAULT_MAX_FES, OptimizeResult, Run, compiled_operators
 
 _DEGENERATE = (0.0, 0.25, 0.5, 0.75, 1.0)  # logistic-map points that collapse onto a fixed point
 
@@ -64,7 +64,7 @@ def mstlbo(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *,
     x, f = run.initial_population(n, init)
     chaos = LogisticMap(rng)
     # backend='numpy' problems run all-numpy (the reference, and what speed comparisons start from).
-    compiled = kernels.AVAILABLE and getattr(problem, "backend", "auto") != "numpy"
+    compiled = compiled_operators(problem)
     learner = kernels.learner_candidates if compiled else kernels.learner_candidates_numpy
     while ev.remaining > 0:
         # 1-2. Teacher redefinition and elite replacement of the worst learner.

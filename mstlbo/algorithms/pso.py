@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kernels
-from .common import DEFAULT_MAX_FES, OptimizeResult, Run
+from .common import DEFAULT_MAX_FES, OptimizeResult, Run, compiled_operators
 
 
 def pso(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, init: str = "via", pop_size: int = 50,
@@ -17,7 +17,7 @@ def pso(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, in
     best_x, best_f = x.copy(), f.copy()
     vlim = v_max * run.span
     # The move is compiled where numba is (kernels.pso_move; the numpy reference: pso_move_numpy).
-    compiled = kernels.AVAILABLE and getattr(problem, "backend", "auto") != "numpy"
+    compiled = compiled_operators(problem)
     move = kernels.pso_move if compiled else kernels.pso_move_numpy
     while ev.remaining > 0:
         g = best_x[np.argmin(best_f)]

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kernels
-from .common import DEFAULT_MAX_FES, OptimizeResult, Run
+from .common import DEFAULT_MAX_FES, OptimizeResult, Run, compiled_operators
 
 
 def tlbo(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, init: str = "via", pop_size: int = 50) -> OptimizeResult:
@@ -13,7 +13,7 @@ def tlbo(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, i
     n, d = pop_size, problem.dim
     x, f = run.initial_population(n, init)
     # Both phases' arithmetic is compiled where numba is (the numpy reference: tlbo_*_numpy).
-    compiled = kernels.AVAILABLE and getattr(problem, "backend", "auto") != "numpy"
+    compiled = compiled_operators(problem)
     teach = kernels.tlbo_teacher if compiled else kernels.tlbo_teacher_numpy
     learn = kernels.tlbo_learner if compiled else kernels.tlbo_learner_numpy
     while ev.remaining > 0:
