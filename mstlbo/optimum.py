@@ -65,7 +65,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .polygons import convex_corners, polygon_arrays, prism_gaps, segment_prism_sd
+from .polygons import _point_segment, convex_corners, polygon_arrays, prism_gaps, segment_prism_sd
 from .problem import segment_axis_distance
 from .scenario import Scenario
 
@@ -347,8 +347,6 @@ def _arc_free(theta0, dtheta, mids, cosw):
 def _add_arcs(graph: _Graph, centers, radii, box, prisms=None):
     """Arcs between angularly consecutive tangent points on each circle, where free."""
     blocked = _blocked_intervals(centers, radii, box)
-    if prisms is not None:
-        e0, e1 = prisms.e0[prisms.mask], prisms.e1[prisms.mask]  # (E, 2) every real edge
     on_circle: dict[int, list[int]] = {}
     for v, c in enumerate(graph.circle):
         if c >= 0:
@@ -357,13 +355,18 @@ def _add_arcs(graph: _Graph, centers, radii, box, prisms=None):
         if len(nodes) < 2:
             continue
         nodes.sort(key=lambda v: graph.angle[v])
+        r, ctr = float(radii[c]), centers[c]
+        if prisms is not None:
+            # Only prisms whose bounding circle comes within the margin of this circle can come within
+            # the margin of an arc on it (the segment checks prune the same way, segment_prism_sd).
+            near = np.hypot(*(prisms.centers - ctr).T) < r + prisms.bounds + prisms.margin
+            e0, e1 = prisms.e0[prisms.mask & near[:, None]], prisms.e1[prisms.mask & near[:, None]]
         for a, b in zip(nodes, nodes[1:] + nodes[:1]):
             t0 = graph.angle[a]
             dt = (graph.angle[b] - t0) % TWO_PI
             if not _arc_free(t0, dt, *blocked[c]):
                 continue
-            r, ctr = float(radii[c]), centers[c]
-            if prisms is not None and arc_edge_distance(ctr, r, t0, dt, e0, e1).min() < prisms.margin - TOLERANCE:
+            if prisms is not None and len(e0) and arc_edge_distance(ctr, r, t0, dt, e0, e1).min() < prisms.margin - TOLERANCE:
                 continue
             graph.edge(a, b, r * dt, ("arc", ctr, r, t0, dt), ("arc", ctr, r, t0 + dt, -dt))
 
@@ -385,8 +388,6 @@ def arc_edge_distance(ctr, r, t0, dt, e0, e1) -> np.ndarray:
     within = ((theta - t0) % TWO_PI) <= dt + 1e-12
     within[:, :2] = True
     x, y = r * np.cos(theta), r * np.sin(theta)
-    from .polygons import _point_segment
-
     d = _point_segment(x, y, a[:, 0:1], a[:, 1:2], b[:, 0:1], b[:, 1:2])
     d = np.where(within, d, np.inf).min(axis=1)
     # Crossings: |a + s ab| = r for s in [0, 1], at an angle inside the arc.
