@@ -118,6 +118,16 @@ def plan(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_fes: 
     The optimiser, the feasibility verdict and the reference optimum all use the scenario with its
     safe ranges grown by ``allowance``; plan.json keeps the scenario as given, and the allowance.
     """
+    doc, result, _ = plan_with_reference(scenario, algorithm, seed, max_fes, collision, progress, allowance, restarts,
+                                         polish, routes)
+    return doc, result
+
+
+def plan_with_reference(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_fes: int = DEFAULT_MAX_FES,
+                        collision: str = "segment", progress: bool = False, allowance: float = 0.0, restarts: int = 1,
+                        polish: float | None = None, routes: bool | None = None):
+    """As :func:`plan`, and the reference Optimum it measured the plan against (None: no collision-free
+    path exists), for plan.png (write_outputs) without computing it again."""
     planning = with_allowance(scenario, allowance)
     problem, result = optimise(planning, algorithm, seed, max_fes, collision, progress=progress, restarts=restarts,
                                polish=polish, routes=routes)
@@ -130,20 +140,24 @@ def plan(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_fes: 
     doc["restarts"] = restarts
     doc["polish"] = polish_share(restarts, max_fes, polish)
     doc["routes"] = (restarts > 1) if routes is None else bool(routes)
-    return doc, result
+    return doc, result, opt
 
 
-def write_outputs(out_dir: str | Path, document: dict, scenario: Scenario, result: OptimizeResult | None = None) -> list[Path]:
-    """plan.json and plan.png in out_dir; returns the paths written. (The mission files, which need
-    MAVLink's mission items, are the mission layer's: mission.cli.common.write_plan_files.)"""
+def write_outputs(out_dir: str | Path, document: dict, scenario: Scenario, result: OptimizeResult | None = None,
+                  reference=None) -> list[Path]:
+    """plan.json and plan.png in out_dir; returns the paths written. ``reference``: the plan's reference
+    Optimum where the caller has it (plan_with_reference), else computed here. (The mission files,
+    which need MAVLink's mission items, are the mission layer's: mission.cli.common.write_plan_files.)"""
     from .figures import plan_figure
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_plan(out / "plan.json", document)
-    try:
-        optimum_path = reference_optimum(with_allowance(scenario, document.get("flight_allowance_m", 0.0))).path
-    except ValueError:
-        optimum_path = None
+    if reference is None:
+        try:
+            reference = reference_optimum(with_allowance(scenario, document.get("flight_allowance_m", 0.0)))
+        except ValueError:
+            reference = None
+    optimum_path = None if reference is None else reference.path
     plan_figure(out / "plan.png", scenario, document, optimum_path)
     return [out / "plan.json", out / "plan.png"]

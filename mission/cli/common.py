@@ -27,8 +27,9 @@ def default_run_dir(name: str) -> Path:
 
 
 def plan_from_args(args):
-    """Load the scenario and plan it as the command line says: (scenario, plan document, result)."""
-    from mstlbo.planning import plan
+    """Load the scenario and plan it as the command line says: (scenario, plan document, result, the
+    reference Optimum the plan was measured against, for write_plan_files)."""
+    from mstlbo.planning import plan_with_reference
 
     scenario = load_scenario(args.scenario)
     if args.max_fes < 1:
@@ -37,10 +38,10 @@ def plan_from_args(args):
         raise UsageError(f"--flight-allowance must be >= 0, got {args.flight_allowance}")
     if not 1 <= args.restarts <= args.max_fes:
         raise UsageError(f"--restarts must be between 1 and --max-fes, got {args.restarts}")
-    doc, result = plan(scenario, args.algorithm, args.seed, args.max_fes, args.collision,
-                       progress=not args.no_progress, allowance=args.flight_allowance, restarts=args.restarts,
-                       routes=False if getattr(args, "no_routes", False) else None)
-    return scenario, doc, result
+    doc, result, reference = plan_with_reference(
+        scenario, args.algorithm, args.seed, args.max_fes, args.collision, progress=not args.no_progress,
+        allowance=args.flight_allowance, restarts=args.restarts, routes=False if getattr(args, "no_routes", False) else None)
+    return scenario, doc, result, reference
 
 
 def run_dir_for(args, name: str) -> Path:
@@ -51,10 +52,10 @@ def run_dir_for(args, name: str) -> Path:
     return out
 
 
-def write_plan_files(out: Path, doc, scenario, items: list[Item], result=None) -> list[Path]:
+def write_plan_files(out: Path, doc, scenario, items: list[Item], result=None, reference=None) -> list[Path]:
     """plan.json and plan.png (mstlbo); mission.waypoints and mission.plan (QGroundControl) written
     from the items that are uploaded; plan.geojson and plan.kml (the flown track is added to both
-    after a flight, by the analysis)."""
+    after a flight, by the analysis). ``reference``: plan_from_args' Optimum (else computed again)."""
     from mstlbo.export import atomic_write, write_plan
     from mstlbo.geofiles import write_geo_files
     from mstlbo.planning import write_outputs
@@ -62,7 +63,7 @@ def write_plan_files(out: Path, doc, scenario, items: list[Item], result=None) -
     from ..qgc import to_qgc_plan
 
     try:
-        files = write_outputs(out, doc, scenario, result)
+        files = write_outputs(out, doc, scenario, result, reference)
         atomic_write(out / "mission.waypoints", to_wpl(items))
         write_plan(out / "mission.plan", to_qgc_plan(items, area_corners(scenario)))
         geo = write_geo_files(out, scenario, doc["waypoints"])

@@ -108,7 +108,7 @@ def _prepare(args) -> Job:
     from mstlbo.export import load_plan
 
     t_plan = time.monotonic()
-    result = None
+    result = reference = None
     if args.plan and str(args.plan).lower().endswith(".plan"):
         from .common import load_qgc_job
 
@@ -116,11 +116,11 @@ def _prepare(args) -> Job:
     elif args.plan:
         doc, scenario, path_enu = load_plan(args.plan)
     else:
-        scenario, doc, result = plan_from_args(args)
+        scenario, doc, result, reference = plan_from_args(args)
         path_enu = result.path
     run_dir = run_dir_for(args, scenario.name)
     items = build_mission(doc["waypoints"], args.speed, args.end)
-    write_plan_files(run_dir, doc, scenario, items, result)
+    write_plan_files(run_dir, doc, scenario, items, result, reference)
     first, goal = waypoint_seqs(items)
     record = RunRecord(run_dir, getattr(args, "argv", None), args)
     record["phases"]["plan"] = round(time.monotonic() - t_plan, 3)

@@ -82,9 +82,9 @@ def main_parser() -> argparse.ArgumentParser:
 
 
 def plan_only(args) -> int:
-    scenario, doc, result = plan_from_args(args)
+    scenario, doc, result, reference = plan_from_args(args)
     out = run_dir_for(args, scenario.name)
-    files = write_plan_files(out, doc, scenario, build_mission(doc["waypoints"], args.speed, args.end), result)
+    files = write_plan_files(out, doc, scenario, build_mission(doc["waypoints"], args.speed, args.end), result, reference)
     gap = doc["gap_percent"]
     gap_txt = "n/a" if gap is None else f"{gap:+.2f}% vs the {'exact' if doc['optimum']['exact'] else 'lower-bound'} optimum {doc['optimum']['length']:.2f} m"
     print(f"{args.algorithm} seed {args.seed}: cost {doc['cost']['total']:.3f}, length {doc['cost']['length']:.2f} m ({gap_txt}), "

@@ -170,9 +170,9 @@ def _plan(camp: Campaign) -> Path:
         plan_dir.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(args.plan, plan_dir / "plan.json")
     else:
-        scenario, doc, result = plan_from_args(args)
+        scenario, doc, result, reference = plan_from_args(args)
         path_enu = result.path
-        write_plan_files(plan_dir, doc, scenario, build_mission(doc["waypoints"], args.speed, args.end), result)
+        write_plan_files(plan_dir, doc, scenario, build_mission(doc["waypoints"], args.speed, args.end), result, reference)
     try:
         check_plan(scenario, path_enu)
     except SafetyError as exc:
