@@ -62,20 +62,18 @@ def best_n_waypoint_path(sc, tries: int = 3):
 
 
 def main(argv=None) -> int:
-    from mstlbo.optimum import optimum
-    from mstlbo.planning import DEFAULT_FLIGHT_ALLOWANCE, with_allowance
+    from mstlbo.planning import DEFAULT_FLIGHT_ALLOWANCE
     from mstlbo.scenario import ScenarioError
     from mstlbo.study import scenario_and_optimum
 
     names = (argv if argv is not None else sys.argv[1:]) or ["random:100", "random:103", "random:406"]
     print("| scenario | waypoints | optimum (m) | best n-waypoint path (m) | above the optimum |\n|---|---|---|---|---|")
     for name in names:
-        sc, _ = scenario_and_optimum(name)
         try:
-            sc = with_allowance(sc, DEFAULT_FLIGHT_ALLOWANCE)
-        except ScenarioError:
-            pass  # planned as given, as scripts/default_plan.py does
-        opt = optimum(sc).length
+            sc, ref = scenario_and_optimum(name, DEFAULT_FLIGHT_ALLOWANCE)
+        except ScenarioError:  # planned as given, as scripts/default_plan.py does
+            sc, ref = scenario_and_optimum(name)
+        opt = ref.length
         best = best_n_waypoint_path(sc)
         above = "n/a (none feasible)" if best is None else f"{100 * (best / opt - 1):.2f}%"
         print(f"| {name} | {sc.n_waypoints} | {opt:.3f} | {'n/a' if best is None else f'{best:.3f}'} | {above} |")
