@@ -20,6 +20,7 @@ from mstlbo.export import atomic_write, load_plan, write_json
 
 from ..flown import FlightLogError, read_flown
 from .measure import truth_log
+from .text import metres as _m
 
 CAMPAIGN_FORMAT = 1
 # A run whose flight process refused to take off: a safety check of mission.vehicle.safety (home, take-off,
@@ -155,10 +156,6 @@ def write_campaign(out: Path, doc: dict) -> list[Path]:
             doc.setdefault("warnings", []).append(f"campaign.rrd not written: {exc}")
             write_json(out / "campaign.json", doc)
     return written
-
-
-def _m(v, digits=2):
-    return "n/a" if v is None else f"{v:.{digits}f}"
 
 
 def markdown(doc: dict) -> str:

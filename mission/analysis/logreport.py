@@ -12,20 +12,12 @@ import io
 
 import numpy as np
 
+from .text import metres as _m, table as _table
+
 MODE_COLOURS = {"AUTO": "#7b1fa2", "RTL": "#d32f2f", "SMART_RTL": "#ef6c00", "LAND": "#1565c0", "LOITER": "#2e7d32",
                 "GUIDED": "#00838f", "BRAKE": "#6d4c41", "STABILIZE": "#757575", "ALT_HOLD": "#9e9d24", "POSHOLD": "#558b2f"}
 OTHER_COLOUR = "#424242"
 KIND_NAMES = {"dataflash": "DataFlash log", "tlog": "telemetry log (tlog)"}
-
-
-def _m(v, digits: int = 2) -> str:
-    return "n/a" if v is None else f"{v:.{digits}f}"
-
-
-def _table(header: list[str], rows: list[list]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
 
 
 # ---------------------------------------------------------------- text

@@ -17,6 +17,8 @@ import numpy as np
 
 from mstlbo.export import atomic_write
 
+from .text import metres as _m, table as _table
+
 PLANNED = "#f2c200"  # the paper's yellow
 PLANNED_EDGE = "#6b5500"  # a dark outline so the yellow reads on white
 FLOWN = "#7b1fa2"  # the paper's purple
@@ -125,10 +127,6 @@ def _log_sections(r: dict) -> list[str]:
 
 # ---------------------------------------------------------------- markdown
 
-def _m(v, digits: int = 2) -> str:
-    return "n/a" if v is None else f"{v:.{digits}f}"
-
-
 def markdown(r: dict) -> str:
     verdict = "PASSED" if r["passed"] else "FAILED (" + ", ".join(r["failed_checks"]) + ")"
     parts = [
@@ -151,12 +149,6 @@ def markdown(r: dict) -> str:
         parts.append("## Warnings\n\n" + "\n".join(f"- {w}" for w in r["warnings"]) + "\n")
     parts.append(METHOD)
     return "\n".join(parts)
-
-
-def _table(header: list[str], rows: list[list]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
 
 
 def _safety_section(r: dict, headline: str) -> str:
