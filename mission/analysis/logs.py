@@ -34,10 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..flown import FlightLog, FlightLogError, _flight_log
+from ..flown import TRUTH_COLUMNS, FlightLog, FlightLogError, _flight_log
 from ..items import Item
 
-TRUTH_COLUMNS = ("true_lat", "true_lon", "true_alt", "true_east", "true_north", "true_up")
 COPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 7: "CIRCLE",
                 9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD", 17: "BRAKE", 18: "THROW",
                 19: "AVOID_ADSB", 20: "GUIDED_NOGPS", 21: "SMART_RTL", 22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG",
