@@ -24,7 +24,7 @@ from mstlbo.export import load_plan
 
 from ..items import DEFAULT_SPEED_M_S, DO_CHANGE_SPEED, END_OF, build_mission, compare, items_from_dicts
 from .logs import VehicleLog, VehicleLogError, read_vehicle_log
-from .measure import Analysis, Thresholds, measure, stats
+from .measure import Analysis, Thresholds, cross_track_of, measure, stats
 
 FIX_TYPES = {0: "no GPS", 1: "no fix", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK float", 6: "RTK fixed", 7: "static", 8: "PPP"}
 GAP_FACTOR, GAP_MIN_S = 3.0, 0.3  # a flown.csv gap: this many median intervals and at least this long
@@ -234,8 +234,8 @@ def check_run_log(run_dir: Path, a: Analysis, run_info: dict, thresholds: Thresh
                        "dataflash_samples": int(len(bin_t)), "flown_csv_samples": int(len(flown.t))}
     out["position_difference"] = _position_difference(flown, bin_t, vlog.flight.enu, out["gaps"]["intervals"])
     retimed = _retimed(vlog.flight, bin_t)
-    b = measure(Path(run_dir), a.plan_doc, a.scenario, a.planned, retimed, run_info, thresholds)
-    ct_f, ct_b = a.report["cross_track"], b.report["cross_track"]
+    # Only the log's cross-track is compared: not a whole second analysis (its clearances cost the most).
+    ct_f, ct_b = a.report["cross_track"], cross_track_of(retimed, a.plan_doc, a.planned, run_info, thresholds)
     out["cross_track"] = {"flown_csv": {k: ct_f[k] for k in ("mean", "rms", "p95", "max")},
                           "dataflash": {k: ct_b[k] for k in ("mean", "rms", "p95", "max")},
                           "largest_difference_m": _largest_difference(ct_f, ct_b)}

@@ -268,22 +268,22 @@ def obstacle_clearance(scenario: Scenario, planned, x, t, unseen=None) -> list[d
 
 def _unseen_out(gaps: np.ndarray, unseen) -> np.ndarray:
     """(S, K) clearances with the rows of unseen segments set to +inf (not measured)."""
-    if unseen is not None and len(unseen) == len(gaps) and unseen.any():
+    if unseen is not None and unseen.any():  # (a single sample: no segment unseen, one zero-length segment)
         gaps = gaps.copy()
         gaps[unseen] = np.inf
     return gaps
 
 
-def telemetry_gaps(t, x, max_gap: float) -> dict:
+def telemetry_gaps(t, x, max_gap: float) -> tuple[dict, np.ndarray]:
     """Where consecutive samples are more than ``max_gap`` seconds apart: the vehicle's track there is
-    unknown. ``unseen``: (S,) mask over the sample-to-sample segments (as_segments)."""
+    unknown. Returns report.json's ``telemetry_gaps`` and ``unseen``, the (S,) mask over the
+    sample-to-sample segments (as_segments) that span one."""
     dt = np.diff(t)
     unseen = dt > max_gap
     gaps = [{"t_from": float(t[i]), "t_to": float(t[i + 1]), "duration_s": float(dt[i]),
              "chord_m": float(np.linalg.norm(x[i + 1] - x[i]))} for i in np.nonzero(unseen)[0]]
     return {"max_gap_s": max_gap, "count": len(gaps), "unknown_s": float(dt[unseen].sum()),
-            "longest_s": max((g["duration_s"] for g in gaps), default=0.0), "gaps": gaps[:MAX_LISTED_INTERVALS],
-            "unseen": unseen}
+            "longest_s": max((g["duration_s"] for g in gaps), default=0.0), "gaps": gaps[:MAX_LISTED_INTERVALS]}, unseen
 
 
 def prism_clearance(scenario: Scenario, planned, x, t, unseen=None) -> list[dict]:
@@ -458,6 +458,18 @@ def navigation_error(truth: FlightLog, window: slice) -> dict:
             "mean_north": float(d[:, 1].mean()) if len(d) else None}
 
 
+def cross_track_of(log: FlightLog, doc: dict, planned, run_info: dict, thresholds: Thresholds | None = None) -> dict:
+    """The cross-track statistics :func:`measure` reports for ``log`` (on its truth where it has one),
+    without the rest of the analysis (clearances, band, checks)."""
+    th = thresholds or Thresholds()
+    th.validate()
+    track = truth_log(log)
+    track = log if track is None else track
+    win = find_window(track, planned, seq_layout(run_info, doc["waypoints"]), th.accept_radius_m)
+    dev, _, _ = nearest_on_polyline(track.enu[win["i_start"]:win["i_end"] + 1], planned)
+    return stats(dev)
+
+
 def _measure_track(run_dir, doc, scenario, planned, log: FlightLog, run_info, th: Thresholds) -> Analysis:
     win = find_window(log, planned, seq_layout(run_info, doc["waypoints"]), th.accept_radius_m)
     w = slice(win["i_start"], win["i_end"] + 1)
@@ -475,8 +487,7 @@ def _report(run_dir, doc, scenario, planned, log, run_info, win, th, arrays) -> 
     x, t = log.enu[w], log.t[w]
     length, speed, duration = lengths_and_speed(planned, x, t, None if log.vel is None else log.vel[w])
     i_max = int(np.argmax(dev)) if dev.size else None
-    gaps = telemetry_gaps(log.t, log.enu, th.max_sample_gap_s)
-    unseen = gaps.pop("unseen")
+    gaps, unseen = telemetry_gaps(log.t, log.enu, th.max_sample_gap_s)
     report = {
         "format": REPORT_FORMAT, "run_dir": str(run_dir), "plan": "plan.json", "flown": "flown.csv",
         "algorithm": doc.get("algorithm"), "seed": doc.get("seed"), "scenario": scenario.name,
