@@ -289,9 +289,9 @@ def test_bad_tlogs_are_one_line(capsys, tmp_path, plan, case):
 
 # ---------------------------------------------------------------- our own run: flown.csv against its .BIN
 
-def write_run_with_bin(tmp_path, plan, gap=(4.0, 5.5), with_t0=True):
+def write_run_with_bin(tmp_path, plan, gap=(4.0, 5.5), with_t0=True, gaps=None):
     """A run directory as a SITL flight leaves it: flown.csv at 20 Hz from the mission start (with the link lost
-    for ``gap`` seconds), run.json, and the flight's .BIN."""
+    for ``gap`` seconds, or for each of ``gaps``), run.json, and the flight's .BIN."""
     run = tmp_path / "run"
     run.mkdir()
     (run / "plan.json").write_text(plan.read_text())
@@ -300,7 +300,9 @@ def write_run_with_bin(tmp_path, plan, gap=(4.0, 5.5), with_t0=True):
     t0 = BOOT_S + 0.95 - 0.013  # the recorder's t = 0: the last position before MISSION_START
     boot = np.arange(t0, frames[-1, 0] + 0.5, 0.05)
     t = boot - t0
-    keep = ~((t > gap[0]) & (t < gap[1]))
+    keep = np.ones(len(t), bool)
+    for a, b in gaps or [gap]:
+        keep &= ~((t > a) & (t < b))
     x = sample(frames, boot)[keep]
     lat, lon, alt = SCENARIO.frame.to_geodetic(x[:, 0], x[:, 1], x[:, 2])
     rows = [",".join(COLUMNS)] + [f"{a:.3f},{b:.8f},{c:.8f},{d:.3f},{e:.3f},{n:.3f},{d:.3f},0,0,0,3"
@@ -327,6 +329,17 @@ def test_a_runs_own_dataflash_log_shows_what_the_link_lost(tmp_path, plan, with_
     assert dc["cross_track"]["largest_difference_m"] < 0.02
     md = (run / "report.md").read_text()
     assert "## flown.csv against the vehicle's DataFlash log" in md and "3.95-5.50 s" in md
+
+
+def test_every_gap_is_left_out_of_the_position_difference_not_only_the_listed_ones(tmp_path, plan):
+    """report.json lists 20 gaps; the 21st, across the corner at t 10.7 s, must still be left out of the
+    flown.csv-vs-log difference (flown.csv has no sample there, only a chord). Before: only the listed 20
+    were, and the chord across the corner read as a 0.9 m difference."""
+    short = [(0.5 + 0.42 * k, 0.85 + 0.42 * k) for k in range(20)]
+    run = write_run_with_bin(tmp_path, plan, gaps=[*short, (9.7, 11.7)])
+    dc = analyze_run(run)["dataflash_check"]
+    assert dc["gaps"]["count"] == 21 and len(dc["gaps"]["intervals"]) == 20
+    assert dc["position_difference"]["horizontal"]["max"] < 0.03
 
 
 def test_an_unreadable_run_log_does_not_stop_the_analysis(tmp_path, plan):

@@ -24,7 +24,7 @@ from mstlbo.export import load_plan
 
 from ..items import DEFAULT_SPEED_M_S, DO_CHANGE_SPEED, END_OF, build_mission, compare, items_from_dicts
 from .logs import VehicleLog, VehicleLogError, read_vehicle_log
-from .measure import Analysis, Thresholds, cross_track_of, measure, stats
+from .measure import MAX_LISTED_INTERVALS, Analysis, Thresholds, cross_track_of, measure, stats
 
 FIX_TYPES = {0: "no GPS", 1: "no fix", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK float", 6: "RTK fixed", 7: "static", 8: "PPP"}
 GAP_FACTOR, GAP_MIN_S = 3.0, 0.3  # a flown.csv gap: this many median intervals and at least this long
@@ -227,12 +227,12 @@ def check_run_log(run_dir: Path, a: Analysis, run_info: dict, thresholds: Thresh
     out["time_alignment"] = {"shift_s": shift, "how": how}
     bin_t = vlog.flight.t + shift  # on flown.csv's time base
     flown = a.log
-    out["gaps"] = flown_gaps(flown.t, bin_t)
+    out["gaps"], every_gap = flown_gaps(flown.t, bin_t)
     out["coverage"] = {"flown_csv_s": [float(flown.t[0]), float(flown.t[-1])],
                        "dataflash_s": [float(bin_t[0]), float(bin_t[-1])],
                        "dataflash_after_flown_csv_s": float(max(0.0, bin_t[-1] - flown.t[-1])),
                        "dataflash_samples": int(len(bin_t)), "flown_csv_samples": int(len(flown.t))}
-    out["position_difference"] = _position_difference(flown, bin_t, vlog.flight.enu, out["gaps"]["intervals"])
+    out["position_difference"] = _position_difference(flown, bin_t, vlog.flight.enu, every_gap)
     retimed = _retimed(vlog.flight, bin_t)
     # Only the log's cross-track is compared: not a whole second analysis (its clearances cost the most).
     ct_f, ct_b = a.report["cross_track"], cross_track_of(retimed, a.plan_doc, a.planned, run_info, thresholds)
@@ -274,18 +274,19 @@ def _fit_shift(log, flown) -> float:
     return (lo + hi) / 2
 
 
-def flown_gaps(t, bin_t) -> dict:
-    """Intervals where flown.csv has no sample for much longer than usual, and the log samples inside them."""
+def flown_gaps(t, bin_t) -> tuple[dict, list]:
+    """Intervals where flown.csv has no sample for much longer than usual, and the log samples inside them:
+    report.json's entry (the first MAX_LISTED_INTERVALS listed) and every interval."""
     dt = np.diff(t)
     if not dt.size:
-        return {"median_interval_s": None, "intervals": [], "count": 0, "dataflash_samples_inside": 0, "longest_s": 0.0}
+        return {"median_interval_s": None, "intervals": [], "count": 0, "dataflash_samples_inside": 0, "longest_s": 0.0}, []
     med = float(np.median(dt))
     limit = max(GAP_FACTOR * med, GAP_MIN_S)
     idx = np.nonzero(dt > limit)[0]
     intervals = [[float(t[i]), float(t[i + 1])] for i in idx]
     inside = sum(int(((bin_t > a) & (bin_t < b)).sum()) for a, b in intervals)
-    return {"median_interval_s": med, "limit_s": limit, "count": len(intervals), "intervals": intervals[:20],
-            "longest_s": float(dt[idx].max()) if idx.size else 0.0, "dataflash_samples_inside": inside}
+    return {"median_interval_s": med, "limit_s": limit, "count": len(intervals), "intervals": intervals[:MAX_LISTED_INTERVALS],
+            "longest_s": float(dt[idx].max()) if idx.size else 0.0, "dataflash_samples_inside": inside}, intervals
 
 
 def _position_difference(flown, bin_t, bin_enu, gaps) -> dict:
