@@ -11,12 +11,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import kernels
 from .problem import PathProblem, check_path
 
 DEFAULT_MAX_FES = 150_000  # the paper's termination criterion (Section 4.1)
 
 
 class Evaluator:
+    """Counts evaluations, refuses rows past the budget, and keeps two incumbents: the least cost J
+    (what the optimiser minimises) and the least J among rows with no penalty at all (J2 = J3 = 0),
+    which :func:`finish` returns where the first one fails the geometric check. The paper's penalty
+    for crossing two safe ranges where they overlap (a tree line) can be less than the detour round
+    them, so the least J is then a collision however long the optimiser runs."""
+
     def __init__(self, problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, progress=None):
         if max_fes < 1:
             raise ValueError(f"max_fes must be >= 1, got {max_fes}")
@@ -26,8 +33,11 @@ class Evaluator:
         self.iterations = 0
         self.best_x: np.ndarray | None = None
         self.best_f = math.inf
+        self.unpenalised_x: np.ndarray | None = None  # the least-J row with J2 = J3 = 0
+        self.unpenalised_f = math.inf
         self.history: list[tuple[int, int, float]] = []  # (fes, iteration, best cost so far)
         self._progress = progress  # callable(fes, max_fes, best) or None
+        self._best_unpenalised = kernels.best_unpenalised if kernels.compiled_for(problem) else kernels.best_unpenalised_numpy
 
     @property
     def remaining(self) -> int:
@@ -43,11 +53,11 @@ class Evaluator:
         m = len(x)
         n = min(m, self.max_fes - self.fes)
         if n == m:
-            out = np.asarray(self.problem.cost(x), dtype=float)
+            out, violation = self.problem.evaluate(x)
         else:
-            out = np.full(m, np.inf)
+            out, violation = np.full(m, np.inf), np.ones(m)
             if n > 0:
-                out[:n] = self.problem.cost(x[:n])
+                out[:n], violation[:n] = self.problem.evaluate(x[:n])
         if n > 0:
             self.fes += n
             i = int(out[:n].argmin())
@@ -55,6 +65,10 @@ class Evaluator:
             if best < self.best_f:
                 self.best_f = best
                 self.best_x = np.array(x[i], float)
+            j = i if violation[i] == 0.0 else self._best_unpenalised(out, violation, n)
+            if j >= 0 and out[j] < self.unpenalised_f:
+                self.unpenalised_f = float(out[j])
+                self.unpenalised_x = np.array(x[j], float)
             if self._progress is not None:
                 self._progress(self.fes, self.max_fes, self.best_f)
         return out
@@ -81,18 +95,28 @@ class OptimizeResult:
     wall_time: float
     history: list[tuple[int, int, float]] = field(repr=False)  # (fes, iteration, best cost)
     initial_cost: float = math.nan  # best cost of the initial population
+    # The least cost evaluated collided, so the result is the least-cost evaluated path with no
+    # penalty at all (Evaluator, finish).
+    fallback: bool = False
 
 
 def finish(name: str, ev: Evaluator, seed, t0: float, initial_cost: float) -> OptimizeResult:
     """Package the evaluator's best into a result (terms and the geometric check recomputed once)."""
     prob = ev.problem
-    x = ev.best_x
-    terms = {k: float(v[0]) for k, v in prob.terms(x[None]).items()}
+    x, fallback = ev.best_x, False
     path = prob.paths(x[None])[0]
     feas = check_path(prob.scenario, path)
+    if not feas.feasible and ev.unpenalised_x is not None:
+        # The least J collides, a costlier evaluated path does not (Evaluator): the safe one. (It can
+        # still fail the check under the paper's midpoint collision model, which then keeps the first.)
+        alt_path = prob.paths(ev.unpenalised_x[None])[0]
+        alt = check_path(prob.scenario, alt_path)
+        if alt.feasible:
+            x, path, feas, fallback = ev.unpenalised_x, alt_path, alt, True
+    terms = {k: float(v[0]) for k, v in prob.terms(x[None]).items()}
     return OptimizeResult(
         algorithm=name, x=x, path=path, cost=float(prob.combine({k: np.array([v]) for k, v in terms.items()})[0]),
         terms=terms, feasible=feas.feasible, min_clearance=feas.min_clearance, fes=ev.fes, max_fes=ev.max_fes,
         iterations=ev.iterations, seed=seed, wall_time=time.perf_counter() - t0, history=ev.history,
-        initial_cost=initial_cost,
+        initial_cost=initial_cost, fallback=fallback,
     )

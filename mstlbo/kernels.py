@@ -76,6 +76,12 @@ FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 AVAILABLE = numba is not None
 
 
+def compiled_for(problem) -> bool:
+    """Whether the compiled kernels serve ``problem`` (its optimisers' operators, its Evaluator):
+    where numba is, unless the problem asks for the numpy reference (``backend="numpy"``)."""
+    return AVAILABLE and getattr(problem, "backend", "auto") != "numpy"
+
+
 def _jit(fn):
     if numba is None:
         return fn
@@ -186,28 +192,56 @@ def terms(x, *args) -> dict[str, np.ndarray]:
     return {"length": out[0], "collision": out[1], "altitude": out[2]}
 
 
-def _cost(x, start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, w_len, w_col, w_alt, out):
+def _cost(x, start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, w_len, w_col, w_alt, out, violation):
     n = x.shape[0]
     length, collision, altitude = np.empty(n), np.empty(n), np.empty(n)
     _terms(x, start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, length, collision, altitude)
     for i in range(n):
         out[i] = w_len * length[i] + w_col * collision[i] + w_alt * altitude[i]
+        violation[i] = collision[i] + altitude[i]
 
 
 _cost = _jit(_cost)
 
 
-def cost(x, args, weights) -> np.ndarray:
-    """J of eq. (1) per row, weights (b1, b2, b3): the terms and their sum in one compiled call
-    (the optimisers call this ~3000 times a run, so the per-call overhead counts)."""
+def evaluate(x, args, weights) -> tuple[np.ndarray, np.ndarray]:
+    """J of eq. (1) per row, weights (b1, b2, b3), and each row's J2 + J3 (0: no penalty at all): the
+    terms and their sum in one compiled call (the optimisers call this ~3000 times a run, so the
+    per-call overhead counts)."""
     x = np.asarray(x, dtype=np.float64)
     if x.ndim == 1:
         x = x[None]
     if not x.flags.c_contiguous:
         x = np.ascontiguousarray(x)
-    out = np.empty(x.shape[0])
-    _cost(x, *args, *weights, out)
-    return out
+    out, violation = np.empty(x.shape[0]), np.empty(x.shape[0])
+    _cost(x, *args, *weights, out, violation)
+    return out, violation
+
+
+def cost(x, args, weights) -> np.ndarray:
+    """J of eq. (1) per row (see evaluate)."""
+    return evaluate(x, args, weights)[0]
+
+
+def _best_unpenalised(f, violation, n):
+    best, at = math.inf, -1
+    for i in range(n):
+        if violation[i] == 0.0 and f[i] < best:
+            best, at = f[i], i
+    return at
+
+
+_best_unpenalised = _jit_exact(_best_unpenalised)
+
+
+def best_unpenalised(f, violation, n: int) -> int:
+    """The index of the least f among the first n rows whose violation is 0; -1 if there is none."""
+    return int(_best_unpenalised(f, violation, n))
+
+
+def best_unpenalised_numpy(f, violation, n: int) -> int:
+    ok = np.flatnonzero(violation[:n] == 0.0)
+    return int(ok[f[ok].argmin()]) if ok.size else -1
 
 
 def warm_up(baselines: bool = True) -> float:
@@ -223,6 +257,7 @@ def warm_up(baselines: bool = True) -> float:
     lo, hi, f, idx = np.zeros(3), np.ones(3), np.zeros(2), np.zeros(2, dtype=np.int64)
     learner_candidates(u, f, u, u, lo, hi)
     logistic(0.3, np.empty(3))
+    best_unpenalised(f, f, 2)
     if baselines:
         aco_samples(u, idx, aco_sigma(u, idx, 0.5), u, lo, hi)
         ga_children(u, f, idx, idx, u[:1], u[:1], u[:1], f[:1], u[:1], 0.9, u, u, u, u, 0.1, lo, hi)

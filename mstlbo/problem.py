@@ -125,6 +125,10 @@ class PathProblem:
     # 'numba': the compiled kernel (mstlbo/kernels.py); 'numpy': the reference below; 'auto': the
     # kernel where numba is installed. Both give the same terms to 1e-9 (tests/test_kernels.py).
     backend: str = "auto"
+    # Feasibility first: every row with a penalty costs more than any row without (J plus a constant
+    # above every penalty-free J), so the least cost collides only where nothing else was found. For
+    # the polish of a run whose least J collided (mstlbo.restarts); the paper's cost otherwise.
+    feasibility_first: bool = False
 
     def __post_init__(self):
         if self.collision not in COLLISION_MODELS:
@@ -145,6 +149,8 @@ class PathProblem:
         # takes the kernel's weighted sum whole only where there are no prisms.
         kernel = self.backend == "numba" or (self.backend == "auto" and kernels.AVAILABLE)
         sc = self.scenario
+        # Each segment of a penalty-free path lies in the box, so its J (its length) is below this.
+        object.__setattr__(self, "_penalty_floor", (self.n_waypoints + 1) * float(np.linalg.norm(sc.upper - sc.lower)))
         object.__setattr__(self, "_kernel", kernel and kernels.kernel_args(
             sc.start, sc.goal, self._centers, self._inv_safe, self._ceilings, sc.z_min, sc.z_max, self.collision == "paper"))
 
@@ -230,10 +236,20 @@ class PathProblem:
 
     def cost(self, x) -> np.ndarray:
         """J of eq. (1) for each row: shape (N,)."""
+        return self.evaluate(x)[0]
+
+    def evaluate(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """J of eq. (1) for each row, and each row's J2 + J3: 0 where neither penalty applies (the
+        Evaluator keeps the best such row, mstlbo.budget)."""
         if self._kernel and self._prisms is None:
             w = self.weights
-            return kernels.cost(x, self._kernel, (w.length, w.collision, w.altitude))
-        return self.combine(self.terms(x))
+            f, violation = kernels.evaluate(x, self._kernel, (w.length, w.collision, w.altitude))
+        else:
+            t = self.terms(x)
+            f, violation = self.combine(t), t["collision"] + t["altitude"]
+        if self.feasibility_first:
+            f = np.where(violation > 0.0, f + self._penalty_floor, f)
+        return f, violation
 
 
 @dataclass(frozen=True)

@@ -107,7 +107,10 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
         x0 = start.x[None] + rng.normal(0.0, polish_noise, (n, problem.dim)) * (problem.upper - problem.lower)
         x0[0] = start.x  # the path itself, unperturbed: the polish can only improve on it
         tick = None if progress is None else (lambda f, m, b, off=offset, best=best: progress(off + f, max_fes, min(b, best)))
-        r = algorithm(problem, max_fes=share, seed=stream, progress=tick, **{**popts, "init": x0})
+        # A run whose least cost collided (a tree line whose safe ranges overlap: the paper's penalty
+        # for the overlap is less than the detour) is polished feasibility first, or it slides back in.
+        target = replace(problem, feasibility_first=True) if start.fallback else problem
+        r = algorithm(target, max_fes=share, seed=stream, progress=tick, **{**popts, "init": x0})
         done.append(_placed(r, offset, iterations, best))
         best = min(best, r.cost)
         offset += r.fes

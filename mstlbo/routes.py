@@ -25,7 +25,10 @@ from .polygons import convex_corners_outward, polygon_arrays
 from .problem import PathProblem
 
 BEARINGS = 8  # nodes round each safe range
-OUTSIDE = 1.05  # their distance from the centre, as a multiple of the safe radius (plus 5 cm)
+# Their distance from the centre, as a multiple of the safe radius (plus 5 cm): the ring's chords must
+# clear the safe circle (radius / cos(pi / BEARINGS)), or a route cannot go on round a pole from one
+# node to the next (round the end of a tree line whose safe ranges overlap, none could).
+OUTSIDE = 1.02 / np.cos(np.pi / BEARINGS)
 NEIGHBOURS = 4  # gap nodes between each obstacle and this many nearest others
 REUSE_PENALTY = 1.6  # a node a route used costs this much more to the next routes (per use)
 

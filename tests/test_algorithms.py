@@ -14,9 +14,9 @@ class CountingProblem(PathProblem):
 
     rows = 0
 
-    def cost(self, x):
+    def evaluate(self, x):  # what the Evaluator calls
         CountingProblem.rows += len(np.atleast_2d(x))
-        return super().cost(x)
+        return super().evaluate(x)
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,10 @@ def test_budget_is_never_exceeded_and_counted(builtin, name, max_fes):
     best = [h[2] for h in r.history]
     assert fes == sorted(fes) and fes[-1] == r.fes
     assert all(b1 >= b2 for b1, b2 in zip(best, best[1:]))  # best-so-far never worsens
-    assert r.cost == pytest.approx(best[-1])
+    if r.fallback:  # the least cost collided: the result is the best safe path evaluated (Evaluator)
+        assert r.feasible and r.cost > best[-1]
+    else:
+        assert r.cost == pytest.approx(best[-1])
     assert r.x.shape == (builtin.n_waypoints * 3,) and r.path.shape == (builtin.n_waypoints + 2, 3)
     assert np.all(r.x >= PathProblem(builtin).lower) and np.all(r.x <= PathProblem(builtin).upper)
 
@@ -82,11 +85,11 @@ def test_mstlbo_mutation_probability_falls_with_the_budget(builtin):
     changed = []
 
     class Spy(PathProblem):
-        def cost(self, x):
+        def evaluate(self, x):
             x = np.atleast_2d(x)
             if len(x) == 1:
                 changed.append(np.count_nonzero(x[0] != spy_ev_best()))
-            return super().cost(x)
+            return super().evaluate(x)
 
     best = {}
 
@@ -159,3 +162,36 @@ def test_polishing_the_best_runs_stays_in_the_budget_and_keeps_the_best(builtin,
     assert fes == sorted(fes) and fes[-1] == 12_000
     assert all(a >= b for a, b in zip(best, best[1:])) and best[-1] == pytest.approx(r.cost)
     assert r.iterations == len(r.history)
+
+
+def test_a_collision_cheaper_than_the_detour_is_not_the_result():
+    """The paper's penalty for cutting through two overlapping safe ranges of a tree line is less
+    than the detour round its end, so the least cost J collides; the result is then the least-cost
+    evaluated path with no penalty (budget.Evaluator), and the default plan finds the detour."""
+    from mstlbo.optimum import optimum
+    from mstlbo.planning import run_strategy
+    from test_routes import tree_line
+
+    sc = tree_line()
+    p = PathProblem(sc)
+    best = optimum(sc).length
+    plan = run_strategy(p, 150_000, seed=1)
+    assert plan.feasible and plan.min_clearance >= -1e-3
+    assert plan.terms["length"] <= best * 1.01
+    # A single run (the paper's): its least J cuts through the line, cheaper than the optimum; the
+    # result is the best safe path it evaluated, and says so.
+    r = ALGORITHMS["mstlbo"](p, max_fes=20_000, seed=2)
+    assert min(c for _, _, c in r.history) < best
+    assert r.fallback and r.feasible and r.cost >= best
+
+
+def test_evaluator_keeps_the_least_cost_row_without_penalty():
+    s = enu_scenario(obstacles=[(10.0, 0.0, 1.0)], waypoints=1)
+    from mstlbo.problem import Weights
+
+    p = PathProblem(s, weights=Weights(collision=1.0))  # a weak penalty: the collision is the cheapest
+    ev = Evaluator(p, max_fes=10)
+    rows = np.array([[10.0, 0.5, 5.0], [10.0, 9.0, 5.0], [10.0, 6.0, 5.0]])  # collides, long way, short way
+    f = ev(rows)
+    assert ev.best_f == f[0] and np.array_equal(ev.best_x, rows[0])
+    assert ev.unpenalised_f == f[2] and np.array_equal(ev.unpenalised_x, rows[2])

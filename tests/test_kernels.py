@@ -21,7 +21,18 @@ def assert_same(scenario, x, collision):
     for key in ("length", "collision", "altitude"):
         np.testing.assert_allclose(b[key], a[key], rtol=0, atol=TOL, err_msg=key)
     np.testing.assert_allclose(fast.cost(x), ref.cost(x), rtol=1e-12, atol=TOL)
+    # The Evaluator's penalty-free test reads J2 + J3 (budget.Evaluator).
+    np.testing.assert_allclose(fast.evaluate(x)[1], ref.evaluate(x)[1], rtol=0, atol=2 * TOL)
     return a
+
+
+def test_best_unpenalised_row_is_the_numpy_one():
+    rng = np.random.default_rng(4)
+    for n in (1, 5, 50):
+        f = rng.uniform(0, 10, 60)
+        v = np.where(rng.random(60) < 0.3, 0.0, rng.random(60))
+        assert kernels.best_unpenalised(f, v, n) == kernels.best_unpenalised_numpy(f, v, n)
+    assert kernels.best_unpenalised(f, np.ones(60), 60) == kernels.best_unpenalised_numpy(f, np.ones(60), 60) == -1
 
 
 def hard_population(problem, rng, n=200):

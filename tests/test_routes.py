@@ -81,3 +81,27 @@ def test_without_obstacles_the_route_is_the_straight_line():
     path = problem.paths(seeds[0][None])[0]
     assert abs(problem.terms(seeds[0][None])["length"][0] - np.linalg.norm(sc.goal - sc.start)) < 1e-9
     assert np.allclose(np.diff(path[:, 2]), (sc.goal[2] - sc.start[2]) / 4)
+
+
+def tree_line(overlap=1.2, waypoints=8):
+    """A line of poles across the way whose safe ranges overlap by ``overlap`` metres: the only ways
+    are round its two ends (no gap, no overflight)."""
+    r, margin = 1.5, 1.0
+    ys = np.arange(-30.0, 30.01, 2 * (r + margin) - overlap)
+    d = enu_dict(goal=(80, 0, 5), obstacles=[(40.0, float(y), r) for y in ys], box=((-10, -50), (90, 50)),
+                 margin=margin, waypoints=waypoints)
+    return scenario_from_dict(d, "tree-line")
+
+
+def test_a_route_goes_round_the_end_of_a_tree_line():
+    # Round the line's end the route goes from one ring node to the next: before the ring's chords
+    # cleared the safe circle (routes.OUTSIDE), neighbouring nodes could not see each other and the
+    # roadmap had no route at all here.
+    sc = tree_line()
+    problem = PathProblem(sc)
+    seeds = route_seeds(problem, 3)
+    assert seeds
+    opt = optimum(sc)
+    path = problem.paths(seeds[0][None])[0]
+    assert check_path(sc, path).feasible
+    assert problem.terms(seeds[0][None])["length"][0] <= opt.length * 1.02

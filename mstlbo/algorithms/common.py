@@ -12,10 +12,8 @@ from ..problem import PathProblem
 __all__ = ["DEFAULT_MAX_FES", "Run", "OptimizeResult"]
 
 
-def compiled_operators(problem) -> bool:
-    """Whether an optimiser uses its compiled operators (mstlbo.kernels) on ``problem``: where numba is,
-    unless the problem asks for the numpy reference (``backend="numpy"``)."""
-    return kernels.AVAILABLE and getattr(problem, "backend", "auto") != "numpy"
+# Whether an optimiser uses its compiled operators on a problem (one rule, mstlbo.kernels).
+compiled_operators = kernels.compiled_for
 
 
 class Run:
