@@ -59,19 +59,31 @@ class Evaluator:
             if n > 0:
                 out[:n], violation[:n] = self.problem.evaluate(x[:n])
         if n > 0:
-            self.fes += n
-            i = int(out[:n].argmin())
-            best = float(out[i])
-            if best < self.best_f:
-                self.best_f = best
-                self.best_x = np.array(x[i], float)
-            j = i if violation[i] == 0.0 else self._best_unpenalised(out, violation, n)
-            if j >= 0 and out[j] < self.unpenalised_f:
-                self.unpenalised_f = float(out[j])
-                self.unpenalised_x = np.array(x[j], float)
-            if self._progress is not None:
-                self._progress(self.fes, self.max_fes, self.best_f)
+            self._keep(x, out, violation, n)
         return out
+
+    def record(self, rows, f, violation, n: int) -> None:
+        """Count the first n rows of ``rows``, which a compiled optimiser step evaluated itself with
+        ``problem.compiled_spec()`` (kernels.mstlbo_step, told the remaining budget); their costs f
+        and penalties violation, as __call__ would have returned them."""
+        if not 0 < n <= self.max_fes - self.fes:
+            raise RuntimeError(f"a compiled step evaluated {n} rows with {self.remaining} left in the budget")
+        self._keep(rows, f, violation, n)
+
+    def _keep(self, x, out, violation, n: int) -> None:
+        """Count n evaluated rows and keep the incumbents."""
+        self.fes += n
+        i = int(out[:n].argmin())
+        best = float(out[i])
+        if best < self.best_f:
+            self.best_f = best
+            self.best_x = np.array(x[i], float)
+        j = i if violation[i] == 0.0 else self._best_unpenalised(out, violation, n)
+        if j >= 0 and out[j] < self.unpenalised_f:
+            self.unpenalised_f = float(out[j])
+            self.unpenalised_x = np.array(x[j], float)
+        if self._progress is not None:
+            self._progress(self.fes, self.max_fes, self.best_f)
 
     def end_iteration(self) -> None:
         """Called once per generation by the optimiser: the history gets one point per iteration."""

@@ -258,6 +258,8 @@ def warm_up(baselines: bool = True) -> float:
     learner_candidates(u, f, u, u, lo, hi)
     logistic(0.3, np.empty(3))
     best_unpenalised(f, f, 2)
+    mstlbo_step(u.copy(), f.copy(), lo, lo + 0.5, 0.5, 0.01, hi, lo, hi, np.full((2, 2, 3), 0.5), 3, (*args, 1.0, 1.0, 1.0, 0.0),
+                np.empty((3, 3)), np.empty(3), np.empty(3))
     if baselines:
         aco_samples(u, idx, aco_sigma(u, idx, 0.5), u, lo, hi)
         ga_children(u, f, idx, idx, u[:1], u[:1], u[:1], f[:1], u[:1], 0.9, u, u, u, u, 0.1, lo, hi)
@@ -322,6 +324,69 @@ def learner_candidates_numpy(x, f, u_partner, u_step, lower, upper):
 
 def logistic(x0, out) -> int:
     return _logistic(x0, out)
+
+
+def _mstlbo_step(x, f, mutate_u, chaos, threshold, scale, span, lower, upper, u_partner, u_step, budget,
+                 start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, w_len, w_col, w_alt, floor,
+                 rows, costs, violation):
+    """One MS-TLBO iteration (mstlbo.algorithms.mstlbo, the numpy loop there is the reference): the
+    teacher's mutant into rows[0], evaluated, replacing the worst learner if better; then, if the
+    budget allows more than the mutant, the learners' candidates into rows[1:], the first budget - 1
+    of them evaluated (the rest cost inf) and each kept where it improves on its learner. Returns
+    how many rows were evaluated, for the Evaluator to count (budget.Evaluator.record)."""
+    n, d = x.shape
+    best = 0
+    for i in range(1, n):
+        if f[i] < f[best]:
+            best = i
+    for k in range(d):
+        step = (2.0 * chaos[k] - 1.0) * scale * span[k] if mutate_u[k] < threshold else 0.0
+        rows[0, k] = min(max(x[best, k] + step, lower[k]), upper[k])
+    _evaluate_rows(rows[0:1], start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, w_len, w_col, w_alt, floor,
+                   costs[0:1], violation[0:1])
+    worst = 0
+    for i in range(1, n):
+        if f[i] > f[worst]:
+            worst = i
+    if costs[0] < f[worst]:
+        x[worst, :] = rows[0]
+        f[worst] = costs[0]
+    if budget < 2:
+        return 1
+    _learner_candidates(x, f, u_partner, u_step, lower, upper, rows[1:])
+    m = min(n, budget - 1)
+    _evaluate_rows(rows[1:1 + m], start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, w_len, w_col, w_alt, floor,
+                   costs[1:1 + m], violation[1:1 + m])
+    costs[1 + m:] = math.inf
+    for i in range(n):
+        if costs[1 + i] < f[i]:
+            x[i, :] = rows[1 + i]
+            f[i] = costs[1 + i]
+    return 1 + m
+
+
+def _evaluate_rows(x, start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, w_len, w_col, w_alt, floor, out,
+                   violation):
+    """PathProblem.evaluate for poles (the cost kernel, then feasibility first where floor > 0)."""
+    _cost(x, start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, w_len, w_col, w_alt, out, violation)
+    if floor > 0.0:
+        for i in range(out.shape[0]):
+            if violation[i] > 0.0:
+                out[i] = out[i] + floor
+
+
+_evaluate_rows = _jit_exact(_evaluate_rows)
+# IEEE arithmetic for the mutant, as the numpy loop computes it (the cost and the candidates it calls
+# are the fastmath kernels above, the same as the loop calls).
+_mstlbo_step = _jit_exact(_mstlbo_step)
+
+
+def mstlbo_step(x, f, mutate_u, chaos, threshold, scale, span, lower, upper, u, budget, spec, rows, costs,
+                violation) -> int:
+    """_mstlbo_step; ``spec`` from PathProblem.compiled_spec, ``u`` the learner phase's (2, n, d)
+    uniforms (unused where budget < 2), rows (n + 1, d), costs and violation (n + 1,) filled."""
+    return int(_mstlbo_step(x, f, mutate_u, chaos, threshold, scale, span, lower, upper, u[0], u[1], budget, *spec, rows,
+                            costs, violation))
 
 
 # ---------------------------------------------------------------- ACO_R's per-iteration work

@@ -238,6 +238,15 @@ class PathProblem:
         """J of eq. (1) for each row: shape (N,)."""
         return self.evaluate(x)[0]
 
+    def compiled_spec(self) -> tuple | None:
+        """The cost kernel's arguments, weights and feasibility-first constant, for an optimiser step
+        compiled whole (kernels.mstlbo_step); None where the cost is not the kernel's alone (prisms,
+        the numpy backend)."""
+        if not self._kernel or self._prisms is not None:
+            return None
+        w = self.weights
+        return (*self._kernel, w.length, w.collision, w.altitude, self._penalty_floor if self.feasibility_first else 0.0)
+
     def evaluate(self, x) -> tuple[np.ndarray, np.ndarray]:
         """J of eq. (1) for each row, and each row's J2 + J3: 0 where neither penalty applies (the
         Evaluator keeps the best such row, mstlbo.budget)."""

@@ -18,6 +18,11 @@ class CountingProblem(PathProblem):
         CountingProblem.rows += len(np.atleast_2d(x))
         return super().evaluate(x)
 
+    def compiled_spec(self):
+        # MS-TLBO's compiled iteration evaluates inside the kernel, out of this tally's sight; it is
+        # held equal to the loop counted here, evaluations included (test_kernels.py).
+        return None
+
 
 @pytest.fixture(scope="module")
 def builtin():
@@ -85,6 +90,9 @@ def test_mstlbo_mutation_probability_falls_with_the_budget(builtin):
     changed = []
 
     class Spy(PathProblem):
+        def compiled_spec(self):
+            return None  # the Python loop, whose evaluations this spy sees (test_kernels.py: the same)
+
         def evaluate(self, x):
             x = np.atleast_2d(x)
             if len(x) == 1:

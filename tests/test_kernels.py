@@ -133,6 +133,26 @@ def test_optimiser_runs_agree_between_backends():
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-6)
 
 
+@pytest.mark.parametrize("max_fes", [1, 2, 101, 102, 6000])
+@pytest.mark.parametrize("first", [True, False])
+def test_compiled_iteration_is_the_loop_bit_for_bit(monkeypatch, max_fes, first):
+    """kernels.mstlbo_step (a whole iteration in one call) against MS-TLBO's Python loop over the same
+    compiled cost and operators: the same path, history, evaluations and iterations, to the bit, at
+    budgets ending after the mutant (1, 101) or inside the learner phase (2, 102); feasibility first too."""
+    from dataclasses import replace
+
+    from mstlbo.algorithms import mstlbo
+
+    p = PathProblem(random_scenario(104))
+    if not first:
+        p = replace(p, feasibility_first=True)
+    a = mstlbo(p, max_fes=max_fes, seed=7)
+    monkeypatch.setattr(PathProblem, "compiled_spec", lambda self: None)  # the Python loop
+    b = mstlbo(p, max_fes=max_fes, seed=7)
+    np.testing.assert_array_equal(a.x, b.x)
+    assert (a.history, a.fes, a.iterations, a.fallback) == (b.history, b.fes, b.iterations, b.fallback)
+
+
 def test_learner_phase_kernel_equals_numpy():
     rng = np.random.default_rng(8)
     for n, d in ((2, 3), (7, 5), (100, 30)):

@@ -65,6 +65,10 @@ def mstlbo(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *,
     chaos = LogisticMap(rng)
     # backend='numpy' problems run all-numpy (the reference, and what speed comparisons start from).
     compiled = compiled_operators(problem)
+    spec = problem.compiled_spec() if compiled else None
+    if spec is not None:  # poles only: the whole iteration in one compiled call, the same arithmetic
+        _compiled_iterations(run, x, f, chaos, spec, mutation_scale)
+        return run.result()
     learner = kernels.learner_candidates if compiled else kernels.learner_candidates_numpy
     while ev.remaining > 0:
         # 1-2. Teacher redefinition and elite replacement of the worst learner.
@@ -84,3 +88,24 @@ def mstlbo(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *,
         run.greedy(x, f, learner(x, f, u[0], u[1], run.lower, run.upper))
         ev.end_iteration()
     return run.result()
+
+
+def _compiled_iterations(run: Run, x, f, chaos: LogisticMap, spec: tuple, mutation_scale: float) -> None:
+    """The loop of :func:`mstlbo` with each iteration one call of kernels.mstlbo_step: the same random
+    numbers drawn in the same order, the same operations, the Evaluator counting what it evaluated."""
+    rng, ev = run.rng, run.ev
+    n, d = x.shape
+    rows, costs, violation = np.empty((n + 1, d)), np.empty(n + 1), np.empty(n + 1)
+    none = np.empty((2, 0, 0))
+    while ev.remaining > 0:
+        threshold = 1.0 - ev.fes / ev.max_fes
+        mutate_u = rng.random(d)
+        chaotic = chaos.take(d)
+        learn = ev.remaining > 1  # the mutant alone uses the last evaluation: no learner phase
+        u = rng.random((2, n, d)) if learn else none
+        used = kernels.mstlbo_step(x, f, mutate_u, chaotic, threshold, mutation_scale, run.span, run.lower, run.upper, u,
+                                   ev.remaining, spec, rows, costs, violation)
+        ev.record(rows, costs, violation, used)
+        if not learn:
+            break
+        ev.end_iteration()
