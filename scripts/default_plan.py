@@ -81,6 +81,11 @@ def main(argv=None) -> int:
               f"{statistics.median(r['wall'] for r in rs):.3f} s |")
     print(f"\nover scenarios: median of medians {np.median(med_all):.2f}%, worst median {max(med_all):.2f}%, "
           f"worst run {max(worst_all):.2f}%")
+    pooled = np.array([r["gap"] for sp, r in zip(specs, res) if sp["scenario"] != "builtin" and r["gap"] is not None])
+    if pooled.size:
+        print(f"all plans but the built-in scenario's: {pooled.size} plans, median gap {np.median(pooled):.3f}%, "
+              f"90th percentile {np.percentile(pooled, 90):.2f}%, worst {pooled.max():.2f}%, "
+              f"over 1%: {int((pooled > 1).sum())}, over 2%: {int((pooled > 2).sum())}")
     return 0
 
 

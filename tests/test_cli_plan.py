@@ -1,5 +1,6 @@
 """plan-and-fly --plan-only end to end, through the installed console script, and its refusals."""
 import json
+import os
 import subprocess
 import sys
 
@@ -137,3 +138,29 @@ def test_plan_only_loads_no_vehicle_layer_and_none_of_the_heavy_modules_it_does_
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert out.stdout.strip().splitlines()[-1] == "[]"
     assert (tmp_path / "plan.png").stat().st_size > 0
+
+
+def test_a_closed_pipe_ends_the_command_without_a_traceback(tmp_path):
+    """`plan-and-fly --plan-only | head -0`: whatever reads stdout has gone before the summary is
+    printed; the plan files are still written, the command exits non-zero, and stderr has no
+    traceback (before, Python printed BrokenPipeError's)."""
+    read, write = os.pipe()
+    os.close(read)  # nobody will read: the first write fails with EPIPE
+    try:
+        r = subprocess.run([*CLI, "--plan-only", "--max-fes", "2000", "--no-progress", "--out", str(tmp_path)],
+                           stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write)
+    assert r.returncode == 1
+    assert "Traceback" not in r.stderr and "BrokenPipeError" not in r.stderr, r.stderr
+    assert (tmp_path / "plan.json").stat().st_size > 100
+
+
+def test_a_scene_with_no_way_through_says_so(tmp_path):
+    # A wall of overlapping safe ranges from one side of the box to the other, taller than the band.
+    wall = [(10.0, float(y), 1.0) for y in np.arange(-10.0, 10.01, 2.5)]
+    f = tmp_path / "wall.json"
+    f.write_text(json.dumps(enu_dict(obstacles=wall, waypoints=2)))
+    r = run("--plan-only", "--scenario", str(f), "--max-fes", "2000", "--no-progress", "--out", str(tmp_path / "out"))
+    assert r.returncode == 1
+    assert "no collision-free path exists here" in r.stdout and "NOT FEASIBLE" in r.stdout

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import gc
+import os
 import sys
 
 from mstlbo.algorithms import ALGORITHMS
@@ -86,7 +87,12 @@ def plan_only(args) -> int:
     out = run_dir_for(args, scenario.name)
     files = write_plan_files(out, doc, scenario, build_mission(doc["waypoints"], args.speed, args.end), result, reference)
     gap = doc["gap_percent"]
-    gap_txt = "n/a" if gap is None else f"{gap:+.2f}% vs the {'exact' if doc['optimum']['exact'] else 'lower-bound'} optimum {doc['optimum']['length']:.2f} m"
+    if doc["optimum"] is None:
+        gap_txt = "no collision-free path exists here: the reference optimum finds none"
+    elif gap is None:
+        gap_txt = f"the optimum is {doc['optimum']['length']:.2f} m"
+    else:
+        gap_txt = f"{gap:+.2f}% vs the {'exact' if doc['optimum']['exact'] else 'lower-bound'} optimum {doc['optimum']['length']:.2f} m"
     print(f"{args.algorithm} seed {args.seed}: cost {doc['cost']['total']:.3f}, length {doc['cost']['length']:.2f} m ({gap_txt}), "
           f"{'feasible' if doc['feasible'] else 'NOT FEASIBLE'}, {doc['fes_used']} evaluations, {result.wall_time:.2f} s")
     print("wrote " + ", ".join(str(f) for f in files))
@@ -156,11 +162,19 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         if argv and argv[0] in SUBCOMMANDS:
-            return subcommand(argv)
-        with batch_collector(command_line and "--plan-only" in argv):
-            return run_main(argv)
+            code = subcommand(argv)
+        else:
+            with batch_collector(command_line and "--plan-only" in argv):
+                code = run_main(argv)
+        sys.stdout.flush()  # here, where a closed pipe is caught, not at interpreter exit
+        return code
     except (ScenarioError, UsageError) as exc:
         return die(str(exc))
     except KeyboardInterrupt:
         return die("interrupted", EXIT_INTERRUPTED)
+    except BrokenPipeError:
+        # Whatever read the output stopped reading (`| head`): say nothing more, and keep Python from
+        # reporting the same closed pipe again when it flushes stdout on the way out.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_FAILED
 
