@@ -149,8 +149,9 @@ class PathProblem:
         # takes the kernel's weighted sum whole only where there are no prisms.
         kernel = self.backend == "numba" or (self.backend == "auto" and kernels.AVAILABLE)
         sc = self.scenario
-        # Each segment of a penalty-free path lies in the box, so its J (its length) is below this.
-        object.__setattr__(self, "_penalty_floor", (self.n_waypoints + 1) * float(np.linalg.norm(sc.upper - sc.lower)))
+        # Each segment of a penalty-free path lies in the box, so its J (b1 x its length) is below this.
+        diagonal = float(np.linalg.norm(sc.upper - sc.lower))
+        object.__setattr__(self, "_penalty_floor", self.weights.length * (self.n_waypoints + 1) * diagonal)
         object.__setattr__(self, "_kernel", kernel and kernels.kernel_args(
             sc.start, sc.goal, self._centers, self._inv_safe, self._ceilings, sc.z_min, sc.z_max, self.collision == "paper"))
 

@@ -203,3 +203,18 @@ def test_evaluator_keeps_the_least_cost_row_without_penalty():
     f = ev(rows)
     assert ev.best_f == f[0] and np.array_equal(ev.best_x, rows[0])
     assert ev.unpenalised_f == f[2] and np.array_equal(ev.unpenalised_x, rows[2])
+
+
+def test_feasibility_first_puts_every_safe_row_before_every_collision():
+    from mstlbo.problem import Weights
+
+    s = enu_scenario(obstacles=[(10.0, 0.0, 1.0)], waypoints=2)
+    p = PathProblem(s, weights=Weights(length=3.0, collision=1.0), feasibility_first=True)
+    x = np.random.default_rng(0).uniform(p.lower, p.upper, (4000, p.dim))
+    f, violation = p.evaluate(x)
+    assert (violation == 0).any() and (violation > 0).any()
+    assert f[violation == 0].max() < f[violation > 0].min()
+    # The paper's cost is unchanged without it.
+    plain = PathProblem(s, weights=Weights(length=3.0, collision=1.0)).evaluate(x)[0]
+    np.testing.assert_array_equal(plain[violation == 0], f[violation == 0])
+    np.testing.assert_allclose(plain[violation > 0] + p._penalty_floor, f[violation > 0], rtol=1e-12)
