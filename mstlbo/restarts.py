@@ -70,7 +70,8 @@ def _combined(results: list[OptimizeResult], max_fes: int, seed) -> OptimizeResu
     top = _ranked(results)[0]
     return replace(top, fes=sum(r.fes for r in results), max_fes=max_fes, iterations=sum(r.iterations for r in results),
                    seed=seed, history=[h for r in results for h in r.history],
-                   wall_time=sum(r.wall_time for r in results), initial_cost=min(r.initial_cost for r in results))
+                   wall_time=sum(r.wall_time for r in results), initial_cost=min(r.initial_cost for r in results),
+                   fallback=any(r.fallback for r in results))  # some run's least cost collided: see budget.finish
 
 
 def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int = 10, polish: float = 0.3,

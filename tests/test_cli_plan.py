@@ -164,3 +164,19 @@ def test_a_scene_with_no_way_through_says_so(tmp_path):
     r = run("--plan-only", "--scenario", str(f), "--max-fes", "2000", "--no-progress", "--out", str(tmp_path / "out"))
     assert r.returncode == 1
     assert "no collision-free path exists here" in r.stdout and "NOT FEASIBLE" in r.stdout
+
+
+def test_a_plan_that_beat_a_cheaper_collision_says_so(tmp_path):
+    """A tree line with overlapping safe ranges (0.2 m; 1.2 m with the default 0.5 m allowance): the
+    least cost found cuts through it, the plan goes round its end and plan.json and the summary say
+    which it is."""
+    from test_routes import tree_line_dict
+
+    f = tmp_path / "line.json"
+    f.write_text(json.dumps(tree_line_dict(overlap=0.2)))
+    r = run("--plan-only", "--scenario", str(f), "--seed", "1", "--no-progress", "--out", str(tmp_path / "out"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    doc, scenario, path = load_plan(tmp_path / "out" / "plan.json")
+    assert doc["feasible"] and doc["least_cost_collides"] and check_path(scenario, path).feasible
+    assert min(c for _, c in doc["history"]) < doc["cost"]["total"]
+    assert "this plan is the best collision-free path evaluated" in r.stdout

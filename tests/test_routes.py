@@ -83,14 +83,17 @@ def test_without_obstacles_the_route_is_the_straight_line():
     assert np.allclose(np.diff(path[:, 2]), (sc.goal[2] - sc.start[2]) / 4)
 
 
-def tree_line(overlap=1.2, waypoints=8):
+def tree_line_dict(overlap=1.2, waypoints=8):
     """A line of poles across the way whose safe ranges overlap by ``overlap`` metres: the only ways
     are round its two ends (no gap, no overflight)."""
     r, margin = 1.5, 1.0
     ys = np.arange(-30.0, 30.01, 2 * (r + margin) - overlap)
-    d = enu_dict(goal=(80, 0, 5), obstacles=[(40.0, float(y), r) for y in ys], box=((-10, -50), (90, 50)),
-                 margin=margin, waypoints=waypoints)
-    return scenario_from_dict(d, "tree-line")
+    return enu_dict(goal=(80, 0, 5), obstacles=[(40.0, float(y), r) for y in ys], box=((-10, -50), (90, 50)),
+                    margin=margin, waypoints=waypoints, name="tree-line")
+
+
+def tree_line(overlap=1.2, waypoints=8):
+    return scenario_from_dict(tree_line_dict(overlap, waypoints), "tree-line")
 
 
 def test_a_route_goes_round_the_end_of_a_tree_line():

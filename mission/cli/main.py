@@ -95,6 +95,9 @@ def plan_only(args) -> int:
         gap_txt = f"{gap:+.2f}% vs the {'exact' if doc['optimum']['exact'] else 'lower-bound'} optimum {doc['optimum']['length']:.2f} m"
     print(f"{args.algorithm} seed {args.seed}: cost {doc['cost']['total']:.3f}, length {doc['cost']['length']:.2f} m ({gap_txt}), "
           f"{'feasible' if doc['feasible'] else 'NOT FEASIBLE'}, {doc['fes_used']} evaluations, {result.wall_time:.2f} s")
+    if doc["least_cost_collides"]:
+        print("the least cost found cut through a safe range (overlapping safe ranges make that cheaper than "
+              "the detour): this plan is the best collision-free path evaluated")
     print("wrote " + ", ".join(str(f) for f in files))
     return EXIT_OK if doc["feasible"] else EXIT_FAILED
 
