@@ -14,7 +14,7 @@ import pytest
 from fakevehicle import COPTER_MODES, FakeVehicle
 from mission.cli import main
 from mission.vehicle.fly import fly, new_state
-from mission.items import build_mission
+from mission.items import MISSION_TYPE_FENCE, build_mission
 from mission.vehicle.mavsdk_link import MavsdkLink as Link
 from mission.vehicle.readiness import wait_ready
 from mission.flown import COLUMNS, read_flown
@@ -65,7 +65,10 @@ def test_a_whole_flight(fake_vehicle, tmp_path):
     # The fence parameters were set for the flight and put back once the vehicle had disarmed.
     assert run["fence"]["previous"] == {"FENCE_ALT_MAX": 100.0, "FENCE_TYPE": 7.0, "FENCE_ENABLE": 0.0}
     assert [fake_vehicle.params[k] for k in ("FENCE_ALT_MAX", "FENCE_TYPE", "FENCE_ENABLE")] == [100.0, 7.0, 0.0]
-    assert run["fence"]["restore"].startswith("restored")
+    assert run["fence"]["restore"].startswith("restored") and "failed" not in run["fence"]["restore"]
+    # It had no fence polygon of its own: it has none again (an empty upload used to be refused by MAVSDK,
+    # NO_MISSION_AVAILABLE, which left the flight's polygon on the vehicle).
+    assert run["fence"]["polygon_uploaded"] and fake_vehicle.missions[MISSION_TYPE_FENCE] == []
     assert run["analysis"]["passed"] and (out / "report.json").exists() and (out / "recording.rrd").exists()
 
 

@@ -18,10 +18,9 @@ what was and was not installed, and the terminal says so too.
 """
 from __future__ import annotations
 
-import asyncio
 
-from ..items import area_corners, fence_items
-from .link import Link, LinkError, TransferError
+from ..items import MISSION_TYPE_FENCE, area_corners, fence_items
+from .link import MISSION_RESULTS, Link, LinkError, TransferError
 from .upload import UploadError, upload_verified
 
 FENCE_TYPE_ALT_MAX, FENCE_TYPE_CIRCLE, FENCE_TYPE_POLYGON = 1, 2, 4
@@ -158,8 +157,20 @@ async def _put_back_polygon(link: Link, saved: dict) -> str:
     elif saved["saved"]:
         await upload_verified(link, items_from_dicts(saved["saved"]), attempts=2, say=lambda *_: None)
     else:
-        await link.upload([], fence=True, timeout=10.0)
+        await clear_fence(link)
+        return "the vehicle's fence polygon cleared again (it had none)"
     return f"the vehicle's own fence polygon put back ({saved['items']} items)"
+
+
+async def clear_fence(link: Link) -> None:
+    """MISSION_CLEAR_ALL for the fence (mission_type FENCE): how a vehicle that had no fence polygon
+    gets none back. (An empty upload is no way: MAVSDK refuses it, NO_MISSION_AVAILABLE, which left
+    the flight's polygon on the vehicle.)"""
+    m = await link.exchange("MISSION_CLEAR_ALL", {**link.target, "mission_type": MISSION_TYPE_FENCE}, "MISSION_ACK",
+                            lambda m: int(m.get("mission_type", 0)) == MISSION_TYPE_FENCE, 6.0,
+                            "the vehicle did not acknowledge clearing its fence")
+    if int(m["type"]) != 0:
+        raise TransferError("clear_geofence", MISSION_RESULTS.get(int(m["type"]), str(m["type"])))
 
 
 # ---------------------------------------------------------------- FENCE_POINT (before 4.0, MAVLink 1)
@@ -170,19 +181,9 @@ async def download_points(link: Link) -> list[list[float]]:
 
 
 async def _fetch_point(link: Link, idx: int) -> list[float]:
-    target = {"target_system": link.sysid, "target_component": link.lock.component or 1}
-    with link.listen("FENCE_POINT") as q:
-        for _ in range(3):
-            await link.send("FENCE_FETCH_POINT", {**target, "idx": idx})
-            try:
-                async with asyncio.timeout(1.5):
-                    while True:
-                        _, m = await q.get()
-                        if int(m["idx"]) == idx:
-                            return [float(m["lat"]), float(m["lng"])]
-            except TimeoutError:
-                continue
-    raise LinkError(f"fence point {idx}: the vehicle did not answer")
+    m = await link.exchange("FENCE_FETCH_POINT", {**link.target, "idx": idx}, "FENCE_POINT", lambda m: int(m["idx"]) == idx,
+                            4.5, f"fence point {idx}: the vehicle did not answer")
+    return [float(m["lat"]), float(m["lng"])]
 
 
 async def upload_points(link: Link, corners, points=None) -> dict:
@@ -192,7 +193,7 @@ async def upload_points(link: Link, corners, points=None) -> dict:
         lat = sum(c[0] for c in corners) / len(corners)
         lon = sum(c[1] for c in corners) / len(corners)
         points = [[lat, lon], *[list(c) for c in corners], list(corners[0])]
-    target = {"target_system": link.sysid, "target_component": link.lock.component or 1}
+    target = link.target
     total = await link.set_param("FENCE_TOTAL", len(points))
     if int(total) != len(points):
         raise UploadError(f"FENCE_TOTAL is {total:g} on the vehicle, {len(points)} was asked")

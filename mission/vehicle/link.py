@@ -57,6 +57,11 @@ class TransferError(Exception):
         self.operation, self.result = operation, result
 
 
+# MAV_MISSION_RESULT names, for MISSION_ACKs read off the wire.
+MISSION_RESULTS = {0: "SUCCESS", 1: "ERROR", 2: "UNSUPPORTED_FRAME", 3: "UNSUPPORTED", 4: "NO_SPACE", 5: "INVALID",
+                   13: "INVALID_SEQUENCE", 14: "DENIED", 15: "OPERATION_CANCELLED"}
+
+
 def is_autopilot_heartbeat(fields: dict) -> bool:
     """A HEARTBEAT from a flight controller: never autopilot INVALID (gimbals, cameras, ground
     stations and companions say that), never a type that is not a vehicle."""
@@ -265,8 +270,8 @@ class Link:
 
     async def request_data_stream(self, stream_id: int, hz: float) -> None:
         """Older firmware's stream rates (no SET_MESSAGE_INTERVAL before ArduCopter 4.0)."""
-        await self.send("REQUEST_DATA_STREAM", {"target_system": self.sysid, "target_component": self.lock.component or 1,
-                                                "req_stream_id": stream_id, "req_message_rate": int(round(hz)), "start_stop": 1})
+        await self.send("REQUEST_DATA_STREAM", {**self.target, "req_stream_id": stream_id,
+                                                "req_message_rate": int(round(hz)), "start_stop": 1})
 
     async def request_message(self, message_id: int) -> int:
         """MAV_CMD_REQUEST_MESSAGE, or the commands older firmware knows for the two messages asked for."""
@@ -282,32 +287,44 @@ class Link:
             return await self.command(MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1)
         return result
 
+    @property
+    def target(self) -> dict:
+        """The locked vehicle as a message's target fields."""
+        return {"target_system": self.sysid, "target_component": self.lock.component or 1}
+
     async def get_param(self, name: str, timeout: float = 5.0) -> float:
         """PARAM_REQUEST_READ by name: the value the vehicle holds."""
-        fields = {"target_system": self.sysid, "target_component": self.lock.component or 1, "param_id": name, "param_index": -1}
+        fields = {**self.target, "param_id": name, "param_index": -1}
         return await self._param_exchange("PARAM_REQUEST_READ", fields, timeout, "did not answer a read")
 
     async def set_param(self, name: str, value: float, timeout: float = 5.0) -> float:
         """PARAM_SET, then the vehicle's PARAM_VALUE echo: returns the value it now holds."""
-        fields = {"target_system": self.sysid, "target_component": self.lock.component or 1, "param_id": name,
-                  "param_value": float(value), "param_type": 9}  # REAL32: ArduPilot converts to the parameter's own type
+        fields = {**self.target, "param_id": name, "param_value": float(value),
+                  "param_type": 9}  # REAL32: ArduPilot converts to the parameter's own type
         return await self._param_exchange("PARAM_SET", fields, timeout, "did not confirm the new value")
 
     async def _param_exchange(self, request: str, fields: dict, timeout: float, failure: str) -> float:
-        """Send request up to 3 times until a PARAM_VALUE for the same name answers it."""
+        """Send request until a PARAM_VALUE for the same name answers it."""
         name = fields["param_id"]
-        with self.listen("PARAM_VALUE") as q:
+        m = await self.exchange(request, fields, "PARAM_VALUE", lambda m: str(m.get("param_id", "")).rstrip("\0") == name,
+                                timeout, f"parameter {name}: the vehicle {failure}")
+        return float(m["param_value"])
+
+    async def exchange(self, request: str, fields: dict, answer: str, matches, timeout: float, failure: str) -> dict:
+        """Send ``request`` up to 3 times, each waiting a third of ``timeout``, until an ``answer``
+        message that ``matches`` arrives; its fields. LinkError(failure) where none did."""
+        with self.listen(answer) as q:
             for _ in range(3):
                 await self.send(request, fields)
                 try:
                     async with asyncio.timeout(timeout / 3):
                         while True:
                             _, m = await q.get()
-                            if str(m.get("param_id", "")).rstrip("\0") == name:
-                                return float(m["param_value"])
+                            if matches(m):
+                                return m
                 except TimeoutError:
                     continue
-        raise LinkError(f"parameter {name}: the vehicle {failure}")
+        raise LinkError(failure)
 
 
 class Listener:

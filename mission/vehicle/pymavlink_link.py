@@ -16,12 +16,10 @@ import time
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ..items import Item
-from .link import Link, LinkError, Lock, TransferError
+from .link import MISSION_RESULTS, Link, LinkError, Lock, TransferError
 from .transport import GCS_COMPID, GCS_SYSID, Transport
 
 RETRY_S = 1.5  # resend a request that got no answer after this long
-MISSION_RESULTS = {0: "SUCCESS", 1: "ERROR", 2: "UNSUPPORTED_FRAME", 3: "UNSUPPORTED", 4: "NO_SPACE", 5: "INVALID",
-                   13: "INVALID_SEQUENCE", 14: "DENIED", 15: "OPERATION_CANCELLED"}
 
 
 class PymavlinkLink(Link):
@@ -74,8 +72,7 @@ class PymavlinkLink(Link):
         deadline = time.monotonic() + timeout
         with self.listen("COMMAND_ACK") as q:
             for confirmation in range(256):
-                await self.send("COMMAND_LONG", {"target_system": self.sysid, "target_component": self.lock.component or 1,
-                                                 "command": command, "confirmation": confirmation,
+                await self.send("COMMAND_LONG", {**self.target, "command": command, "confirmation": confirmation,
                                                  **{f"param{i + 1}": p[i] for i in range(7)}})
                 left = deadline - time.monotonic()
                 try:
@@ -98,7 +95,7 @@ class PymavlinkLink(Link):
 
     async def upload(self, items, fence: bool = False, timeout: float = 30.0) -> None:
         mtype = self._check_type(fence, "upload_geofence" if fence else "upload_mission")
-        target = {"target_system": self.sysid, "target_component": self.lock.component or 1}
+        target = self.target
         deadline = time.monotonic() + timeout
         requested = False
         with self.listen("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK") as q:
@@ -139,7 +136,7 @@ class PymavlinkLink(Link):
 
     async def download(self, fence: bool = False, timeout: float = 30.0) -> list:
         mtype = self._check_type(fence, "download_geofence" if fence else "download_mission")
-        target = {"target_system": self.sysid, "target_component": self.lock.component or 1}
+        target = self.target
         deadline = time.monotonic() + timeout
         count = await self._ask(lambda: self.send("MISSION_REQUEST_LIST", {**target, "mission_type": mtype}),
                                 "MISSION_COUNT", lambda m: int(m.get("mission_type", 0)) == mtype, deadline)
@@ -174,7 +171,7 @@ class PymavlinkLink(Link):
                     continue
 
     async def clear_mission(self, timeout: float = 10.0) -> None:
-        target = {"target_system": self.sysid, "target_component": self.lock.component or 1}
+        target = self.target
         m = await self._ask(lambda: self.send("MISSION_CLEAR_ALL", {**target, "mission_type": 0}), "MISSION_ACK",
                             lambda m: True, time.monotonic() + timeout)
         if int(m["type"]) != 0:
