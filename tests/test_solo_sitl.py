@@ -214,7 +214,7 @@ def test_second_ctrl_c_returns_by_smart_rtl(sitl_binary, built_in_plan, tmp_path
         for line in proc.stdout:
             lines.append(line)
 
-    with solo_stand_in(sitl_binary, tmp_path / "solo", instance, START, dest_port=port) as relay:
+    with solo_stand_in(sitl_binary, tmp_path / "solo", instance, START, dest_port=port):
         with cli_process([*CLI, "--udp", f"127.0.0.1:{port}", "--yes", "--plan", str(built_in_plan), "--out",
                           str(tmp_path / "run"), "--no-progress"]) as proc:
             reader = threading.Thread(target=read, args=(proc,), daemon=True)
