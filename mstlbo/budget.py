@@ -107,8 +107,8 @@ class OptimizeResult:
     wall_time: float
     history: list[tuple[int, int, float]] = field(repr=False)  # (fes, iteration, best cost)
     initial_cost: float = math.nan  # best cost of the initial population
-    # The least cost evaluated collided, so the result is the least-cost evaluated path with no
-    # penalty at all (Evaluator, finish).
+    # The least cost evaluated collided, below the result's: the result is the least-cost evaluated path
+    # with no penalty at all (Evaluator, finish; over restarts, restarts._combined).
     fallback: bool = False
 
 

@@ -68,10 +68,14 @@ def _ranked(results):
 def _combined(results: list[OptimizeResult], max_fes: int, seed) -> OptimizeResult:
     """The best of consecutive runs, carrying all their evaluations, iterations, time and history."""
     top = _ranked(results)[0]
+    history = [h for r in results for h in r.history]
+    # As for one run (budget.finish): the least cost found is below the plan's, through a safe range.
+    # A run whose colliding least cost was dearer than the plan does not count.
+    least = min((c for _, _, c in history), default=top.cost)
     return replace(top, fes=sum(r.fes for r in results), max_fes=max_fes, iterations=sum(r.iterations for r in results),
-                   seed=seed, history=[h for r in results for h in r.history],
-                   wall_time=sum(r.wall_time for r in results), initial_cost=min(r.initial_cost for r in results),
-                   fallback=any(r.fallback for r in results))  # some run's least cost collided: see budget.finish
+                   seed=seed, history=history, wall_time=sum(r.wall_time for r in results),
+                   initial_cost=min(r.initial_cost for r in results),
+                   fallback=top.fallback or least < top.cost - 1e-9 * max(1.0, abs(top.cost)))
 
 
 def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int = 10, polish: float = 0.3,

@@ -218,3 +218,19 @@ def test_feasibility_first_puts_every_safe_row_before_every_collision():
     plain = PathProblem(s, weights=Weights(length=3.0, collision=1.0)).evaluate(x)[0]
     np.testing.assert_array_equal(plain[violation == 0], f[violation == 0])
     np.testing.assert_allclose(plain[violation > 0] + p._penalty_floor, f[violation > 0], rtol=1e-12)
+
+
+def test_restarts_say_the_least_cost_collided_only_where_it_beat_the_plan(builtin):
+    """The default plan's least_cost_collides (plan.json): some run's least cost went below the plan's
+    through a safe range. A run whose colliding least cost was dearer than the plan does not count."""
+    from dataclasses import replace
+
+    from mstlbo.restarts import _combined
+
+    r = ALGORITHMS["mstlbo"](PathProblem(builtin), max_fes=2000, seed=1)
+    good = replace(r, cost=100.0, feasible=True, fallback=False, history=[(1000, 1, 100.0)])
+    dear = replace(r, cost=110.0, feasible=True, fallback=True, history=[(2000, 2, 105.0)])  # collided at 105
+    cheap = replace(r, cost=110.0, feasible=True, fallback=True, history=[(2000, 2, 95.0)])  # collided at 95
+    assert not _combined([good, dear], 4000, 1).fallback
+    combined = _combined([good, cheap], 4000, 1)
+    assert combined.fallback and combined.cost == 100.0
