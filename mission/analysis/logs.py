@@ -35,12 +35,8 @@ from pathlib import Path
 import numpy as np
 
 from ..flown import TRUTH_COLUMNS, FlightLog, FlightLogError, _flight_log
-from ..items import Item
+from ..items import COPTER_MODES, Item
 
-COPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 7: "CIRCLE",
-                9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD", 17: "BRAKE", 18: "THROW",
-                19: "AVOID_ADSB", 20: "GUIDED_NOGPS", 21: "SMART_RTL", 22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG",
-                25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL", 28: "TURTLE"}
 AUTO = 3
 # ArduPilot's ModeReason (libraries/AP_Vehicle/ModeReason.h), the ones a copter flight shows.
 MODE_REASONS = {0: "unknown", 1: "RC command", 2: "GCS command", 3: "radio failsafe", 4: "battery failsafe",

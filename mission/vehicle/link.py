@@ -15,6 +15,8 @@ import collections
 import time
 from dataclasses import dataclass, field
 
+from ..items import COPTER_MODES
+
 # MAVLink ids used here (common.xml).
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_MISSION_START = 300
@@ -35,9 +37,6 @@ MSG_GLOBAL_POSITION_INT = 33
 MSG_MISSION_CURRENT = 42
 MSG_AUTOPILOT_VERSION = 148
 MSG_HOME_POSITION = 242
-# ArduCopter custom modes (the HEARTBEAT's custom_mode).
-COPTER_MODES = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND", 16: "POSHOLD",
-                17: "BRAKE", 21: "SMART_RTL"}
 AUTO, LOITER, RTL = 3, 5, 6
 FRESH_HEARTBEAT_S = 3.0  # a HEARTBEAT older than this says nothing about the vehicle now
 
