@@ -87,13 +87,13 @@ def plan_figure(path: str | Path, scenario: Scenario, document: dict, optimum_pa
             conv.set_yscale("log")
     if opt.get("length"):
         conv.axhline(opt["length"], color="0.5", ls=":", label="optimum length")
-    from matplotlib.ticker import MaxNLocator
-
     collided = document.get("least_cost_collides")
     if collided:  # the optimiser's J went below the plan through safe ranges (plan.json, export.py)
         conv.axhline(document["cost"]["total"], color="#d4a017", ls="--", lw=1, label="the plan (J below it: through safe ranges)")
     if opt.get("length") or collided:
         conv.legend()
+    from matplotlib.ticker import MaxNLocator
+
     conv.xaxis.set_major_locator(MaxNLocator(5))
     conv.set_xlabel("function evaluations")
     conv.set_ylabel("best cost J")

@@ -218,11 +218,6 @@ def evaluate(x, args, weights) -> tuple[np.ndarray, np.ndarray]:
     return out, violation
 
 
-def cost(x, args, weights) -> np.ndarray:
-    """J of eq. (1) per row (see evaluate)."""
-    return evaluate(x, args, weights)[0]
-
-
 def _best_unpenalised(f, violation, n):
     best, at = math.inf, -1
     for i in range(n):
@@ -252,7 +247,7 @@ def warm_up(baselines: bool = True) -> float:
     for paper in (False, True):
         args = kernel_args(np.zeros(3), np.ones(3), np.zeros((1, 2)), np.ones(1), np.array([5.0]), 1.0, 9.0, paper)
         terms(x, *args)
-        cost(x, args, (1.0, 1.0, 1.0))
+        evaluate(x, args, (1.0, 1.0, 1.0))
     u = np.full((2, 3), 0.5)
     lo, hi, f, idx = np.zeros(3), np.ones(3), np.zeros(2), np.zeros(2, dtype=np.int64)
     learner_candidates(u, f, u, u, lo, hi)

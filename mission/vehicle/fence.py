@@ -18,7 +18,6 @@ what was and was not installed, and the terminal says so too.
 """
 from __future__ import annotations
 
-
 from ..items import MISSION_TYPE_FENCE, area_corners, fence_items
 from .link import MISSION_RESULTS, Link, LinkError, TransferError
 from .upload import UploadError, upload_verified
