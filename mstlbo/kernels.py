@@ -12,9 +12,11 @@ an infinite ceiling, and the tests of which part of a segment lies below a ceili
 entirely above it) compare against it; with those flags the compiler may assume no inf and drop the
 comparison. Feasibility itself is never decided here: ``check_path`` (numpy) decides it.
 
-The first call compiles (a few seconds) and caches the machine code on disk next to this file
-(numba's ``cache=True``); later processes load it in well under a second. ``warm_up()`` does that
-explicitly and says how long it took, so benchmarks report it apart from run time.
+Where the kernels come from: the extension :mod:`mstlbo.aot` built ahead of time from these very
+functions (the same machine code, imported without numba: about 0.5 s less start-up per process),
+else numba's JIT, whose first call compiles (a few seconds) and caches the machine code on disk next
+to this file (``cache=True``). ``warm_up()`` loads them explicitly and says how long it took, so
+benchmarks report it apart from run time; ``SOURCE`` says which serves.
 """
 from __future__ import annotations
 
@@ -23,10 +25,15 @@ import time
 
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # the numpy reference still works; PathProblem(backend='auto') falls back to it
-    numba = None
+from . import aot
+
+_AOT = aot.load()  # None: numba's JIT compiles (or loads from its cache) the functions below
+numba = None
+if _AOT is None:
+    try:
+        import numba
+    except ImportError:  # the numpy reference still works; PathProblem(backend='auto') falls back to it
+        numba = None
 
 
 def _numba_without_scipy_probe() -> None:
@@ -44,7 +51,7 @@ def _numba_without_scipy_probe() -> None:
     import importlib.util
     import sys
 
-    if numba is None or "numba.np.arraymath" in sys.modules:
+    if numba is None or "numba.np.arraymath" in sys.modules:  # (and never with the ahead-of-time kernels)
         return
     try:
         from numba.np import linalg
@@ -73,7 +80,8 @@ _numba_without_scipy_probe()
 GROUND_PENALTY = 1.0e4
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
-AVAILABLE = numba is not None
+AVAILABLE = _AOT is not None or numba is not None
+SOURCE = "ahead of time" if _AOT is not None else "numba JIT" if numba is not None else "none (numpy only)"
 
 
 def compiled_for(problem) -> bool:
@@ -83,6 +91,8 @@ def compiled_for(problem) -> bool:
 
 
 def _jit(fn):
+    if _AOT is not None:
+        return _AOT.get(fn)
     if numba is None:
         return fn
     return numba.njit(cache=True, fastmath=FASTMATH, nogil=True)(fn)
@@ -90,6 +100,8 @@ def _jit(fn):
 
 def _jit_exact(fn):
     """Compiled with IEEE arithmetic, no fastmath (see the optimisers' operators below, and _logistic)."""
+    if _AOT is not None:
+        return _AOT.get(fn)
     return fn if numba is None else numba.njit(cache=True, nogil=True)(fn)
 
 

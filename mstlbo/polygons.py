@@ -375,3 +375,14 @@ def polygon_penalty_x(x, start, goal, arrays: PolygonArrays, model: str = "segme
     _penalty_kernel(x, np.asarray(start, float), np.asarray(goal, float), arrays.e0, arrays.e1, arrays.nedges,
                     arrays.centers, arrays.bounds, arrays.ceilings, arrays.rho, arrays.margin, model == "paper", out)
     return out
+
+
+def warm_up() -> None:
+    """Compile (or load) the prisms' kernel with the types the planner calls it with (mstlbo.aot
+    builds what this compiles)."""
+    from .scenario import Prism
+
+    square = Prism("warm-up", ((0.0, 0.0),) * 4, ((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)), 5.0)
+    arrays = polygon_arrays(None, 0.5, polygons=[square])
+    for model in ("segment", "paper"):
+        polygon_penalty_x(np.zeros((1, 3)), np.zeros(3), np.ones(3), arrays, model)

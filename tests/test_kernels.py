@@ -275,6 +275,7 @@ def test_baseline_runs_agree_between_backends():
 def test_loading_the_kernels_does_not_import_scipy_linalg_and_numba_still_compiles_blas():
     """numba's BLAS probe is answered without importing scipy.linalg (start-up time), and numba's
     own check is back in place: a jitted np.dot still compiles, importing scipy as numba does."""
+    import os
     import subprocess
     import sys
 
@@ -283,4 +284,5 @@ def test_loading_the_kernels_does_not_import_scipy_linalg_and_numba_still_compil
             "import numba, numpy as np; import numba.np.arraymath as am; assert am._HAVE_BLAS; "
             "assert numba.njit(lambda a, b: np.dot(a, b))(np.ones(3), np.ones(3)) == 3.0; "
             "assert 'scipy.linalg' in sys.modules")
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+    # The JIT's start-up (the ahead-of-time kernels import no numba at all: tests/test_aot.py).
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120, env=dict(os.environ, PLAN_AND_FLY_AOT="0"))

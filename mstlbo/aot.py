@@ -1,0 +1,303 @@
+"""The numba kernels built ahead of time: the same machine code, imported without numba.
+
+Why: a process that loads the kernels from numba's cache still imports numba and initialises its
+compiler, about 0.5 s of every `plan-and-fly --plan-only` and of every worker of a sweep
+(docs/profile.md), for code that was compiled long ago. numba's own ahead-of-time compiler
+(``numba.pycc``) turns the same jitted functions into one CPython extension module, which imports
+in under a millisecond and needs only numpy.
+
+How it stays the same code: the module exports, for every kernel of :data:`SOURCES`, a wrapper that
+only calls the jitted kernel, so each kernel is compiled with its own flags (fastmath or not) and
+with the signature the warm-up compiled; and it is built for this CPU's name and features, exactly
+what numba's JIT targets. The tests hold its results to the JIT's bit for bit.
+
+When: the first import of :mod:`mstlbo.kernels` on a machine builds it (a child process, about a
+minute on 2 cores, said on stderr) into the cache directory, keyed by the kernels' source, numpy,
+Python and the CPU; later imports load it. Where it cannot be built (no C compiler, no Python
+headers, not Linux) or while another process is building it, numba's JIT serves, as before.
+``PLAN_AND_FLY_AOT=0`` turns it off (the JIT only), ``PLAN_AND_FLY_AOT_DIR`` puts it elsewhere, and
+``python -m mstlbo.aot`` builds it (again, after a failure) and says how it went.
+
+The one thing the extension does not do that the JIT does: check its arguments' types (it reads any
+array as the type it was built for). So every call goes through a guard that refuses an array of
+another dtype, dimension or memory layout with TypeError (:func:`_guarded`).
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.machinery
+import importlib.util
+import json
+import os
+import sys
+import sysconfig
+import time
+from pathlib import Path
+
+import numpy as np
+
+# The modules whose kernels the extension holds, in build order (polygons' kernels use kernels').
+SOURCES = ("mstlbo.kernels", "mstlbo.polygons")
+ENV = "PLAN_AND_FLY_AOT"
+BUILD_TIMEOUT_S = 900
+_HERE = Path(__file__).resolve().parent
+
+
+def enabled() -> bool:
+    return os.environ.get(ENV, "1") != "0" and sys.platform.startswith("linux")
+
+
+def cache_dir() -> Path:
+    """$PLAN_AND_FLY_AOT_DIR; else next to the sources (as numba's cache) where writable, else
+    NUMBA_CACHE_DIR or ~/.cache."""
+    if os.environ.get(ENV + "_DIR"):
+        return Path(os.environ[ENV + "_DIR"])
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return Path(os.environ["NUMBA_CACHE_DIR"]) / "plan-and-fly-aot"
+    here = _HERE / "__pycache__"
+    if os.access(here if here.exists() else _HERE, os.W_OK):
+        return here
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "plan-and-fly" / "aot"
+
+
+def _cpu() -> bytes:
+    """This CPU's model and feature flags (Linux): an extension built for other features may not run."""
+    model = flags = b""
+    with open("/proc/cpuinfo", "rb") as f:
+        for line in f:
+            if line.startswith(b"model name"):
+                model = line
+            elif line.startswith(b"flags"):
+                flags = line
+                break
+    return model + flags
+
+
+def fingerprint() -> str:
+    h = hashlib.sha256()
+    for name in (*SOURCES, "mstlbo.aot"):
+        h.update((_HERE / f"{name.split('.')[-1]}.py").read_bytes())
+    h.update(f"{np.__version__}|{sys.version}|".encode())
+    h.update(_cpu())
+    return h.hexdigest()[:16]
+
+
+def module_name(fp: str) -> str:
+    return f"_mstlbo_kernels_{fp}"
+
+
+def paths(fp: str | None = None) -> tuple[Path, Path, Path]:
+    """(the extension, its description: the exported kernels' argument types, the failure note)."""
+    name = module_name(fp or fingerprint())
+    base = cache_dir() / name
+    return base.with_name(name + sysconfig.get_config_var("EXT_SUFFIX")), base.with_suffix(".json"), base.with_suffix(".failed")
+
+
+# ---------------------------------------------------------------- loading
+
+class Kernels:
+    """The built extension's kernels by qualified name ("kernels._cost"), each behind its guard."""
+
+    def __init__(self, module, described: dict):
+        self.path = Path(module.__file__)
+        self.described = described
+        self._fns = {key: _guarded(getattr(module, _symbol(key)), key, spec["args"]) for key, spec in described["kernels"].items()}
+
+    def get(self, fn):
+        """fn's compiled kernel; fn itself where only other kernels call it (its code is inside theirs)."""
+        return self._fns.get(f"{fn.__module__.split('.')[-1]}.{fn.__name__}", fn)
+
+
+def load() -> Kernels | None:
+    """The built kernels for this source, numpy, Python and CPU; built first where there are none
+    (once per machine). None: numba's JIT serves (turned off, not Linux, cannot be built, or being
+    built by another process now)."""
+    if not enabled():
+        return None
+    try:
+        fp = fingerprint()
+        so, described, failed = paths(fp)
+        if not so.exists() and not failed.exists():
+            _build_once(fp)
+        if not so.exists():
+            return None
+        spec = importlib.util.spec_from_file_location(module_name(fp), so,
+                                                      loader=importlib.machinery.ExtensionFileLoader(module_name(fp), str(so)))
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return Kernels(module, json.loads(described.read_text()))
+    except (OSError, ImportError, ValueError, KeyError) as exc:
+        print(f"mstlbo: the ahead-of-time kernels did not load ({exc}); numba's JIT serves", file=sys.stderr)
+        return None
+
+
+def _build_once(fp: str) -> None:
+    """Build in a child process unless another process is building now (then the JIT serves this one)."""
+    import fcntl
+    import subprocess
+
+    so, _, failed = paths(fp)
+    so.parent.mkdir(parents=True, exist_ok=True)
+    with open(so.parent / "_mstlbo_kernels.lock", "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return
+        if so.exists() or failed.exists():  # built (or failed) while we waited for the lock
+            return
+        print("mstlbo: compiling the planner's kernels for this machine, once (about a minute on 2 cores) ...",
+              file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        env = dict(os.environ, **{ENV: "0"})  # the child imports the kernels jitted, to build from them
+        try:
+            out = subprocess.run([sys.executable, "-m", "mstlbo.aot", "--fingerprint", fp], env=env, capture_output=True,
+                                 text=True, timeout=BUILD_TIMEOUT_S)
+            why = None if out.returncode == 0 else (out.stderr.strip().splitlines() or ["exit status %d" % out.returncode])[-1]
+        except subprocess.TimeoutExpired:
+            why = f"took over {BUILD_TIMEOUT_S} s"
+        if why is None and so.exists():
+            print(f"mstlbo: compiled in {time.perf_counter() - t0:.0f} s: {so}", file=sys.stderr)
+            return
+        failed.write_text((why or "no extension written") + "\n")
+        print(f"mstlbo: could not compile the kernels ahead of time ({why}); numba's JIT serves them, start-up is about "
+              f"0.5 s slower. `python -m mstlbo.aot` tries again and prints why", file=sys.stderr)
+
+
+def _symbol(key: str) -> str:
+    return key.replace(".", "__")
+
+
+def _guarded(fn, key: str, args: list):
+    """fn behind a check of each array argument's type, dtype, dimensions and C layout, generated
+    as one flat function (this runs on every call, ~3000 times a run)."""
+    names = [f"a{i}" for i in range(len(args))]
+    body = []
+    for name, spec in zip(names, args):
+        if spec is not None:
+            body.append(f"    if {name}.__class__ is not ndarray or {name}.dtype is not {spec['dtype']} or {name}.ndim != {spec['ndim']} "
+                        f"or not {name}.flags.c_contiguous:\n        refuse({len(body)}, {name})")
+    src = f"def {_symbol(key)}({', '.join(names)}):\n" + "\n".join(body) + f"\n    return fn({', '.join(names)})\n"
+    positions = [i for i, spec in enumerate(args) if spec is not None]
+
+    def refuse(k, a):
+        want = args[positions[k]]
+        got = f"{type(a).__name__} {getattr(a, 'dtype', '')} {getattr(a, 'ndim', '')}-d"
+        raise TypeError(f"{key} argument {positions[k]}: expected a C-contiguous {want['ndim']}-d {want['dtype']} "
+                        f"ndarray, got {got}{'' if getattr(a, 'flags', None) is None or a.flags.c_contiguous else ' not C-contiguous'}")
+
+    ns = {"fn": fn, "ndarray": np.ndarray, "refuse": refuse, "float64": np.dtype(np.float64), "int64": np.dtype(np.int64),
+          "bool": np.dtype(np.bool_)}
+    exec(compile(src, f"<aot guard {key}>", "exec"), ns)  # noqa: S102 - our own generated source
+    return ns[_symbol(key)]
+
+
+# ---------------------------------------------------------------- building (a child process, numba imported)
+
+def build(fp: str, out_dir: Path | None = None) -> Path:
+    """Compile every kernel of SOURCES, with the signature its module's warm-up gives it, into the
+    extension for fingerprint fp; returns its path. Raises RuntimeError saying why it cannot."""
+    import importlib
+    import tempfile
+    import warnings
+
+    if os.environ.get(ENV) != "0":
+        raise RuntimeError(f"build with {ENV}=0, so that the kernels import jitted")
+    import numba
+    from numba.core import codegen, types
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # numba.pycc's pending deprecation: it is numba's only AOT compiler today
+        from numba.pycc import CC
+
+    modules = [importlib.import_module(m) for m in SOURCES]
+    for m in modules:
+        m.warm_up()
+    so, described, _ = paths(fp)
+    out_dir = out_dir or so.parent
+    cc = CC(module_name(fp))
+    cc.target_cpu = "host"
+    kernels, ns = {}, {}
+    for m in modules:
+        short = m.__name__.split(".")[-1]
+        for name, d in sorted(vars(m).items()):
+            if not isinstance(d, numba.core.dispatcher.Dispatcher) or d.py_func.__module__ != m.__name__:
+                continue
+            if not d.signatures:  # called by other kernels only, and loaded inside them from numba's cache
+                continue
+            if len(d.signatures) != 1:
+                raise RuntimeError(f"{m.__name__}.{name} has {len(d.signatures)} compiled signatures after warm_up(); "
+                                   "an ahead-of-time build needs exactly one")
+            sig = d.overloads[d.signatures[0]].signature
+            key = f"{short}.{name}"
+            arg_names = ", ".join(f"a{i}" for i in range(len(sig.args)))
+            # A wrapper that only calls the jitted kernel: the kernel keeps its own flags (fastmath).
+            exec(f"def w({arg_names}):\n    return m.{name}({arg_names})\n", {"m": m}, ns)  # noqa: S102
+            cc.export(_symbol(key), sig)(ns.pop("w"))
+            kernels[key] = {"signature": str(sig), "args": [_arg_spec(t, types) for t in sig.args]}
+    cc.output_dir = str(out_dir)
+    # The JIT targets this CPU's name and its feature flags; numba's AOT codegen takes the name only
+    # (and the features that name implies), which a virtual machine's CPU may lack. Give it the JIT's.
+    saved = codegen.AOTCPUCodegen._customize_tm_features
+    codegen.AOTCPUCodegen._customize_tm_features = codegen.JITCPUCodegen._customize_tm_features
+    try:
+        with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
+            cc.output_dir = tmp
+            cc.compile()
+            built = Path(tmp) / cc.output_file
+            doc = {"fingerprint": fp, "numba": numba.__version__, "numpy": np.__version__, "python": sys.version,
+                   "kernels": kernels}
+            described.with_suffix(".json.tmp").write_text(json.dumps(doc, indent=1) + "\n")
+            os.replace(described.with_suffix(".json.tmp"), described)
+            os.replace(built, out_dir / so.name)  # last: the extension's presence says the build is whole
+    finally:
+        codegen.AOTCPUCodegen._customize_tm_features = saved
+    _prune(out_dir, keep=fp)
+    return out_dir / so.name
+
+
+def _arg_spec(t, types):
+    if isinstance(t, types.Array):
+        if t.layout != "C":
+            raise RuntimeError(f"a kernel argument of layout {t.layout}: only C-contiguous arrays are built")
+        return {"dtype": {"float64": "float64", "int64": "int64", "bool": "bool"}[str(t.dtype)], "ndim": t.ndim}
+    if isinstance(t, (types.Float, types.Integer, types.Boolean)):
+        return None  # scalars: the extension converts Python numbers itself (and refuses what is not one)
+    raise RuntimeError(f"a kernel argument of type {t}: not supported ahead of time")
+
+
+def _prune(out_dir: Path, keep: str) -> None:
+    """Remove the extensions (and notes) built for other sources or CPUs."""
+    for p in out_dir.glob("_mstlbo_kernels_*"):
+        if keep not in p.name:
+            p.unlink(missing_ok=True)
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m mstlbo.aot", description="Compile the planner's numba kernels ahead of time, "
+                                 "for this machine, into the cache that mstlbo.kernels loads from.")
+    ap.add_argument("--fingerprint", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if not sys.platform.startswith("linux"):
+        print("mstlbo.aot: ahead-of-time kernels are built on Linux only; numba's JIT serves here", file=sys.stderr)
+        return 2
+    if os.environ.get(ENV) != "0":  # run by hand: build in a child, as an import would, but say everything
+        env = dict(os.environ, **{ENV: "0"})
+        import subprocess
+
+        paths()[2].unlink(missing_ok=True)  # an earlier failure note: this is the retry
+        return subprocess.call([sys.executable, "-m", "mstlbo.aot", "--fingerprint", fingerprint()], env=env)
+    fp = args.fingerprint or fingerprint()
+    t0 = time.perf_counter()
+    try:
+        path = build(fp)
+    except Exception as exc:  # noqa: BLE001 - one line for the parent's note: why the JIT serves
+        print(f"{type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    print(f"built {path} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

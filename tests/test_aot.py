@@ -1,0 +1,113 @@
+"""The kernels built ahead of time (mstlbo/aot.py): the JIT's results bit for bit, imported without
+numba, their arguments checked, and numba's JIT where they cannot be built."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mstlbo import aot, kernels
+
+ROOT = Path(__file__).resolve().parents[1]
+BUILDABLE = sys.platform.startswith("linux") and shutil.which(os.environ.get("CC", "cc")) is not None
+needs_build = pytest.mark.skipif(not BUILDABLE, reason="ahead-of-time kernels are built on Linux with a C compiler only")
+
+# The same work in two processes, one served by each: every algorithm on poles, the default plan,
+# a scene with prisms, and the raw terms of random populations; floats printed exactly (repr).
+WORK = r"""
+import json, sys
+import numpy as np
+sys.path.insert(0, "tests")
+from mstlbo import kernels
+from mstlbo.algorithms import ALGORITHMS
+from mstlbo.generate import random_scenario
+from mstlbo.planning import plan
+from mstlbo.problem import PathProblem
+from mstlbo.scenario import scenario_from_dict
+from scenario_factory import enu_dict, geo
+
+out = {"source": kernels.SOURCE, "numba imported": "numba" in sys.modules}
+s = random_scenario(7)
+for name, fn in sorted(ALGORITHMS.items()):
+    r = fn(PathProblem(s), max_fes=3000, seed=5)
+    out[name] = [repr(r.cost), [repr(v) for v in r.x], r.fes, [repr(h) for h in np.ravel(r.history)]]
+doc, _ = plan(s, seed=3, allowance=0.5, restarts=5)
+out["plan"] = [repr(doc["cost"]["total"]), doc["path_enu"]]
+d = enu_dict(goal=(40, 0, 5), box=((-10, -20), (50, 20)), margin=1.0, waypoints=2)
+d["polygons"] = [{"outline": [geo(e, n) for e, n in ((10, -5), (20, -5), (20, 6), (10, 6))], "height": 12.0}]
+prisms = PathProblem(scenario_from_dict(d, "test"))
+x = np.random.default_rng(2).uniform(prisms.lower, prisms.upper, (200, prisms.dim))
+out["prisms"] = [repr(v) for v in prisms.cost(x)]
+for paper in (False, True):
+    p = PathProblem(s, collision="paper" if paper else "segment")
+    x = np.random.default_rng(3).uniform(p.lower, p.upper, (300, p.dim))
+    out[f"terms {paper}"] = {k: [repr(v) for v in a] for k, a in p.terms(x).items()}
+print(json.dumps(out))
+"""
+
+
+def run_work(**env):
+    done = subprocess.run([sys.executable, "-c", WORK], cwd=ROOT, env=dict(os.environ, **env), capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return json.loads(done.stdout)
+
+
+@needs_build
+def test_the_ahead_of_time_kernels_are_the_jit_bit_for_bit():
+    built, jit = run_work(), run_work(PLAN_AND_FLY_AOT="0")
+    assert (built.pop("source"), built.pop("numba imported")) == ("ahead of time", False)
+    assert (jit.pop("source"), jit.pop("numba imported")) == ("numba JIT", True)
+    assert built.keys() == jit.keys()
+    for key in built:
+        assert built[key] == jit[key], key
+
+
+@needs_build
+def test_an_array_of_another_type_is_refused_not_read():
+    """The extension reads any array as the type it was built for; the guard refuses the others."""
+    if kernels.SOURCE != "ahead of time":
+        pytest.fail(f"the kernels come from {kernels.SOURCE} here, where they can be built")
+    good = np.empty(4)
+    assert kernels.logistic(0.3, good) == 4
+    for bad, why in ((np.empty(4, dtype=np.float32), "float32"), (np.empty(8)[::2], "not C-contiguous"),
+                     (np.empty((4, 1)), "2-d"), ([0.0] * 4, "list")):
+        with pytest.raises(TypeError, match=f"kernels._logistic argument 1: expected a C-contiguous 1-d float64 ndarray.*{why}"):
+            kernels.logistic(0.3, bad)
+
+
+@needs_build
+def test_plan_only_runs_without_importing_numba(tmp_path):
+    code = ("import sys; from mission.cli.main import main; rc = main(['--plan-only', '--no-progress', '--out', sys.argv[1]]); "
+            "print(rc, 'numba' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code, str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.stdout.split()[-2:] == ["0", "False"], done.stdout + done.stderr
+    assert (tmp_path / "plan.png").stat().st_size > 10_000
+
+
+@needs_build
+def test_where_it_cannot_be_built_the_jit_serves_and_it_is_not_tried_again(tmp_path):
+    """A failed build (here: no C compiler) says why once, leaves a note, and the JIT serves; the
+    next import does not try again; `python -m mstlbo.aot` does, and its extension then serves."""
+    probe = "from mstlbo import kernels; print(kernels.SOURCE)"
+    env = dict(os.environ, PLAN_AND_FLY_AOT_DIR=str(tmp_path), CC=str(tmp_path / "no-such-compiler"))
+    first = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert first.stdout.strip() == "numba JIT", first.stderr
+    assert "could not compile the kernels ahead of time" in first.stderr
+    assert "numba's JIT serves them" in first.stderr
+    assert len(list(tmp_path.glob("*.failed"))) == 1
+    second = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert (second.stdout.strip(), second.stderr) == ("numba JIT", "")
+    env.pop("CC")
+    if os.environ.get("CC"):
+        env["CC"] = os.environ["CC"]
+    built = subprocess.run([sys.executable, "-m", "mstlbo.aot"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert built.returncode == 0, built.stderr
+    assert not list(tmp_path.glob("*.failed"))
+    third = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert (third.stdout.strip(), third.stderr) == ("ahead of time", "")
+    assert aot.paths()[0].name in {p.name for p in tmp_path.iterdir()}
