@@ -103,5 +103,18 @@ def plan_figure(path: str | Path, scenario: Scenario, document: dict, optimum_pa
     # plan-only's 1 s (docs/profile.md); the top view keeps its equal aspect inside its box.
     fig.subplots_adjust(left=0.06, right=0.985, bottom=0.1, top=0.93, wspace=0.16)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
+    # zlib level 3, not Pillow's 6: the same pixels, a file 9% larger, written in 40% of the time.
+    fig.savefig(buf, format="png", dpi=110, pil_kwargs={"compress_level": 3})
     atomic_write(path, buf.getvalue())
+
+
+def warm_up() -> None:
+    """Load what a process's first drawing loads (fonts, the PNG writer) by drawing a tiny figure."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(1, 1))
+    ax = fig.subplots()
+    ax.plot([0, 1], [0, 1], "-o")
+    ax.set_title("warm-up")
+    ax.legend(["warm-up"], fontsize=7)
+    fig.savefig(io.BytesIO(), format="png", dpi=20)

@@ -144,11 +144,13 @@ def plan_with_reference(scenario: Scenario, algorithm: str = "mstlbo", seed: int
 
 
 def write_outputs(out_dir: str | Path, document: dict, scenario: Scenario, result: OptimizeResult | None = None,
-                  reference=None) -> list[Path]:
+                  reference=None, draw=None) -> list[Path]:
     """plan.json and plan.png in out_dir; returns the paths written. ``reference``: the plan's reference
-    Optimum where the caller has it (plan_with_reference), else computed here. (The mission files,
-    which need MAVLink's mission items, are the mission layer's: mission.cli.common.write_plan_files.)"""
-    from .figures import plan_figure
+    Optimum where the caller has it (plan_with_reference), else computed here. ``draw``: what draws
+    plan.png (default figures.plan_figure, here and now). (The mission files, which need MAVLink's
+    mission items, are the mission layer's: mission.cli.common.write_plan_files.)"""
+    if draw is None:
+        from .figures import plan_figure as draw
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -159,5 +161,5 @@ def write_outputs(out_dir: str | Path, document: dict, scenario: Scenario, resul
         except ValueError:
             reference = None
     optimum_path = None if reference is None else reference.path
-    plan_figure(out / "plan.png", scenario, document, optimum_path)
+    draw(out / "plan.png", scenario, document, optimum_path)
     return [out / "plan.json", out / "plan.png"]

@@ -1,5 +1,12 @@
 """The ``plan-and-fly`` command line: on top of mission.vehicle, mission.analysis, mstlbo and sitl."""
 import gc
+import sys
+
+from . import figure_process
+
+# `plan-and-fly --plan-only` draws plan.png in a second process; forked here, before the imports
+# below, it imports matplotlib while this one imports the planner (figure_process.py).
+figure_process.prestart(sys.argv)
 
 # The command line's imports (numpy, numba, pyproj, ...) allocate hundreds of thousands of objects and
 # no garbage worth collecting; with the cyclic collector paused while they run, they take about a

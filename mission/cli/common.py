@@ -52,10 +52,11 @@ def run_dir_for(args, name: str) -> Path:
     return out
 
 
-def write_plan_files(out: Path, doc, scenario, items: list[Item], result=None, reference=None) -> list[Path]:
+def write_plan_files(out: Path, doc, scenario, items: list[Item], result=None, reference=None, figure=None) -> list[Path]:
     """plan.json and plan.png (mstlbo); mission.waypoints and mission.plan (QGroundControl) written
     from the items that are uploaded; plan.geojson and plan.kml (the flown track is added to both
-    after a flight, by the analysis). ``reference``: plan_from_args' Optimum (else computed again)."""
+    after a flight, by the analysis). ``reference``: plan_from_args' Optimum (else computed again).
+    ``figure``: a figure_process.FigureProcess to draw plan.png while the rest is written."""
     from mstlbo.export import atomic_write, write_plan
     from mstlbo.geofiles import write_geo_files
     from mstlbo.planning import write_outputs
@@ -63,10 +64,12 @@ def write_plan_files(out: Path, doc, scenario, items: list[Item], result=None, r
     from ..qgc import to_qgc_plan
 
     try:
-        files = write_outputs(out, doc, scenario, result, reference)
+        files = write_outputs(out, doc, scenario, result, reference, draw=figure and figure.draw)
         atomic_write(out / "mission.waypoints", to_wpl(items))
         write_plan(out / "mission.plan", to_qgc_plan(items, area_corners(scenario)))
         geo = write_geo_files(out, scenario, doc["waypoints"])
+        if figure is not None:
+            figure.finish()
         return [*files, out / "mission.waypoints", out / "mission.plan", *geo]
     except OSError as exc:
         raise UsageError(f"--out: cannot write {exc.filename or out}: {exc.strerror or exc}") from None

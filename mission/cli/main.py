@@ -83,9 +83,13 @@ def main_parser() -> argparse.ArgumentParser:
 
 
 def plan_only(args) -> int:
-    scenario, doc, result, reference = plan_from_args(args)
-    out = run_dir_for(args, scenario.name)
-    files = write_plan_files(out, doc, scenario, build_mission(doc["waypoints"], args.speed, args.end), result, reference)
+    from .figure_process import FigureProcess
+
+    with FigureProcess.start() as figure:  # plan.png's process imports matplotlib while this one plans
+        scenario, doc, result, reference = plan_from_args(args)
+        out = run_dir_for(args, scenario.name)
+        files = write_plan_files(out, doc, scenario, build_mission(doc["waypoints"], args.speed, args.end), result, reference,
+                                 figure)
     gap = doc["gap_percent"]
     if doc["optimum"] is None:
         gap_txt = "no collision-free path exists here: the reference optimum finds none"
