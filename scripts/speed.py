@@ -39,10 +39,13 @@ def main(argv=None) -> int:
                     help="also time `plan-and-fly --plan-only` end to end (start-up included) K times")
     ap.add_argument("--against", metavar="DIR", help="time --cli and --phases interleaved with another checkout too "
                     "(e.g. `git worktree add /tmp/before COMMIT`): its code runs with this environment")
+    ap.add_argument("--jit", action="store_true", help="time --cli and --phases of this checkout with numba's JIT too "
+                    "(PLAN_AND_FLY_AOT=0), interleaved: what the ahead-of-time kernels (mstlbo/aot.py) save")
     args = ap.parse_args(argv)
     c0 = time.process_time()
     warm = kernels.warm_up()
-    print(f"kernel first call (compile or cache load): {warm:.3f} s wall, {time.process_time() - c0:.3f} s CPU")
+    print(f"kernel first call (compile or cache load): {warm:.3f} s wall, {time.process_time() - c0:.3f} s CPU; "
+          f"the kernels come from: {kernels.SOURCE}")
     from mstlbo.algorithms import mstlbo
     from mstlbo.generate import random_scenario
     from mstlbo.problem import PathProblem
@@ -94,36 +97,41 @@ def main(argv=None) -> int:
             pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(8)
             print(f"--- profile, backend {b} (tottime: time inside the function itself)")
             print("\n".join(line for line in buf.getvalue().splitlines() if line.strip())[-1400:])
-    trees = {"this checkout": ROOT}
+    trees = {"this checkout": (ROOT, {})}  # label: (the code's root, the environment it runs with)
     if args.against:
-        trees = {f"against {args.against}": Path(args.against).resolve(), **trees}
+        trees = {f"against {args.against}": (Path(args.against).resolve(), {}), **trees}
+    if args.jit:
+        trees["this checkout, numba JIT"] = (ROOT, {"PLAN_AND_FLY_AOT": "0"})
+    named = len(trees) > 1
     if args.cli or args.phases:
-        for root in trees.values():
-            plan_only_once(root, 0)  # untimed: fills a fresh checkout's numba cache (a first run compiles)
+        for tree in trees.values():
+            plan_only_once(tree, 0)  # untimed: fills a fresh checkout's caches (a first run compiles)
     if args.cli:
         runs = {t: ([], []) for t in trees}
-        for k in range(args.cli):  # interleaved: both checkouts see the same load
-            for t, root in trees.items():
+        for k in range(args.cli):  # interleaved: every variant sees the same load
+            for t, tree in trees.items():
                 runs[t][0].append(0.0)
                 runs[t][1].append(0.0)
-                runs[t][0][-1], runs[t][1][-1] = plan_only_once(root, k + 1)
+                runs[t][0][-1], runs[t][1][-1] = plan_only_once(tree, k + 1)
         for t, (times, cpus) in runs.items():
-            print(f"plan-and-fly --plan-only end to end (defaults, start-up included){' ' + t if args.against else ''}: "
+            print(f"plan-and-fly --plan-only end to end (defaults, start-up included){' ' + t if named else ''}: "
                   f"median {statistics.median(times):.2f} s wall (min {min(times):.2f}, max {max(times):.2f}), "
                   f"median {statistics.median(cpus):.2f} s CPU (min {min(cpus):.2f}), over {args.cli} runs")
     for k in range(args.phases):
-        for t, root in trees.items():
-            print(f"plan-only phases, CPU time{' (' + t + ')' if args.against else ''}:", phases_once(root, k + 1))
+        for t, tree in trees.items():
+            print(f"plan-only phases, CPU time{' (' + t + ')' if named else ''}:", phases_once(tree, k + 1))
     return 0
 
 
-def _child(root: Path, cmd: list[str]):
-    """Run cmd with root's packages first on the path: (completed process, wall s, CPU s)."""
+def _child(tree: tuple[Path, dict], cmd: list[str]):
+    """Run cmd with the tree's packages first on the path and its environment: (completed process, wall s,
+    CPU s of the process and its children: plan.png's process too)."""
     import os
     import resource
     import subprocess
 
-    env = dict(os.environ, PYTHONPATH=str(root))
+    root, extra = tree
+    env = dict(os.environ, PYTHONPATH=str(root), **extra)
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env, cwd=root)
@@ -132,18 +140,18 @@ def _child(root: Path, cmd: list[str]):
     return out, wall, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
 
 
-def plan_only_once(root: Path, seed: int) -> tuple[float, float]:
+def plan_only_once(tree: tuple[Path, dict], seed: int) -> tuple[float, float]:
     """`plan-and-fly --plan-only` (the installed command, running root's code): (wall s, CPU s)."""
     import tempfile
 
     exe = Path(sys.executable).with_name("plan-and-fly")
     with tempfile.TemporaryDirectory() as tmp:
-        _, wall, cpu = _child(root, [str(exe), "--plan-only", "--no-progress", "--seed", str(seed), "--out", tmp])
+        _, wall, cpu = _child(tree, [str(exe), "--plan-only", "--no-progress", "--seed", str(seed), "--out", tmp])
     return wall, cpu
 
 
-def phases_once(root: Path, seed: int) -> str:
-    out, _, total = _child(root, [sys.executable, "-c", PHASES, str(seed)])
+def phases_once(tree: tuple[Path, dict], seed: int) -> str:
+    out, _, total = _child(tree, [sys.executable, "-c", PHASES, str(seed)])
     inside = float(out.stdout.split("inside")[1])
     return f"{out.stdout.split(';')[0].strip()} | the rest (interpreter start, shutdown) {total - inside:.2f} s, process total {total:.2f} s"
 
