@@ -7,11 +7,10 @@ what an autopilot's relative altitude measures, and the two differ by the Earth'
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
-from pyproj import Transformer
-
 
 _EARTH_RADIUS = 6_371_000.0
 
@@ -21,14 +20,21 @@ class LocalFrame:
     lat0: float
     lon0: float
     h0: float = 0.0
-    _fwd: Transformer = field(init=False, repr=False, compare=False)
 
-    def __post_init__(self):
+    @cached_property
+    def _fwd(self):
+        """PROJ's pipeline, built on first use: a frame unpickled where nothing converts coordinates
+        (plan.png's process, mission/cli/figure_process.py) needs no pyproj."""
+        from pyproj import Transformer
+
         pipeline = (
             "+proj=pipeline +step +proj=cart +ellps=WGS84 "
             f"+step +proj=topocentric +ellps=WGS84 +lat_0={self.lat0!r} +lon_0={self.lon0!r} +h_0={self.h0!r}"
         )
-        object.__setattr__(self, "_fwd", Transformer.from_pipeline(pipeline))
+        return Transformer.from_pipeline(pipeline)
+
+    def __getstate__(self):
+        return {"lat0": self.lat0, "lon0": self.lon0, "h0": self.h0}  # the pipeline is built again where used
 
     def to_enu(self, lat, lon, alt):
         """Degrees, degrees, metres -> east, north, up metres (arrays broadcast)."""

@@ -2,13 +2,15 @@
 """Speed of the cost and of one MS-TLBO run, numpy reference against the compiled kernel, side by side.
 
     python scripts/speed.py [--repeats 7] [--max-fes 150000] [--scenario FILE|random:SEED]
-    python scripts/speed.py --cli 9 --phases 5 [--against OTHER_CHECKOUT]
+    python scripts/speed.py --cli 9 --phases 5 [--against OTHER_CHECKOUT] [--jit]
+    python scripts/speed.py --repeats 1 --timeline 5
 
 Prints: the kernel's first-call time (compile, or load from numba's disk cache) apart from run time;
 ns per segment-obstacle pair of each backend on one population; and the median wall time of full
 150,000-evaluation MS-TLBO runs with each backend, interleaved so that both see the same load.
 One process, one core. Quote medians: the machine is shared and noisy. --cli and --phases time
 `plan-and-fly --plan-only` in fresh processes; with --against, interleaved with another checkout's code.
+--timeline prints when each of the command's two processes (the planner, plan.png's) reaches each step.
 """
 from __future__ import annotations
 
@@ -37,6 +39,8 @@ def main(argv=None) -> int:
                     help="also time the phases of --plan-only (CPU time) in K fresh processes")
     ap.add_argument("--cli", type=int, default=0, metavar="K",
                     help="also time `plan-and-fly --plan-only` end to end (start-up included) K times")
+    ap.add_argument("--timeline", type=int, default=0, metavar="K",
+                    help="also print the command's two processes' timelines (s from the start) in K fresh processes")
     ap.add_argument("--against", metavar="DIR", help="time --cli and --phases interleaved with another checkout too "
                     "(e.g. `git worktree add /tmp/before COMMIT`): its code runs with this environment")
     ap.add_argument("--jit", action="store_true", help="time --cli and --phases of this checkout with numba's JIT too "
@@ -120,6 +124,9 @@ def main(argv=None) -> int:
     for k in range(args.phases):
         for t, tree in trees.items():
             print(f"plan-only phases, CPU time{' (' + t + ')' if named else ''}:", phases_once(tree, k + 1))
+    for k in range(args.timeline):
+        out, wall, _ = _child((ROOT, {}), [sys.executable, "-c", TIMELINE, str(k + 1)])
+        print(f"plan-only timeline, s from the start (process exit {wall:.2f}):", out.stdout.strip())
     return 0
 
 
@@ -188,6 +195,47 @@ with batch_collector(True):  # as the command runs it
     t5 = c()
 print(f"import CLI {t2 - t0:.2f} s, load kernels {t3 - t2:.2f} s, plan {t4 - t3:.2f} s, outputs {t5 - t4:.2f} s; inside {t5 - t0:.4f}")
 """
+
+# `plan-and-fly --plan-only` as the command runs it (mission.cli's import forks plan.png's process),
+# with the time of each step of both processes printed (wall, from the interpreter's first statement).
+TIMELINE = """
+import importlib.util, os, sys, tempfile, time
+t0 = time.perf_counter()
+marks = []
+mark = lambda who, what: marks.append((time.perf_counter() - t0, who, what))
+# figure_process loaded (and instrumented) before mission.cli, whose import forks the second process.
+spec = importlib.util.spec_from_file_location("mission.cli.figure_process", os.path.join("mission", "cli", "figure_process.py"))
+fp = importlib.util.module_from_spec(spec); sys.modules[spec.name] = fp; spec.loader.exec_module(fp)
+serve, r, w = fp._serve, *os.pipe()
+def traced(job_r, answer_w):
+    import matplotlib.figure  # noqa: F401
+    mark("plan.png", "matplotlib imported")
+    import mstlbo.figures
+    draw = mstlbo.figures.plan_figure
+    def timed(*a):
+        mark("plan.png", "job here"); draw(*a); mark("plan.png", "drawn")
+        os.write(w, repr(marks).encode())
+    mstlbo.figures.plan_figure = timed
+    serve(job_r, answer_w)
+fp._serve = traced
+out = tempfile.mkdtemp()
+sys.argv = ["plan-and-fly", "--plan-only", "--no-progress", "--seed", sys.argv[1], "--out", out]
+import mission.cli
+mark("planner", "imported")
+main = sys.modules["mission.cli.main"]
+plan_from_args, finish = main.plan_from_args, fp.FigureProcess.finish
+def planned(args):
+    mark("planner", "planning"); got = plan_from_args(args); mark("planner", "planned"); return got
+def finished(self):
+    mark("planner", "other files written"); finish(self); mark("planner", "plan.png written")
+main.plan_from_args, fp.FigureProcess.finish = planned, finished
+sys.stdout = open(os.devnull, "w")
+mission.cli.main()
+os.close(w)
+child = eval(os.read(r, 1 << 16).decode() or "[]")
+sys.__stdout__.write(", ".join(f"{who} {what} {t:.2f}" for t, who, what in sorted(marks + child)) + "\\n")
+"""
+
 
 
 if __name__ == "__main__":
