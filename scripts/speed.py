@@ -39,6 +39,9 @@ def main(argv=None) -> int:
                     help="also time the phases of --plan-only (CPU time) in K fresh processes")
     ap.add_argument("--cli", type=int, default=0, metavar="K",
                     help="also time `plan-and-fly --plan-only` end to end (start-up included) K times")
+    ap.add_argument("--aot-vs-jit", type=int, default=0, metavar="K",
+                    help="also time K seeds of one MS-TLBO run with the ahead-of-time kernels and with numba's JIT, "
+                         "switching between the two seed by seed in one process")
     ap.add_argument("--timeline", type=int, default=0, metavar="K",
                     help="also print the command's two processes' timelines (s from the start) in K fresh processes")
     ap.add_argument("--against", metavar="DIR", help="time --cli and --phases interleaved with another checkout too "
@@ -124,6 +127,9 @@ def main(argv=None) -> int:
     for k in range(args.phases):
         for t, tree in trees.items():
             print(f"plan-only phases, CPU time{' (' + t + ')' if named else ''}:", phases_once(tree, k + 1))
+    if args.aot_vs_jit:
+        out, _, _ = _child((ROOT, {"PLAN_AND_FLY_AOT": "0"}), [sys.executable, "-c", AOT_VS_JIT, str(args.aot_vs_jit)])
+        print(out.stdout.strip())
     for k in range(args.timeline):
         out, wall, _ = _child((ROOT, {}), [sys.executable, "-c", TIMELINE, str(k + 1)])
         print(f"plan-only timeline, s from the start (process exit {wall:.2f}):", out.stdout.strip())
@@ -194,6 +200,35 @@ with batch_collector(True):  # as the command runs it
         write_plan_files(Path(tmp), doc, s, build_mission(doc["waypoints"], DEFAULT_SPEED_M_S, DEFAULT_END), res)
     t5 = c()
 print(f"import CLI {t2 - t0:.2f} s, load kernels {t3 - t2:.2f} s, plan {t4 - t3:.2f} s, outputs {t5 - t4:.2f} s; inside {t5 - t0:.4f}")
+"""
+
+# One process with both: the kernels imported jitted (PLAN_AND_FLY_AOT=0), the extension loaded beside
+# them, and the module's kernels switched from one to the other before each run.
+AOT_VS_JIT = """
+import os, statistics, sys, time
+from mstlbo import aot, kernels
+kernels.warm_up()
+os.environ["PLAN_AND_FLY_AOT"] = "1"
+built = aot.load()
+if built is None:
+    sys.exit("no ahead-of-time kernels here (see python -m mstlbo.aot)")
+jit = {n: f for n, f in vars(kernels).items() if hasattr(f, "py_func")}
+ahead = {n: built.get(f.py_func) for n, f in jit.items()}
+from mstlbo.algorithms import mstlbo
+from mstlbo.problem import PathProblem
+from mstlbo.restarts import with_restarts
+from mstlbo.scenario import load_scenario
+p = PathProblem(load_scenario(None))
+ts = {"jit": [], "ahead of time": []}
+for seed in range(int(sys.argv[1])):
+    for label, table in (("jit", jit), ("ahead of time", ahead)):
+        vars(kernels).update(table)
+        c = time.process_time()
+        with_restarts(mstlbo, p, 150000, seed, 1)
+        ts[label].append(time.process_time() - c)
+print(f"mstlbo run, one process, {sys.argv[1]} seeds: ahead of time median {statistics.median(ts['ahead of time']):.4f} s CPU, "
+      f"numba JIT {statistics.median(ts['jit']):.4f} s CPU, median ratio per seed "
+      f"{statistics.median(a / b for a, b in zip(ts['ahead of time'], ts['jit'])):.3f}")
 """
 
 # `plan-and-fly --plan-only` as the command runs it (mission.cli's import forks plan.png's process),
