@@ -148,7 +148,7 @@ def _build_once(fp: str) -> None:
         print("mstlbo: compiling the planner's kernels for this machine, once (about a minute on 2 cores) ...",
               file=sys.stderr, flush=True)
         t0 = time.perf_counter()
-        env = dict(os.environ, **{ENV: "0"})  # the child imports the kernels jitted, to build from them
+        env = _child_env()
         try:
             out = subprocess.run([sys.executable, "-m", "mstlbo.aot", "--fingerprint", fp], env=env, capture_output=True,
                                  text=True, timeout=BUILD_TIMEOUT_S)
@@ -161,6 +161,13 @@ def _build_once(fp: str) -> None:
         failed.write_text((why or "no extension written") + "\n")
         print(f"mstlbo: could not compile the kernels ahead of time ({why}); numba's JIT serves them, start-up is about "
               f"0.5 s slower. `python -m mstlbo.aot` tries again and prints why", file=sys.stderr)
+
+
+def _child_env() -> dict:
+    """The build's environment: the kernels imported jitted (to build from them), and this very source
+    first on the path, whatever put it on this process's path."""
+    path = os.pathsep.join(p for p in (str(_HERE.parent), os.environ.get("PYTHONPATH")) if p)
+    return dict(os.environ, **{ENV: "0", "PYTHONPATH": path})
 
 
 def _symbol(key: str) -> str:
@@ -283,11 +290,10 @@ def main(argv=None) -> int:
         print("mstlbo.aot: ahead-of-time kernels are built on Linux only; numba's JIT serves here", file=sys.stderr)
         return 2
     if os.environ.get(ENV) != "0":  # run by hand: build in a child, as an import would, but say everything
-        env = dict(os.environ, **{ENV: "0"})
         import subprocess
 
         paths()[2].unlink(missing_ok=True)  # an earlier failure note: this is the retry
-        return subprocess.call([sys.executable, "-m", "mstlbo.aot", "--fingerprint", fingerprint()], env=env)
+        return subprocess.call([sys.executable, "-m", "mstlbo.aot", "--fingerprint", fingerprint()], env=_child_env())
     fp = args.fingerprint or fingerprint()
     t0 = time.perf_counter()
     try:

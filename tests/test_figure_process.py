@@ -73,3 +73,14 @@ def test_a_command_that_fails_before_the_figure_leaves_no_process(tmp_path):
     assert main(["--plan-only", "--no-progress", "--restarts", "0", "--out", str(tmp_path)]) == 2
     assert no_children_left()
     assert not tmp_path.exists() or not list(tmp_path.iterdir())
+
+
+def test_the_command_draws_plan_png_in_the_process_it_forked_first(tmp_path):
+    """As a command (`plan-and-fly --plan-only`), mission.cli's import forks plan.png's process: the
+    planner itself never imports matplotlib, and plan.png is there when the command ends."""
+    code = ("import sys; sys.argv = ['plan-and-fly', '--plan-only', '--no-progress', '--max-fes', '3000', '--out', sys.argv[1]]; "
+            "import mission.cli; from mission.cli import figure_process as fp; forked = fp._prestarted is not None; "
+            "rc = mission.cli.main(); print(rc, forked, 'matplotlib' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert r.stdout.split()[-3:] == ["0", "True", "False"], r.stdout + r.stderr
+    assert (tmp_path / "plan.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
