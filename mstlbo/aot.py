@@ -272,10 +272,20 @@ def _arg_spec(t, types):
     raise RuntimeError(f"a kernel argument of type {t}: not supported ahead of time")
 
 
+KEEP_BUILDS = 4
+
+
 def _prune(out_dir: Path, keep: str) -> None:
-    """Remove the extensions (and notes) built for other sources or CPUs."""
+    """Remove all but the newest KEEP_BUILDS builds (and notes): older sources' and CPUs'. Not only
+    this one: two virtual environments (another Python, another numpy) may share a checkout."""
+    builds: dict[str, float] = {}
     for p in out_dir.glob("_mstlbo_kernels_*"):
-        if keep not in p.name:
+        fp = p.name[len("_mstlbo_kernels_"):].split(".")[0]
+        builds[fp] = max(builds.get(fp, 0.0), p.stat().st_mtime)
+    newest = sorted(builds, key=builds.get, reverse=True)
+    old = [fp for fp in newest if fp != keep][KEEP_BUILDS - 1:]
+    for fp in old:
+        for p in out_dir.glob(f"_mstlbo_kernels_{fp}*"):
             p.unlink(missing_ok=True)
 
 

@@ -111,3 +111,21 @@ def test_where_it_cannot_be_built_the_jit_serves_and_it_is_not_tried_again(tmp_p
     third = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert (third.stdout.strip(), third.stderr) == ("ahead of time", "")
     assert aot.paths()[0].name in {p.name for p in tmp_path.iterdir()}
+
+
+def test_a_build_keeps_the_newest_other_builds_and_removes_older_ones(tmp_path):
+    """Builds for other sources, CPUs or environments (two venvs on one checkout) are kept up to
+    KEEP_BUILDS in all; older ones go. Files of the shape a build leaves, with their ages."""
+    import time
+
+    now = time.time()
+    for age, fp in enumerate(["0" * 16, "1" * 16, "2" * 16, "3" * 16, "4" * 16]):
+        for suffix in (".cpython-311-x86_64-linux-gnu.so", ".json"):
+            f = tmp_path / f"_mstlbo_kernels_{fp}{suffix}"
+            f.write_text("x")
+            os.utime(f, (now - 100 * age, now - 100 * age))
+    (tmp_path / "_mstlbo_kernels.lock").write_text("")
+    aot._prune(tmp_path, keep="4" * 16)  # the oldest is the one just built (its files' times aside)
+    left = sorted({p.name.split(".")[0][-16:] for p in tmp_path.glob("_mstlbo_kernels_*")})
+    assert left == ["0" * 16, "1" * 16, "2" * 16, "4" * 16]
+    assert (tmp_path / "_mstlbo_kernels.lock").exists()
