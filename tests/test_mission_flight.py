@@ -171,3 +171,29 @@ def test_missing_sitl_binary_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["--sitl", "--sitl-binary", str(tmp_path / "nope"), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nope" in err[0] and not out.exists()  # checked before planning: nothing written
+
+
+def test_a_closed_stdout_does_not_end_the_flight(tmp_path):
+    """`plan-and-fly --connect ... | head`: whatever read the output is gone from the first line on.
+    The flight still goes on to the end, watched and recorded (before, the first line raised
+    BrokenPipeError: the run failed, and one closed after take-off left run.json 'running')."""
+    import os
+    import subprocess
+
+    plan = write_plan(tmp_path / "in", AROUND)
+    out = tmp_path / "run"
+    read, write = os.pipe()
+    os.close(read)  # nobody reads: every write to stdout fails with EPIPE
+    with FakeVehicle(home=HOME, time_scale=10.0) as vehicle:
+        try:
+            r = subprocess.run([sys.executable, "-m", "mission.cli", "--connect", vehicle.url, "--plan", str(plan),
+                                "--out", str(out), "--yes", "--no-progress", "--no-viewer"],
+                               stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
+        finally:
+            os.close(write)
+        assert not vehicle.armed  # landed and disarmed: it was watched to the end
+    run = json.loads((out / "run.json").read_text())
+    assert (r.returncode, run["status"], run["exit_code"]) == (0, "ok", 0), r.stderr
+    assert "Traceback" not in r.stderr and "BrokenPipeError" not in r.stderr, r.stderr
+    assert r.stderr.count("standard output was closed") == 1, r.stderr
+    assert run["analysis"]["passed"] and (out / "report.md").exists()

@@ -2,6 +2,7 @@
 the plan files a run directory starts with."""
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -20,6 +21,29 @@ class UsageError(Exception):
 def die(message: str, code: int = EXIT_USAGE) -> int:
     print(f"plan-and-fly: {message}", file=sys.stderr)
     return code
+
+
+_stdout_closed = False
+
+
+def say(text: str) -> None:
+    """A line of a flight's or a campaign's output. Where nothing reads stdout any more (`| head`), the
+    line is dropped, not raised: a flight goes on, watched to the end and recorded, whoever stopped
+    reading about it (said once on stderr). A plan-only run, which has nothing left to do at its one
+    print, ends on the closed pipe instead (mission.cli.main)."""
+    global _stdout_closed
+    if _stdout_closed:
+        return
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:
+        _stdout_closed = True
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # what is buffered, and later lines, go nowhere
+        try:
+            print("plan-and-fly: standard output was closed; carrying on: the files written to the run's directory hold "
+                  "what would have been printed", file=sys.stderr, flush=True)
+        except OSError:
+            pass
 
 
 def default_run_dir(name: str) -> Path:

@@ -28,7 +28,7 @@ from ..vehicle.recorder import Recorder
 from ..vehicle.safety import (SafetyError, check_home, check_plan, check_rtl, check_takeoff, confirm_async,
                               failsafe_returns, flight_summary, path_length, rtl_altitude)
 from ..vehicle.upload import UploadError, upload_verified
-from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError, die, plan_from_args, run_dir_for,
+from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError, die, plan_from_args, run_dir_for, say,
                      write_plan_files)
 from .rundir import RunRecord
 
@@ -58,10 +58,6 @@ class Job:
     main_task: asyncio.Task | None = None
     cancellable: bool = True  # a first Ctrl-C cancels the session (not the analysis after it)
     tasks: list = field(default_factory=list)  # started by the signal handler; all awaited before exit
-
-
-def say(text: str) -> None:
-    print(text, flush=True)
 
 
 def fly_command(args) -> int:

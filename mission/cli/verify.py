@@ -48,7 +48,7 @@ from sitl.disturbance import derive_seed
 
 from ..analysis.campaign import NOT_FAILURES, REFUSED, run_entry, status_text, summarize, write_campaign
 from ..items import build_mission
-from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UsageError, plan_from_args, run_dir_for, write_plan_files
+from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UsageError, plan_from_args, run_dir_for, say, write_plan_files
 from .rundir import tool_version
 
 POLL_S = 0.2
@@ -218,12 +218,12 @@ def _auto_allowance(camp: Campaign, targets: list[str]) -> int:
     for k in range(AUTO_MAX_ROUNDS):
         camp.args.flight_allowance = allowance
         sub = Campaign(camp.out / f"round-{k}", Path(), camp.args, camp.vargs, camp.argv)
-        print(f"auto allowance, round {k}: planning with a flight allowance of {allowance:.2f} m", flush=True)
+        say(f"auto allowance, round {k}: planning with a flight allowance of {allowance:.2f} m")
         try:
             sub.plan_path = _plan(sub)
         except UsageError as exc:
             rounds.append({"round": k, "allowance_m": allowance, "error": str(exc)})
-            print(f"auto allowance, round {k}: {exc}; stopping", flush=True)
+            say(f"auto allowance, round {k}: {exc}; stopping")
             break
         code = _fly_all(sub, targets)
         doc = json.loads((sub.out / "campaign.json").read_text(encoding="utf-8"))
@@ -233,14 +233,14 @@ def _auto_allowance(camp: Campaign, targets: list[str]) -> int:
                        "runs": s["runs"], "analysed": s["analysed"], "entered": s["entered"], "entered_ci95": s["entered_ci95"],
                        "clearance_loss_p95_m": float(np.percentile(losses, 95)) if losses else None,
                        "clearance_loss_max_m": max(losses, default=None)})
-        print(f"auto allowance, round {k}: allowance {allowance:.2f} m: {s['entered']}/{s['analysed']} runs entered a safe "
-              f"range; clearance loss p95 {_fmt(rounds[-1]['clearance_loss_p95_m'])} m", flush=True)
+        say(f"auto allowance, round {k}: allowance {allowance:.2f} m: {s['entered']}/{s['analysed']} runs entered a safe "
+            f"range; clearance loss p95 {_fmt(rounds[-1]['clearance_loss_p95_m'])} m")
         if sub.interrupts or (s["entered"] == 0 and s["analysed"] == s["runs"]):
             break
         allowance = next_allowance(allowance, losses)
         if allowance > AUTO_MAX_ALLOWANCE_M:
-            print(f"auto allowance: the next allowance, {allowance:.2f} m, is above the cap of {AUTO_MAX_ALLOWANCE_M:g} m; "
-                  "stopping", flush=True)
+            say(f"auto allowance: the next allowance, {allowance:.2f} m, is above the cap of {AUTO_MAX_ALLOWANCE_M:g} m; "
+                "stopping")
             break
     last = rounds[-1] if rounds else {}
     chosen = last.get("allowance_m") if last.get("entered") == 0 else None
@@ -248,8 +248,8 @@ def _auto_allowance(camp: Campaign, targets: list[str]) -> int:
               "max_rounds": AUTO_MAX_ROUNDS, "max_allowance_m": AUTO_MAX_ALLOWANCE_M, "rounds": rounds,
               "chosen_allowance_m": chosen}
     atomic_write(camp.out / "auto-allowance.json", json.dumps(result, indent=2) + "\n")
-    print(f"auto allowance: {'chose ' + format(chosen, '.2f') + ' m' if chosen is not None else 'no allowance kept every run out'}"
-          f" after {len(rounds)} round(s); {camp.out / 'auto-allowance.json'}", flush=True)
+    say(f"auto allowance: {'chose ' + format(chosen, '.2f') + ' m' if chosen is not None else 'no allowance kept every run out'}"
+        f" after {len(rounds)} round(s); {camp.out / 'auto-allowance.json'}")
     return code if chosen is None or code == EXIT_INTERRUPTED else EXIT_OK
 
 
@@ -417,11 +417,11 @@ def _print_summary(camp: Campaign, doc: dict) -> None:
     s = doc["summary"]
     ci = s["entered_ci95"]
     ct = s["distributions"]["cross_track_p95"]
-    print(f"campaign: {s['completed']}/{s['runs']} completed, {s['failed']} failed, {s['refused']} {status_text(REFUSED)}, "
-          f"{s['interrupted']} interrupted; "
-          f"entered a safe range {s['entered']}/{s['analysed']}"
-          + ("" if ci is None else f" (95% CI {ci[0]:.2f}-{ci[1]:.2f})")
-          + ("" if ct is None else f"; cross-track p95 median {ct['median']:.2f} m, max over runs "
-                                   f"{s['distributions']['cross_track_max']['max']:.2f} m")
-          + f" ({', '.join(s['measured_on']) or 'nothing measured'}); {doc['wall_s']:.0f} s wall", flush=True)
-    print(f"wrote {camp.out / 'campaign.json'}, campaign.md, campaign.png, campaign.rrd", flush=True)
+    say(f"campaign: {s['completed']}/{s['runs']} completed, {s['failed']} failed, {s['refused']} {status_text(REFUSED)}, "
+        f"{s['interrupted']} interrupted; "
+        f"entered a safe range {s['entered']}/{s['analysed']}"
+        + ("" if ci is None else f" (95% CI {ci[0]:.2f}-{ci[1]:.2f})")
+        + ("" if ct is None else f"; cross-track p95 median {ct['median']:.2f} m, max over runs "
+                                 f"{s['distributions']['cross_track_max']['max']:.2f} m")
+        + f" ({', '.join(s['measured_on']) or 'nothing measured'}); {doc['wall_s']:.0f} s wall")
+    say(f"wrote {camp.out / 'campaign.json'}, campaign.md, campaign.png, campaign.rrd")
