@@ -64,7 +64,7 @@ def _download(url: str, fileobj, timeout: float, stream) -> tuple[str, int]:
                     shown = time.monotonic()
     except urllib.error.HTTPError as exc:
         raise InstallError(f"download of {url} failed: HTTP {exc.code} {exc.reason}") from None
-    except http.client.IncompleteRead as exc:
+    except http.client.IncompleteRead:
         raise InstallError(f"download of {url} is truncated: the server closed it after {received} bytes") from None
     except (urllib.error.URLError, http.client.HTTPException, OSError) as exc:
         reason = getattr(exc, "reason", exc)
