@@ -245,6 +245,37 @@ def test_auto_allowance_grows_until_no_run_enters(tmp_path):
     assert "round 1" in r.stdout and "chose 1.60 m" in r.stdout
 
 
+def test_auto_allowance_stops_where_the_allowance_leaves_no_scenario(tmp_path):
+    """Round 1's allowance (the 3 m loss plus a step) grows a second pole's safe range over the start:
+    that scenario cannot be planned. The campaign stops there, says so, and still writes
+    auto-allowance.json with both rounds (before, the scenario's error ended the command, exit 2, and
+    the file with round 0's measurement was never written)."""
+    from scenario_factory import enu_dict
+
+    scenario = tmp_path / "pole-near-start.json"
+    scenario.write_text(json.dumps(enu_dict(obstacles=[(10, -3.6, 2.0), (-3.0, 3.0, 0.5)], name="pole-near-start")))
+    vs = [FakeVehicle(home=HOME, time_scale=10.0).start() for _ in range(2)]
+    try:
+        for v in vs:
+            v.truth_offset = (0.0, -3.0, 0.0)
+        out = tmp_path / "camp"
+        argv = ["verify", "--runs", "2", "--jobs", "2", "--yes", "--scenario", str(scenario), "--out", str(out),
+                "--no-progress", "--flight-allowance", "auto", "--max-fes", "4000", "--restarts", "1"]
+        for v in vs:
+            argv += ["--connect", v.url]
+        r = run_verify(argv, timeout=300)
+    finally:
+        for v in vs:
+            v.stop()
+    assert r.returncode == 1, r.stdout + r.stderr
+    auto = json.loads((out / "auto-allowance.json").read_text())
+    rounds = auto["rounds"]
+    assert rounds[0]["allowance_m"] == 0.5 and rounds[0]["entered"] == 2
+    assert len(rounds) == 2 and rounds[1]["allowance_m"] > 3.0 and "start: lies inside the safe range" in rounds[1]["error"]
+    assert auto["chosen_allowance_m"] is None
+    assert "round 1:" in r.stdout and "stopping" in r.stdout and "Traceback" not in r.stderr
+
+
 def test_a_sitl_that_will_not_start_is_recorded(tmp_path):
     """A stand-in arducopter that exits at once (tests/sitl_support.py): every run is recorded as failed
     with SITL's own words, the campaign files are written, and the planned disturbance seeds are kept."""

@@ -44,6 +44,7 @@ from urllib.parse import urlparse
 
 import numpy as np
 
+from mstlbo.scenario import ScenarioError
 from sitl.disturbance import derive_seed
 
 from ..analysis.campaign import NOT_FAILURES, REFUSED, run_entry, status_text, summarize, write_campaign
@@ -221,7 +222,7 @@ def _auto_allowance(camp: Campaign, targets: list[str]) -> int:
         say(f"auto allowance, round {k}: planning with a flight allowance of {allowance:.2f} m")
         try:
             sub.plan_path = _plan(sub)
-        except UsageError as exc:
+        except (UsageError, ScenarioError) as exc:  # e.g. the allowance grew a safe range over the start
             rounds.append({"round": k, "allowance_m": allowance, "error": str(exc)})
             say(f"auto allowance, round {k}: {exc}; stopping")
             break
