@@ -212,27 +212,33 @@ def test_summary_and_interval():
     assert s["distributions"]["navigation_error_p95"] is None
 
 
-def test_auto_allowance_grows_until_no_run_enters(tmp_path):
-    """The test vehicles fly their estimate exactly but their truth sits 1.5 m south: with the default
-    0.5 m allowance the straight plan's truth cuts into the pole's safe range; round 1 plans with the
-    measured clearance loss (1.5 m, p95) plus a step, and no run enters."""
+def auto_campaign(tmp_path, obstacles, south: float):
+    """`verify --flight-allowance auto` on a straight scene with these poles, flown by two test vehicles
+    that fly their estimate exactly while their truth sits ``south`` metres south: (process, out dir)."""
     from scenario_factory import enu_dict
 
-    scenario = tmp_path / "pole-south.json"
-    scenario.write_text(json.dumps(enu_dict(obstacles=[(10, -3.6, 2.0)], name="pole-south")))
+    scenario = tmp_path / "poles.json"
+    scenario.write_text(json.dumps(enu_dict(obstacles=obstacles, name="poles")))
     vs = [FakeVehicle(home=HOME, time_scale=10.0).start() for _ in range(2)]
     try:
         for v in vs:
-            v.truth_offset = (0.0, -1.5, 0.0)
+            v.truth_offset = (0.0, -south, 0.0)
         out = tmp_path / "camp"
         argv = ["verify", "--runs", "2", "--jobs", "2", "--yes", "--scenario", str(scenario), "--out", str(out),
                 "--no-progress", "--flight-allowance", "auto", "--max-fes", "4000", "--restarts", "1"]
         for v in vs:
             argv += ["--connect", v.url]
-        r = run_verify(argv, timeout=300)
+        return run_verify(argv, timeout=300), out
     finally:
         for v in vs:
             v.stop()
+
+
+def test_auto_allowance_grows_until_no_run_enters(tmp_path):
+    """The test vehicles fly their estimate exactly but their truth sits 1.5 m south: with the default
+    0.5 m allowance the straight plan's truth cuts into the pole's safe range; round 1 plans with the
+    measured clearance loss (1.5 m, p95) plus a step, and no run enters."""
+    r, out = auto_campaign(tmp_path, [(10, -3.6, 2.0)], south=1.5)
     assert r.returncode == 0, r.stdout + r.stderr
     auto = json.loads((out / "auto-allowance.json").read_text())
     rounds = auto["rounds"]
@@ -250,23 +256,7 @@ def test_auto_allowance_stops_where_the_allowance_leaves_no_scenario(tmp_path):
     that scenario cannot be planned. The campaign stops there, says so, and still writes
     auto-allowance.json with both rounds (before, the scenario's error ended the command, exit 2, and
     the file with round 0's measurement was never written)."""
-    from scenario_factory import enu_dict
-
-    scenario = tmp_path / "pole-near-start.json"
-    scenario.write_text(json.dumps(enu_dict(obstacles=[(10, -3.6, 2.0), (-3.0, 3.0, 0.5)], name="pole-near-start")))
-    vs = [FakeVehicle(home=HOME, time_scale=10.0).start() for _ in range(2)]
-    try:
-        for v in vs:
-            v.truth_offset = (0.0, -3.0, 0.0)
-        out = tmp_path / "camp"
-        argv = ["verify", "--runs", "2", "--jobs", "2", "--yes", "--scenario", str(scenario), "--out", str(out),
-                "--no-progress", "--flight-allowance", "auto", "--max-fes", "4000", "--restarts", "1"]
-        for v in vs:
-            argv += ["--connect", v.url]
-        r = run_verify(argv, timeout=300)
-    finally:
-        for v in vs:
-            v.stop()
+    r, out = auto_campaign(tmp_path, [(10, -3.6, 2.0), (-3.0, 3.0, 0.5)], south=3.0)
     assert r.returncode == 1, r.stdout + r.stderr
     auto = json.loads((out / "auto-allowance.json").read_text())
     rounds = auto["rounds"]
