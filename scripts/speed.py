@@ -229,6 +229,17 @@ for seed in range(int(sys.argv[1])):
 print(f"mstlbo run, one process, {sys.argv[1]} seeds: ahead of time median {statistics.median(ts['ahead of time']):.4f} s CPU, "
       f"numba JIT {statistics.median(ts['jit']):.4f} s CPU, median ratio per seed "
       f"{statistics.median(a / b for a, b in zip(ts['ahead of time'], ts['jit'])):.3f}")
+# One call of the compiled iteration on a tiny problem (28 arguments, 21 arrays): the call's own cost.
+import timeit
+import numpy as np
+u, lo, hi, f = np.full((2, 3), 0.5), np.zeros(3), np.ones(3), np.zeros(2)
+spec = (*kernels.kernel_args(np.zeros(3), np.ones(3), np.zeros((1, 2)), np.ones(1), np.array([5.0]), 1.0, 9.0, False), 1.0, 1.0, 1.0, 0.0)
+uu, rows, costs, viol = np.full((2, 2, 3), 0.5), np.empty((3, 3)), np.empty(3), np.empty(3)
+step = ahead["_mstlbo_step"]
+calls = {"numba JIT": jit["_mstlbo_step"], "the extension, unguarded": step.__globals__["fn"], "the extension, guarded": step}
+print("one mstlbo_step call: " + ", ".join(
+    f"{label} {min(timeit.repeat(lambda: fn(u, f, lo, lo + 0.5, 0.5, 0.01, hi, lo, hi, uu[0], uu[1], 1, *spec, rows, costs, viol), number=20000, repeat=5)) / 20000 * 1e6:.2f} us"
+    for label, fn in calls.items()))
 """
 
 # `plan-and-fly --plan-only` as the command runs it (mission.cli's import forks plan.png's process),
