@@ -11,7 +11,7 @@ only calls the jitted kernel, so each kernel is compiled with its own flags (fas
 with the signature the warm-up compiled; and it is built for this CPU's name and features, exactly
 what numba's JIT targets. The tests hold its results to the JIT's bit for bit.
 
-When: the first import of :mod:`mstlbo.kernels` on a machine builds it (a child process, about a
+When: the first import of :mod:`mstlbo.kernels` on a machine builds it (a child process, under a
 minute on 2 cores, said on stderr) into the cache directory, keyed by the kernels' source, numpy,
 Python and the CPU; later imports load it. Where it cannot be built (no C compiler, no Python
 headers, not Linux) or while another process is building it, numba's JIT serves, as before.
@@ -145,7 +145,7 @@ def _build_once(fp: str) -> None:
             return
         if so.exists() or failed.exists():  # built (or failed) while we waited for the lock
             return
-        print("mstlbo: compiling the planner's kernels for this machine, once (about a minute on 2 cores) ...",
+        print("mstlbo: compiling the planner's kernels for this machine, once (under a minute on 2 cores) ...",
               file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         env = _child_env()
