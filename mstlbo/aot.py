@@ -40,6 +40,7 @@ import numpy as np
 SOURCES = ("mstlbo.kernels", "mstlbo.polygons")
 ENV = "PLAN_AND_FLY_AOT"
 BUILD_TIMEOUT_S = 900
+GUARDED_DTYPES = ("float64", "int64", "bool")  # the array dtypes the kernels take (and the guards name)
 _HERE = Path(__file__).resolve().parent
 
 
@@ -99,8 +100,6 @@ class Kernels:
     """The built extension's kernels by qualified name ("kernels._cost"), each behind its guard."""
 
     def __init__(self, module, described: dict):
-        self.path = Path(module.__file__)
-        self.described = described
         self._fns = {key: _guarded(getattr(module, _symbol(key)), key, spec["args"]) for key, spec in described["kernels"].items()}
 
     def get(self, fn):
@@ -192,8 +191,7 @@ def _guarded(fn, key: str, args: list):
         raise TypeError(f"{key} argument {positions[k]}: expected a C-contiguous {want['ndim']}-d {want['dtype']} "
                         f"ndarray, got {got}{'' if getattr(a, 'flags', None) is None or a.flags.c_contiguous else ' not C-contiguous'}")
 
-    ns = {"fn": fn, "ndarray": np.ndarray, "refuse": refuse, "float64": np.dtype(np.float64), "int64": np.dtype(np.int64),
-          "bool": np.dtype(np.bool_)}
+    ns = {"fn": fn, "ndarray": np.ndarray, "refuse": refuse, **{name: np.dtype(name) for name in GUARDED_DTYPES}}
     exec(compile(src, f"<aot guard {key}>", "exec"), ns)  # noqa: S102 - our own generated source
     return ns[_symbol(key)]
 
@@ -241,7 +239,6 @@ def build(fp: str, out_dir: Path | None = None) -> Path:
             exec(f"def w({arg_names}):\n    return m.{name}({arg_names})\n", {"m": m}, ns)  # noqa: S102
             cc.export(_symbol(key), sig)(ns.pop("w"))
             kernels[key] = {"signature": str(sig), "args": [_arg_spec(t, types) for t in sig.args]}
-    cc.output_dir = str(out_dir)
     # The JIT targets this CPU's name and its feature flags; numba's AOT codegen takes the name only
     # (and the features that name implies), which a virtual machine's CPU may lack. Give it the JIT's.
     saved = codegen.AOTCPUCodegen._customize_tm_features
@@ -264,9 +261,9 @@ def build(fp: str, out_dir: Path | None = None) -> Path:
 
 def _arg_spec(t, types):
     if isinstance(t, types.Array):
-        if t.layout != "C":
-            raise RuntimeError(f"a kernel argument of layout {t.layout}: only C-contiguous arrays are built")
-        return {"dtype": {"float64": "float64", "int64": "int64", "bool": "bool"}[str(t.dtype)], "ndim": t.ndim}
+        if t.layout != "C" or str(t.dtype) not in GUARDED_DTYPES:
+            raise RuntimeError(f"a kernel argument {t}: only C-contiguous arrays of {', '.join(GUARDED_DTYPES)} are built")
+        return {"dtype": str(t.dtype), "ndim": t.ndim}
     if isinstance(t, (types.Float, types.Integer, types.Boolean)):
         return None  # scalars: the extension converts Python numbers itself (and refuses what is not one)
     raise RuntimeError(f"a kernel argument of type {t}: not supported ahead of time")

@@ -33,7 +33,7 @@ if _AOT is None:
     try:
         import numba
     except ImportError:  # the numpy reference still works; PathProblem(backend='auto') falls back to it
-        numba = None
+        pass
 
 
 def _numba_without_scipy_probe() -> None:
