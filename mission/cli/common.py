@@ -26,6 +26,12 @@ def die(message: str, code: int = EXIT_USAGE) -> int:
 _stdout_closed = False
 
 
+def stdout_to_devnull() -> None:
+    """After a closed pipe: what is still buffered for stdout, and anything printed later (Python's own
+    flush at exit included), goes nowhere instead of failing again."""
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+
+
 def say(text: str) -> None:
     """A line of a flight's or a campaign's output. Where nothing reads stdout any more (`| head`), the
     line is dropped, not raised: a flight goes on, watched to the end and recorded, whoever stopped
@@ -38,7 +44,7 @@ def say(text: str) -> None:
         print(text, flush=True)
     except BrokenPipeError:
         _stdout_closed = True
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # what is buffered, and later lines, go nowhere
+        stdout_to_devnull()
         try:
             print("plan-and-fly: standard output was closed; carrying on: the files written to the run's directory hold "
                   "what would have been printed", file=sys.stderr, flush=True)

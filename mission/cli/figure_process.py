@@ -104,11 +104,9 @@ class FigureProcess:
         if not ready:  # stuck: end it, and draw here
             os.kill(self.pid, signal.SIGKILL)
             return None
-        chunks = []
-        while chunk := os.read(self._answer_r, 1 << 16):
-            chunks.append(chunk)
+        data = _read_all(self._answer_r)
         try:
-            return pickle.loads(b"".join(chunks)) if chunks else None
+            return pickle.loads(data) if data else None
         except (pickle.UnpicklingError, EOFError):
             return None
 
@@ -152,6 +150,14 @@ class _Here:
         return False
 
 
+def _read_all(fd: int) -> bytes:
+    """Everything written to the pipe until its write end closes."""
+    chunks = []
+    while chunk := os.read(fd, 1 << 16):
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
 def _serve(job_r: int, answer_w: int) -> None:
     """The second process: import matplotlib, wait for the job, draw, answer, exit."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C ends it at once; the command reports it
@@ -162,11 +168,9 @@ def _serve(job_r: int, answer_w: int) -> None:
 
         if not select.select([job_r], [], [], 0)[0]:
             warm_up()  # the job is not here yet: load the fonts meanwhile
-        chunks = []
-        while chunk := os.read(job_r, 1 << 16):
-            chunks.append(chunk)
-        if chunks:
-            plan_figure(*pickle.loads(b"".join(chunks)))
+        job = _read_all(job_r)
+        if job:
+            plan_figure(*pickle.loads(job))
             answer = ("ok",)
     except OSError as exc:
         answer = ("oserror", exc.errno, exc.strerror, exc.filename)

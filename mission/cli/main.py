@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import gc
-import os
 import sys
 
 from mstlbo.algorithms import ALGORITHMS
@@ -28,7 +27,8 @@ from mstlbo.problem import COLLISION_MODELS
 from mstlbo.scenario import ScenarioError
 
 from ..items import DEFAULT_END, DEFAULT_SPEED_M_S, END_ACTIONS, build_mission
-from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UsageError, die, plan_from_args, run_dir_for, write_plan_files
+from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UsageError, die, plan_from_args, run_dir_for, stdout_to_devnull,
+                     write_plan_files)
 
 SUBCOMMANDS = ("analyze", "view", "sitl", "scenario", "verify")
 
@@ -182,6 +182,6 @@ def main(argv=None) -> int:
     except BrokenPipeError:
         # Whatever read the output stopped reading (`| head`): say nothing more, and keep Python from
         # reporting the same closed pipe again when it flushes stdout on the way out.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        stdout_to_devnull()
         return EXIT_FAILED
 
