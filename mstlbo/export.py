@@ -31,14 +31,11 @@ def atomic_write(path: str | Path, data: str | bytes) -> None:
             fh.write(data)
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; the result is an ordinary file
         os.replace(tmp, path)
-    except OSError as exc:
+    except BaseException as exc:
         if tmp is not None:
             Path(tmp).unlink(missing_ok=True)
-        # The error names the file asked for, not the temporary one beside it that the user never saw.
-        raise OSError(exc.errno, exc.strerror, str(path)) from None
-    except BaseException:
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):  # named for the file asked for, not the temporary one the user never saw
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
         raise
 
 
