@@ -245,7 +245,7 @@ print("one mstlbo_step call: " + ", ".join(
 # `plan-and-fly --plan-only` as the command runs it (mission.cli's import forks plan.png's process),
 # with the time of each step of both processes printed (wall, from the interpreter's first statement).
 TIMELINE = """
-import importlib.util, os, sys, tempfile, time
+import importlib.util, os, shutil, sys, tempfile, time
 t0 = time.perf_counter()
 marks = []
 mark = lambda who, what: marks.append((time.perf_counter() - t0, who, what))
@@ -277,6 +277,7 @@ def finished(self):
 main.plan_from_args, fp.FigureProcess.finish = planned, finished
 sys.stdout = open(os.devnull, "w")
 mission.cli.main()
+shutil.rmtree(out)
 os.close(w)
 child = eval(os.read(r, 1 << 16).decode() or "[]")
 sys.__stdout__.write(", ".join(f"{who} {what} {t:.2f}" for t, who, what in sorted(marks + child)) + "\\n")
