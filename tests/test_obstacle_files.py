@@ -302,3 +302,54 @@ def test_builtin_scenario_through_geojson_gives_the_same_plan_and_optimum(tmp_pa
     np.testing.assert_array_equal(res_a.path, res_b.path)
     assert res_a.cost == res_b.cost
     assert optimum(again).length == optimum(sc).length
+
+
+# ---------------------------------------------------------------- coordinates in every hemisphere
+
+@pytest.mark.parametrize("lat0, lon0", [(-35.363261, 149.165230),  # Canberra: ArduPilot's SITL home, south and east
+                                        (38.8895, -77.0353),  # Washington: north and west
+                                        (-34.6037, -58.3816)])  # Buenos Aires: south and west
+def test_scenario_import_takes_negative_coordinates_as_typed(tmp_path, lat0, lon0):
+    """``--start -35.36,149.16`` as a user types it, through the installed command: argparse alone
+    read the value as an unknown option ("expected one argument")."""
+    import subprocess
+    import sys
+
+    from mstlbo.frame import LocalFrame
+
+    frame = LocalFrame(lat0, lon0)
+
+    def at(e, n):
+        la, lo, _ = frame.to_geodetic(e, n, 0.0)
+        return f"{float(la):.7f},{float(lo):.7f}"
+
+    kiosk = dict(zip(("lat", "lon"), map(float, at(20, 2).split(","))))
+    f = tmp_path / "site.geojson"
+    f.write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [kiosk["lon"], kiosk["lat"]]},
+         "properties": {"radius": 1.5}}]}))
+    out = tmp_path / "scenario.json"
+    corners = f"{at(-10, -15)},{at(50, 15)}"
+    r = subprocess.run([sys.executable, "-m", "mission.cli", "scenario", "import", str(f), "--start", at(0, 0),
+                        "--goal", at(40, 0), "--area", corners, "--altitude", "2,20", "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    sc = load_scenario(out)
+    assert sc.start_geo[:2] == pytest.approx(tuple(map(float, at(0, 0).split(","))), abs=1e-9)
+    np.testing.assert_allclose(sc.goal[:2], [40, 0], atol=0.02)  # 1e-7 degrees: 1 cm
+    np.testing.assert_allclose(sc.centers[0], [20, 2], atol=0.02)
+    np.testing.assert_allclose([sc.lower[0], sc.lower[1], sc.upper[0], sc.upper[1]], [-10, -15, 50, 15], atol=0.05)
+    # And the scenario plans there: round the kiosk, clear of it.
+    r = subprocess.run([sys.executable, "-m", "mission.cli", "--plan-only", "--scenario", str(out), "--max-fes", "3000",
+                        "--no-progress", "--out", str(tmp_path / "run")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    doc = json.loads((tmp_path / "run" / "plan.json").read_text())
+    assert doc["feasible"] and doc["waypoints"][0]["lat"] == pytest.approx(sc.start_geo[0], abs=1e-9)
+
+
+def test_a_negative_value_after_an_option_that_takes_one_is_attached_to_it():
+    from mission.cli.scenario import negative_values_attached
+
+    assert negative_values_attached(["f.osm", "--start", "-35.3,149.1", "--goal", "-35.2,-149.1", "--area", "-1e-3,2,3,4",
+                                     "--out", "-x.json", "--force"]) == [
+        "f.osm", "--start=-35.3,149.1", "--goal=-35.2,-149.1", "--area=-1e-3,2,3,4", "--out", "-x.json", "--force"]

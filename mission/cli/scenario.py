@@ -4,12 +4,33 @@ and written into the scenario's description."""
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from pathlib import Path
 
 from mstlbo.scenario import ScenarioError
 
 from .common import EXIT_OK, EXIT_USAGE, UsageError, die
+
+
+# The options whose value is a comma-separated list of numbers that may begin with a minus sign.
+NUMBER_LIST_OPTIONS = ("--start", "--goal", "--area", "--altitude")
+_NUMBER_LIST = re.compile(r"^-\d*\.?\d+(e[-+]?\d+)?(,.*)?$", re.IGNORECASE)
+
+
+def negative_values_attached(argv: list[str], options=NUMBER_LIST_OPTIONS) -> list[str]:
+    """``--start -35.36,149.16`` as ``--start=-35.36,149.16``: argparse reads any word that starts
+    with '-' and is not a plain negative number as an option ("expected one argument"), and every
+    southern latitude and western longitude starts with one."""
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] in options and i + 1 < len(argv) and _NUMBER_LIST.match(argv[i + 1]):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
 
 
 def _floats(text: str, n: int, flag: str) -> tuple[float, ...]:
@@ -56,7 +77,7 @@ def scenario_command(argv: list[str]) -> int:
     from mstlbo.importers import ImportOptions
     from mstlbo.scenario_import import scenario_dict_from_files
 
-    args = import_parser().parse_args(argv[1:])
+    args = import_parser().parse_args(negative_values_attached(argv[1:]))
     try:
         for flag in ("tree_radius", "level_height", "building_height"):
             v = getattr(args, flag)
