@@ -8,10 +8,15 @@ lat/lon/alt (alt above home). See README "Flying" for the columns.
 The truth columns (``true_*``) hold the simulator's own position (SITL's SIM_STATE), sampled with
 the row: the same frames and units as the estimate's columns. They are empty on a real vehicle,
 and read as NaN; :attr:`FlightLog.truth_enu` is None when no row has them.
+
+A last line without its line end is the trace of a killed process or a power cut: it is left out,
+and :attr:`FlightLog.cut` says where and how much (mission.analysis.completeness reports it). A bad
+line that has its line end is refused, wherever it is.
 """
 from __future__ import annotations
 
 import csv
+import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +44,8 @@ class FlightLog:
     vel: np.ndarray | None  # (N, 3) east, north, up m/s (from vn, ve, vd)
     seq: np.ndarray | None  # (N,) current mission item
     columns: dict[str, np.ndarray] = field(default_factory=dict, repr=False)  # every column read, by name
+    # flown.csv's end, cut off mid-write (see split_cut_end): line, bytes, nul_bytes, text, last_complete_t
+    cut: dict | None = None
 
     @property
     def has_truth(self) -> bool:
@@ -80,32 +87,55 @@ def _parse_value(text: str, source: str, column: str, line: int) -> float:
     return value
 
 
-def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]], dict | None]:
+    """(header, [(line number, fields)], the cut-off end or None)."""
     source = str(path)
     try:
-        with path.open(newline="", encoding="utf-8-sig") as fh:  # -sig: spreadsheet exports start with a BOM
-            reader = csv.reader(fh)
-            header = next(reader, None)
-            rows = [(reader.line_num, r) for r in reader if any(c.strip() for c in r)]
+        data = path.read_bytes()
     except FileNotFoundError:
         raise FlightLogError(source, "file", "not found") from None
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+    except OSError as exc:
+        raise FlightLogError(source, "file", f"cannot be read: {exc}") from None
+    data, cut = split_cut_end(data)
+    try:
+        text = data.decode("utf-8-sig")  # -sig: spreadsheet exports start with a BOM
+        reader = csv.reader(io.StringIO(text, newline=""))
+        header = next(reader, None)
+        rows = [(reader.line_num, r) for r in reader if any(c.strip() for c in r)]
+    except (UnicodeDecodeError, csv.Error) as exc:
         raise FlightLogError(source, "file", f"cannot be read: {exc}") from None
     if not header:
         raise FlightLogError(source, "header", "the file is empty (expected a header row)")
-    return [h.strip() for h in header], rows
+    return [h.strip() for h in header], rows, cut
+
+
+def split_cut_end(data: bytes) -> tuple[bytes, dict | None]:
+    """The file's complete lines, and what a cut left after them (None if nothing).
+
+    The recorder writes whole lines, the line end last, and flushes buffers that end anywhere: a
+    killed process or a power cut leaves the last line without its line end, sometimes followed by
+    NUL bytes (a file system that grew the file before its data landed). Such an end is cut off, not
+    corrupt; a line with its line end is judged in full. A file without one complete line is left
+    whole (its header is read as it is)."""
+    end = data.rfind(b"\n") + 1
+    tail = data[end:]
+    if end == 0 or not tail.strip(b" \t\r"):
+        return data, None
+    return data[:end], {"line": data[:end].count(b"\n") + 1, "bytes": len(tail), "nul_bytes": tail.count(b"\0"),
+                        "text": tail.replace(b"\0", b"").decode("utf-8", "replace")[:80]}
 
 
 def read_flown(path: str | Path) -> FlightLog:
     """flown.csv -> FlightLog; raises FlightLogError naming the file and the column."""
     path = Path(path)
     source = str(path)
-    header, rows = _read_rows(path)
+    header, rows, cut = _read_rows(path)
     missing = [c for c in REQUIRED_COLUMNS if c not in header]
     if missing:
         raise FlightLogError(source, missing[0], f"missing column (the header has: {', '.join(header)})")
     if not rows:
-        raise FlightLogError(source, "rows", "no samples after the header")
+        why = f" (line {cut['line']} was cut off mid-write)" if cut else ""
+        raise FlightLogError(source, "rows", f"no complete samples after the header{why}")
     truth = [c for c in TRUTH_COLUMNS if c in header]
     if truth and len(truth) < len(TRUTH_COLUMNS):
         absent = next(c for c in TRUTH_COLUMNS if c not in header)
@@ -121,7 +151,10 @@ def read_flown(path: str | Path) -> FlightLog:
                     continue
                 raise FlightLogError(source, c, f"line {line}: missing value")
             data[c][k] = _parse_value(row[i].strip(), source, c, line)
-    return _flight_log(source, data)
+    log = _flight_log(source, data)
+    if cut is not None:
+        log.cut = {**cut, "last_complete_t": float(log.t[-1])}
+    return log
 
 
 def _flight_log(source: str, data: dict) -> FlightLog:

@@ -25,6 +25,7 @@ from mstlbo.scenario import Scenario
 
 from ..flown import FlightLog, FlightLogError, read_flown
 from ..items import build_mission, items_from_dicts, waypoint_seqs
+from .completeness import record_state
 
 REPORT_FORMAT = 1
 # A visit's "arrival" sample is the first (goal) or last (start) one within this much of the visit's
@@ -378,6 +379,8 @@ def evaluate(report: dict, th: Thresholds) -> list[dict]:
          th.max_frame_disagreement_m, "flown.csv's east/north/up agree with its lat/lon/alt"),
         ("telemetry_complete", report["telemetry_gaps"]["count"] == 0, report["telemetry_gaps"]["longest_s"],
          th.max_sample_gap_s, "no telemetry gap longer than the limit: the clearance is known along the whole flight"),
+        ("record_complete", report["record"]["complete"], report["record"]["complete"], True,
+         "flown.csv ends with a whole line and run.json does not show a process killed in flight: the record covers the flight"),
     ]
     return [{"name": n, "passed": bool(ok), "value": v, "limit": lim, "what": what} for n, ok, v, lim, what in checks]
 
@@ -398,15 +401,18 @@ def analyze(run_dir: str | Path, thresholds: Thresholds | None = None) -> Analys
 
 
 def measure(run_dir: Path, doc: dict, scenario: Scenario, planned, log: FlightLog, run_info: dict,
-            thresholds: Thresholds | None = None) -> Analysis:
+            thresholds: Thresholds | None = None, live: bool = False) -> Analysis:
     """Measure one flight record against its plan, wherever the record came from.
 
     Where flown.csv has the simulator's truth (SITL), everything is measured on the truth, the track
     that hits or misses a tree; the estimate's own figures and the navigation error (estimate minus
     truth) are reported beside it. ``report["measured_on"]`` says which track the checks judged.
+    ``report["record"]`` says whether the record covers the whole flight (mission.analysis.completeness);
+    ``live``: the process that flew analyses its own flight (its run.json still says "running").
     """
     th = thresholds or Thresholds()
     th.validate()
+    run_info = {**run_info, "record": record_state(log, run_info, live)}  # once, for both tracks' reports
     truth = truth_log(log)
     if truth is None:
         result = _measure_track(run_dir, doc, scenario, planned, log, run_info, th)
@@ -443,7 +449,7 @@ def truth_log(log: FlightLog) -> FlightLog | None:
         return None
     cols = {k: v[keep] for k, v in log.columns.items()}
     return FlightLog(log.source, log.t[keep], enu[keep], log.truth_geo[keep],
-                     None if log.vel is None else log.vel[keep], None if log.seq is None else log.seq[keep], cols)
+                     None if log.vel is None else log.vel[keep], None if log.seq is None else log.seq[keep], cols, log.cut)
 
 
 def navigation_error(truth: FlightLog, window: slice) -> dict:
@@ -508,6 +514,7 @@ def _report(run_dir, doc, scenario, planned, log, run_info, win, th, arrays) -> 
         "length": length, "flight_time_s": duration, "log_duration_s": float(log.t[-1] - log.t[0]),
         "speed": speed,
         "frame_check": {"max_m": frame_disagreement(scenario, log)},
+        "record": run_info["record"],
         "run": {k: v for k, v in run_info.items() if isinstance(v, (str, int, float, bool)) or v is None},
         "thresholds": asdict(th),
     }

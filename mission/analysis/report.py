@@ -17,6 +17,7 @@ import numpy as np
 
 from mstlbo.export import atomic_write
 
+from .completeness import record_lines, record_markdown
 from .text import metres as _m, table as _table
 
 PLANNED = "#f2c200"  # the paper's yellow
@@ -45,7 +46,7 @@ def write_reports(run_dir: Path, analysis) -> list[Path]:
 
 def summary_lines(r: dict) -> list[str]:
     """The CLI summary: safety first."""
-    lines = [safety_line(r)]
+    lines = [safety_line(r), *record_lines(r)]
     ct, win = r["cross_track"], r["window"]
     if ct["max"] is not None:
         lines.append(f"cross-track: mean {ct['mean']:.2f} m, RMS {ct['rms']:.2f} m, p95 {ct['p95']:.2f} m, max {ct['max']:.2f} m "
@@ -133,6 +134,7 @@ def markdown(r: dict) -> str:
         "# Flight report: planned versus flown\n",
         f"Run `{r['run_dir']}`: scenario **{r['scenario']}**, plan by {r['algorithm']} (seed {r['seed']}).\n",
         f"**Verdict: {verdict}**\n",
+        record_markdown(r),
         "Units: metres, seconds, m/s. Frame: ENU metres about the scenario start (east, north, up); up = altitude "
         "above the start's ground (= relative altitude above home); t = the vehicle's clock, seconds since mission start.\n",
         _safety_section(r, safety_line(r)),

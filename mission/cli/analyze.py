@@ -19,10 +19,11 @@ from .common import die
 def analyze_and_report(run_dir: Path, thresholds: Thresholds | None = None, run_info: dict | None = None) -> Analysis:
     """Analyse a run directory and write report.json, report.md and report.png into it; returns the analysis.
     A run with its own DataFlash log (SITL keeps one) is also checked against it (report.json ``dataflash_check``),
-    with ``run_info`` (the flight's record while run.json is not yet written) or run.json."""
+    with ``run_info`` (the flight's record while run.json is not yet written) or run.json. ``run_info`` given means
+    the process that flew analyses its own flight: its run.json's "running" is no sign of a killed process."""
     run_dir = Path(run_dir)
     doc, scenario, planned, log, on_disk = load_run(run_dir)  # run.json read once, for all three uses
-    result = measure(run_dir, doc, scenario, planned, log, on_disk, thresholds)
+    result = measure(run_dir, doc, scenario, planned, log, on_disk, thresholds, live=run_info is not None)
     found = check_run_log(run_dir, result, on_disk if run_info is None else run_info, thresholds)
     if found is not None:
         result.report["dataflash_check"] = found
