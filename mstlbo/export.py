@@ -82,7 +82,8 @@ def plan_document(scenario: Scenario, result, optimum=None, collision: str = "se
         "weights": None if weights is None else {"length": weights.length, "collision": weights.collision, "altitude": weights.altitude},
         "cost": {"total": result.cost, **{k: float(v) for k, v in result.terms.items()}},
         "feasible": result.feasible,
-        "min_clearance_m": result.min_clearance,
+        # null: no obstacle to clear (an open field), the least clearance of no obstacles being infinite.
+        "min_clearance_m": result.min_clearance if math.isfinite(result.min_clearance) else None,
         "optimum": None if optimum is None else {"length": optimum.length, "exact": optimum.exact},
         "gap_percent": gap,
         "waypoints": path_to_geodetic(scenario, path),

@@ -154,6 +154,8 @@ def _waypoints(xy: np.ndarray, problem: PathProblem) -> np.ndarray:
         at = np.sort(np.concatenate([corners] + [s[m] + legs[m] * np.arange(1, e + 1) / (e + 1)
                                                  for m, e in enumerate(extra) if e]))
     xyk = np.column_stack([np.interp(at, s, xy[:, 0]), np.interp(at, s, xy[:, 1])])
-    z = sc.start[2] + (at / s[-1] if s[-1] else 0.0) * (sc.goal[2] - sc.start[2])
+    # A goal straight above the start (s[-1] = 0): the waypoints climb evenly along the vertical.
+    frac = at / s[-1] if s[-1] else np.linspace(0.0, 1.0, k + 2)[1:-1]
+    z = sc.start[2] + frac * (sc.goal[2] - sc.start[2])
     x = np.column_stack([xyk, np.clip(z, sc.z_min, sc.z_max)]).ravel()
     return np.clip(x, problem.lower, problem.upper)

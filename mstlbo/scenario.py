@@ -18,6 +18,11 @@ from .errors import ScenarioError
 from .frame import LocalFrame
 
 BUILTIN = "nha-trang"
+# A start or goal this close to a safe range's edge lies on it, not inside (m): converting lat/lon to
+# the local frame and back moves a point by ~1e-10 m, and the safe range is open (its edge may be flown).
+EDGE_TOLERANCE = 1.0e-6
+# A goal closer than this to the start (m, in 3D) is the start: there is nothing to plan.
+SAME_POINT = 1.0e-2
 
 
 @dataclass(frozen=True)
@@ -263,29 +268,36 @@ def scenario_from_dict(data, source: str = "<scenario>", base_dir: str | Path | 
 
     s = np.array(frame.to_enu(*start), float)
     g = np.array(frame.to_enu(*goal), float)
-    for key, p in (("start", s), ("goal", g)):
-        if not (lower[0] <= p[0] <= upper[0] and lower[1] <= p[1] <= upper[1]):
+    if np.linalg.norm(g - s) < SAME_POINT:
+        raise ScenarioError(source, "goal", f"is the start ({np.linalg.norm(g - s):.3f} m from it): there is no path to plan; "
+                            "move the goal")
+    for key, p, ll in (("start", s, start), ("goal", g, goal)):
+        if not (min(a[0], b[0]) <= ll[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= ll[1] <= max(a[1], b[1])):
             raise ScenarioError(source, key, "lies outside the area")
+        # On the area's edge: the ENU box is the corners' inner rectangle, up to a few mm (W x H x tan(lat) / R)
+        # inside the geodetic one, so a point on the edge is moved those millimetres into it.
+        p[:2] = np.clip(p[:2], lower[:2], upper[:2])
         if not z_min <= p[2] <= z_max:
             raise ScenarioError(source, f"{key}.alt", f"{p[2]:.2f} m is outside the altitude band [{z_min}, {z_max}]")
         for i, o in enumerate(obstacles):
             # Whatever the obstacle's height: the take-off climbs and the landing descends vertically here.
             d = math.hypot(p[0] - o.east, p[1] - o.north)
-            if d < o.radius + margin and pole_origin[i] is not None:
-                raise ScenarioError(*pole_origin[i], f"its safe range covers the {key} ({d:.2f} m from its "
-                                    f"axis, safe range {o.radius + margin:.2f} m)")
-            if d < o.radius + margin:
+            r = o.radius + margin
+            if d < r - EDGE_TOLERANCE and pole_origin[i] is not None:
+                raise ScenarioError(*pole_origin[i], f"its safe range covers the {key} ({_metres(d, r)} m from its "
+                                    f"axis, safe range {_metres(r, d)} m)")
+            if d < r - EDGE_TOLERANCE:
                 raise ScenarioError(
-                    source, key, f"lies inside the safe range of obstacles[{i}] ({d:.2f} m from its axis, safe range {o.radius + margin:.2f} m)"
+                    source, key, f"lies inside the safe range of obstacles[{i}] ({_metres(d, r)} m from its axis, safe range {_metres(r, d)} m)"
                 )
         for i, q in enumerate(polygons):
             d = _footprint_distance(q, p)
-            if d < margin and prism_origin[i] is not None:
-                raise ScenarioError(*prism_origin[i], f"its safe range covers the {key} ({d:.2f} m from its "
+            if d < margin - EDGE_TOLERANCE and prism_origin[i] is not None:
+                raise ScenarioError(*prism_origin[i], f"its safe range covers the {key} ({_metres(d, margin)} m from its "
                                     f"footprint, safety margin {margin:g} m)")
-            if d < margin:
+            if d < margin - EDGE_TOLERANCE:
                 raise ScenarioError(
-                    source, key, f"lies inside the safe range of polygon {q.name!r} ({d:.2f} m from its footprint, safety margin {margin:g} m)"
+                    source, key, f"lies inside the safe range of polygon {q.name!r} ({_metres(d, margin)} m from its footprint, safety margin {margin:g} m)"
                 )
 
     return Scenario(
@@ -293,6 +305,14 @@ def scenario_from_dict(data, source: str = "<scenario>", base_dir: str | Path | 
         start_geo=start, goal_geo=goal, start=s, goal=g, lower=lower, upper=upper, z_min=z_min, z_max=z_max,
         obstacles=tuple(obstacles), safety_margin=margin, n_waypoints=n_wp, polygons=tuple(polygons),
     )
+
+
+def _metres(x: float, other: float) -> str:
+    """``x`` with the digits that tell it from ``other`` (2.99999 m inside a 3 m safe range, not "3.00")."""
+    for digits in (2, 4, 6):
+        if f"{x:.{digits}f}" != f"{other:.{digits}f}":
+            break
+    return f"{x:.{digits}f}"
 
 
 def _pole(item, where: str, source: str, frame: LocalFrame) -> Obstacle:
