@@ -11,8 +11,11 @@ from .export import atomic_write
 from .scenario import Scenario
 
 
-def draw_top_view(ax, scenario: Scenario, paths: dict[str, np.ndarray], optimum_path=None) -> None:
-    """Obstacles (filled), safe ranges (dashed), start, goal and each path with direction arrows."""
+def draw_top_view(ax, scenario: Scenario, paths: dict[str, np.ndarray], optimum_path=None, optimum_exact=True) -> None:
+    """Obstacles (filled), safe ranges (dashed), start, goal and each path with direction arrows;
+    the reference optimum's path dotted, labelled a bound where it is one (``optimum_exact`` False)."""
+    from .optimum import optimum_label
+
     lo, hi = scenario.lower, scenario.upper
     ax.add_patch(_rect(lo, hi))
     for o in scenario.obstacles:
@@ -21,7 +24,7 @@ def draw_top_view(ax, scenario: Scenario, paths: dict[str, np.ndarray], optimum_
     for q in scenario.polygons:
         draw_prism(ax, q, scenario.safety_margin)
     if optimum_path is not None:
-        ax.plot(optimum_path[:, 0], optimum_path[:, 1], color="0.55", lw=1, ls=":", label="exact optimum")
+        ax.plot(optimum_path[:, 0], optimum_path[:, 1], color="0.55", lw=1, ls=":", label=optimum_label(optimum_exact))
     for (label, p), colour in zip(paths.items(), ("#d4a017", "#7b2d8e", "#1f77b4", "#d62728")):
         ax.plot(p[:, 0], p[:, 1], "-o", color=colour, ms=3, lw=1.6, label=label)
         mid = 0.5 * (p[:-1] + p[1:])
@@ -70,15 +73,18 @@ def plan_figure(path: str | Path, scenario: Scenario, document: dict, optimum_pa
     # of `plan-and-fly --plan-only`'s start-up; savefig renders PNG with Agg.
     from matplotlib.figure import Figure
 
+    from .optimum import optimum_label
+
     fig = Figure(figsize=(13, 5))
     top, conv = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.6, 1]})
     p = np.asarray(document["path_enu"], float)
     opt = document.get("optimum") or {}
-    draw_top_view(top, scenario, {f"{document['algorithm']} plan": p}, optimum_path)
+    label = optimum_label(opt.get("exact", True))
+    draw_top_view(top, scenario, {f"{document['algorithm']} plan": p}, optimum_path, opt.get("exact", True))
     gap = document.get("gap_percent")
     title = f"{scenario.name}: length {document['cost']['length']:.2f} m"
     if gap is not None:
-        title += f", {gap:+.2f}% vs optimum {opt['length']:.2f} m"
+        title += f", {gap:+.2f}% vs the {label} {opt['length']:.2f} m"
     top.set_title(title + ("" if document["feasible"] else "  (NOT FEASIBLE)"))
     h = np.asarray(document["history"], float)
     if len(h):
@@ -86,7 +92,7 @@ def plan_figure(path: str | Path, scenario: Scenario, document: dict, optimum_pa
         if h[:, 1].max() > 10 * h[:, 1].min():
             conv.set_yscale("log")
     if opt.get("length"):
-        conv.axhline(opt["length"], color="0.5", ls=":", label="optimum length")
+        conv.axhline(opt["length"], color="0.5", ls=":", label=f"{label} (length)")
     collided = document.get("least_cost_collides")
     if collided:  # the optimiser's J went below the plan through safe ranges (plan.json, export.py)
         conv.axhline(document["cost"]["total"], color="#d4a017", ls="--", lw=1, label="the plan (J below it: through safe ranges)")

@@ -88,6 +88,11 @@ class Optimum:
     path: np.ndarray  # (M, 3) ENU polyline approximating it, for plotting and checks
 
 
+def optimum_label(exact: bool) -> str:
+    """What a reference length is called wherever it is shown: an overflight's bound is not an optimum found."""
+    return "exact optimum" if exact else "lower-bound optimum"
+
+
 def optimum(scenario: Scenario) -> Optimum:
     """The shortest collision-free start-goal path of ``scenario`` (see the module docstring)."""
     m = scenario.safety_margin

@@ -80,7 +80,7 @@ def scenario_table(scenario, opt, args, table, tests, peer_wall) -> str:
     return "\n".join(lines) + "\n"
 
 
-def convergence_png(path, results, opt_len):
+def convergence_png(path, results, opt_len, exact=True):
     import io
 
     from matplotlib.figure import Figure  # no pyplot: its backend machinery is a second of start-up here
@@ -97,7 +97,9 @@ def convergence_png(path, results, opt_len):
         ax.plot(grid, med, label=name)
         ax.fill_between(grid, lo, hi, alpha=0.2)
     if opt_len:
-        ax.axhline(opt_len, color="k", ls=":", label="reference optimum")
+        from mstlbo.optimum import optimum_label
+
+        ax.axhline(opt_len, color="k", ls=":", label=optimum_label(exact))
     lo_y, hi_y = ax.get_ylim()
     if hi_y > 10 * max(lo_y, 1e-9):  # uniform initial populations start an order of magnitude up
         ax.set_yscale("log")
@@ -215,7 +217,8 @@ def main(argv=None) -> int:
     written = [out / "benchmark.md", out / "summary.json"]
     if len(args.scenario_list) == 1:
         s = args.scenario_list[0]
-        convergence_png(out / "convergence.png", runs[s], setups[s][1].length if setups[s][1] else None)
+        ref = setups[s][1]
+        convergence_png(out / "convergence.png", runs[s], ref.length if ref else None, ref is None or ref.exact)
         written.append(out / "convergence.png")
     print(md)
     print("wrote " + ", ".join(map(str, written)) + f" (every run in {out / 'runs.jsonl'})")

@@ -180,3 +180,31 @@ def test_a_plan_that_beat_a_cheaper_collision_says_so(tmp_path):
     assert doc["feasible"] and doc["least_cost_collides"] and check_path(scenario, path).feasible
     assert min(c for _, c in doc["history"]) < doc["cost"]["total"]
     assert "this plan is the best collision-free path evaluated" in r.stdout
+
+
+def test_a_lower_bound_is_called_a_bound_in_the_summary_and_on_plan_png(tmp_path):
+    """A 4 m pole on the line, start and goal at 3 m in a band to 20 m: it can be overflown, so the
+    reference is a lower bound, and the summary, plan.png's title, legend and convergence line say so."""
+    from matplotlib.figure import Figure
+
+    from mstlbo.figures import draw_top_view
+    from mstlbo.optimum import optimum
+    from mstlbo.scenario import load_scenario
+
+    f = tmp_path / "low.json"
+    f.write_text(json.dumps(enu_dict(start=(0, 0, 3), goal=(16, 0, 3), obstacles=[(8, 0, 2.0, 4.0)], waypoints=4)))
+    r = run("--plan-only", "--scenario", str(f), "--max-fes", "5000", "--no-progress", "--flight-allowance", "0",
+            "--out", str(tmp_path / "out"))
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "out" / "plan.json").read_text())
+    assert doc["optimum"]["exact"] is False
+    assert "vs the lower-bound optimum" in r.stdout and "exact" not in r.stdout
+    sc = load_scenario(f)
+    ref = optimum(sc)
+    ax = Figure().subplots()
+    draw_top_view(ax, sc, {"plan": np.asarray(doc["path_enu"])}, ref.path, ref.exact)
+    labels = ax.get_legend_handles_labels()[1]
+    assert "lower-bound optimum" in labels and "exact optimum" not in labels
+    ax = Figure().subplots()
+    draw_top_view(ax, load_scenario(None), {"plan": np.asarray(doc["path_enu"])}, ref.path, True)
+    assert "exact optimum" in ax.get_legend_handles_labels()[1]

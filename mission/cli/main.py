@@ -30,12 +30,30 @@ from ..items import DEFAULT_END, DEFAULT_SPEED_M_S, END_ACTIONS, build_mission
 from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UsageError, die, plan_from_args, run_dir_for, stdout_to_devnull,
                      write_plan_files)
 
-SUBCOMMANDS = ("analyze", "view", "sitl", "scenario", "verify")
+# The subcommands, each with the one line `plan-and-fly --help` gives it (each has its own --help).
+SUBCOMMANDS = {
+    "verify": "fly one plan N times in SITL under seeded disturbances and judge the campaign",
+    "analyze": "judge a flown run against its plan, or a vehicle's own log (--plan plan.json --log FILE)",
+    "view": "open the rerun viewer on a run's recording (recording.rrd)",
+    "scenario": "scenario import FILE...: write a scenario from GeoJSON, KML or OpenStreetMap obstacle files",
+    "sitl": "sitl find|install: say which ArduCopter SITL binary --sitl uses, or install one",
+}
+
+
+def _epilog() -> str:
+    width = max(map(len, SUBCOMMANDS))
+    lines = [f"  {name:<{width}}  {text}" for name, text in SUBCOMMANDS.items()]
+    return ("subcommands (plan-and-fly SUBCOMMAND --help for each):\n" + "\n".join(lines) +
+            "\n\nexit codes: 0 done; 1 the job failed (no feasible plan, a refused or failed flight, a failed check);\n"
+            "2 bad input or a missing prerequisite (one line on stderr); 130 interrupted")
 
 
 def main_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="plan-and-fly", description="Plan a multicopter path with MS-TLBO and fly it over MAVLink.",
-                                epilog="Subcommands: 'plan-and-fly verify --runs N ...', 'plan-and-fly analyze RUN_DIR' (or --plan plan.json --log FILE), 'plan-and-fly view RUN_DIR', 'plan-and-fly sitl install|find'.")
+    p = argparse.ArgumentParser(prog="plan-and-fly", usage="plan-and-fly (--plan-only | --sitl | --udp solo|HOST:PORT | --connect URL) "
+                                "[options]\n       plan-and-fly SUBCOMMAND ...",
+                                description="Plan a multicopter path with MS-TLBO and fly it over MAVLink: plan only, or plan "
+                                "and fly in ArduCopter SITL, on a 3DR Solo or on any ArduPilot vehicle.",
+                                epilog=_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
     mode = p.add_mutually_exclusive_group(required=True)
     mode.add_argument("--plan-only", action="store_true", help="plan and write plan.json, mission.waypoints, plan.png; fly nothing")
     mode.add_argument("--sitl", action="store_true", help="fly in a local ArduCopter SITL started at the scenario's start")
@@ -57,7 +75,7 @@ def main_parser() -> argparse.ArgumentParser:
                         f"with the rest (default: {DEFAULT_RESTARTS}; 1 = the paper's single run, no polish)")
     p.add_argument("--no-routes", action="store_true",
                    help="with --restarts > 1, start every run from random paths only (default: half of them start "
-                        "from a route of a roadmap round the obstacles, see README 'The default plan')")
+                        "from a route of a roadmap round the obstacles; docs: Planning, 'The default plan')")
     p.add_argument("--out", metavar="DIR", help="output/run directory (default: runs/TIMESTAMP-SCENARIO)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     fly = p.add_argument_group("flight")
@@ -83,6 +101,8 @@ def main_parser() -> argparse.ArgumentParser:
 
 
 def plan_only(args) -> int:
+    from mstlbo.optimum import optimum_label
+
     from .figure_process import FigureProcess
 
     with FigureProcess.start() as figure:  # plan.png's process imports matplotlib while this one plans
@@ -96,7 +116,7 @@ def plan_only(args) -> int:
     elif gap is None:
         gap_txt = f"the optimum is {doc['optimum']['length']:.2f} m"
     else:
-        gap_txt = f"{gap:+.2f}% vs the {'exact' if doc['optimum']['exact'] else 'lower-bound'} optimum {doc['optimum']['length']:.2f} m"
+        gap_txt = f"{gap:+.2f}% vs the {optimum_label(doc['optimum']['exact'])} {doc['optimum']['length']:.2f} m"
     print(f"{args.algorithm} seed {args.seed}: cost {doc['cost']['total']:.3f}, length {doc['cost']['length']:.2f} m ({gap_txt}), "
           f"{'feasible' if doc['feasible'] else 'NOT FEASIBLE'}, {doc['fes_used']} evaluations, {result.wall_time:.2f} s")
     if doc["least_cost_collides"]:
