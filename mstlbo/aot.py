@@ -11,8 +11,9 @@ only calls the jitted kernel, so each kernel is compiled with its own flags (fas
 with the signature the warm-up compiled; and it is built for this CPU's name and features, exactly
 what numba's JIT targets. The tests hold its results to the JIT's bit for bit.
 
-When: the first import of :mod:`mstlbo.kernels` on a machine builds it (a child process, under a
-minute on 2 cores, said on stderr) into the cache directory, keyed by the kernels' source, numpy,
+When: an editable install (`pip install -e .`) builds it (build_backend/aot_backend.py), so the first
+command does not wait; otherwise the first import of :mod:`mstlbo.kernels` on a machine builds it (a
+child process, under a minute on 2 cores, said on stderr) into the cache directory, keyed by the kernels' source, numpy,
 Python and the CPU; later imports load it. Where it cannot be built (no C compiler, no Python
 headers, not Linux) or while another process is building it, numba's JIT serves, as before.
 ``PLAN_AND_FLY_AOT=0`` turns it off (the JIT only), ``PLAN_AND_FLY_AOT_DIR`` puts it elsewhere, and
@@ -198,9 +199,10 @@ def _guarded(fn, key: str, args: list):
 
 # ---------------------------------------------------------------- building (a child process, numba imported)
 
-def build(fp: str, out_dir: Path | None = None) -> Path:
+def build(fp: str, out_dir: Path | None = None, built_by: str = "import") -> Path:
     """Compile every kernel of SOURCES, with the signature its module's warm-up gives it, into the
-    extension for fingerprint fp; returns its path. Raises RuntimeError saying why it cannot."""
+    extension for fingerprint fp; returns its path. Raises RuntimeError saying why it cannot.
+    built_by ("import" or "install") is written into the description: where the time was spent."""
     import importlib
     import tempfile
     import warnings
@@ -219,6 +221,7 @@ def build(fp: str, out_dir: Path | None = None) -> Path:
         m.warm_up()
     so, described, _ = paths(fp)
     out_dir = out_dir or so.parent
+    out_dir.mkdir(parents=True, exist_ok=True)  # a fresh checkout has no __pycache__ yet at install
     cc = CC(module_name(fp))
     cc.target_cpu = "host"
     kernels, ns = {}, {}
@@ -249,7 +252,7 @@ def build(fp: str, out_dir: Path | None = None) -> Path:
             cc.compile()
             built = Path(tmp) / cc.output_file
             doc = {"fingerprint": fp, "numba": numba.__version__, "numpy": np.__version__, "python": sys.version,
-                   "kernels": kernels}
+                   "built_by": built_by, "kernels": kernels}
             described.with_suffix(".json.tmp").write_text(json.dumps(doc, indent=1) + "\n")
             os.replace(described.with_suffix(".json.tmp"), described)
             os.replace(built, out_dir / so.name)  # last: the extension's presence says the build is whole
@@ -292,6 +295,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mstlbo.aot", description="Compile the planner's numba kernels ahead of time, "
                                  "for this machine, into the cache that mstlbo.kernels loads from.")
     ap.add_argument("--fingerprint", help=argparse.SUPPRESS)
+    ap.add_argument("--install", action="store_true", help=argparse.SUPPRESS)  # run by build_backend/aot_backend.py
     args = ap.parse_args(argv)
     if not sys.platform.startswith("linux"):
         print("mstlbo.aot: ahead-of-time kernels are built on Linux only; numba's JIT serves here", file=sys.stderr)
@@ -302,9 +306,11 @@ def main(argv=None) -> int:
         paths()[2].unlink(missing_ok=True)  # an earlier failure note: this is the retry
         return subprocess.call([sys.executable, "-m", "mstlbo.aot", "--fingerprint", fingerprint()], env=_child_env())
     fp = args.fingerprint or fingerprint()
+    if args.install:
+        paths(fp)[2].unlink(missing_ok=True)  # an install is a retry of whatever failed before
     t0 = time.perf_counter()
     try:
-        path = build(fp)
+        path = build(fp, built_by="install" if args.install else "import")
     except Exception as exc:  # noqa: BLE001 - one line for the parent's note: why the JIT serves
         print(f"{type(exc).__name__}: {exc}", file=sys.stderr)
         return 1

@@ -69,7 +69,17 @@ def import_parser() -> argparse.ArgumentParser:
     return p
 
 
+SCENARIO_HELP = """usage: plan-and-fly scenario import FILE... --start LAT,LON --goal LAT,LON [options]
+
+actions:
+  import  write a scenario from obstacle files (GeoJSON, KML, OpenStreetMap XML); its options:
+          plan-and-fly scenario import --help"""
+
+
 def scenario_command(argv: list[str]) -> int:
+    if argv[:1] in (["-h"], ["--help"]):
+        print(SCENARIO_HELP)
+        return 0
     if not argv or argv[0] != "import":
         print("plan-and-fly scenario: usage: plan-and-fly scenario import FILE... --start LAT,LON --goal LAT,LON", file=sys.stderr)
         return EXIT_USAGE

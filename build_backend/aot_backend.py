@@ -1,0 +1,44 @@
+"""setuptools' build backend, plus the planner's ahead-of-time kernels at an editable install.
+
+Why: without it the first `plan-and-fly` on a fresh machine compiles the kernels in the foreground
+(about a minute on 2 cores) before it plans. `pip install -e .` runs build_editable() here, in pip's
+build environment, which has numba and numpy (pyproject.toml's build-system.requires); the kernels
+are compiled there, for this interpreter, this numpy version and this CPU, into the cache that
+`mstlbo.kernels` loads from (mstlbo/aot.py), so the first command finds them built.
+
+A build that cannot compile (no C compiler, not Linux) does not fail the install: it says so, and
+the first import tries again or numba's JIT serves, as without this step. A wheel (`pip install .`,
+`python -m build`) carries no kernels (they are for one machine): its first import builds them.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from setuptools import build_meta as _setuptools
+from setuptools.build_meta import *  # noqa: F401,F403 - every hook not overridden here is setuptools'
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def build_editable(wheel_directory, config_settings=None, metadata_directory=None):
+    name = _setuptools.build_editable(wheel_directory, config_settings, metadata_directory)
+    build_kernels()
+    return name
+
+
+def build_kernels() -> bool:
+    """Compile the kernels with this (the build environment's) numba; True where they were built."""
+    if os.environ.get("PLAN_AND_FLY_AOT", "1") == "0" or not sys.platform.startswith("linux"):
+        return False
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
+    env = dict(os.environ, PLAN_AND_FLY_AOT="0", PYTHONPATH=path)  # the kernels import jitted, to be built from
+    out = subprocess.run([sys.executable, "-m", "mstlbo.aot", "--install"], cwd=ROOT, env=env, capture_output=True, text=True)
+    if out.returncode != 0:
+        why = (out.stderr.strip().splitlines() or [f"exit status {out.returncode}"])[-1]
+        print(f"plan-and-fly: the kernels were not compiled at install ({why}); the first import tries again", file=sys.stderr)
+        return False
+    print(out.stdout.strip(), file=sys.stderr)
+    return True
