@@ -3,7 +3,7 @@
 The vehicle layer writes it (mission.vehicle.recorder, one row per GLOBAL_POSITION_INT); the analysis
 and the tests read it with :func:`read_flown`. Time is the vehicle's own clock in seconds since the
 mission start; positions are the scenario's ENU metres (up = altitude above the start's ground) and
-lat/lon/alt (alt above home). See README "Flying" for the columns.
+lat/lon/alt (alt above home). See docs/flying.md for the columns.
 
 The truth columns (``true_*``) hold the simulator's own position (SITL's SIM_STATE), sampled with
 the row: the same frames and units as the estimate's columns. They are empty on a real vehicle,

@@ -15,7 +15,7 @@ verification campaigns). The guarantees, whichever executor runs the jobs:
 Executors: ``jobs=1`` runs in this process (what a debugger wants); ``jobs=N`` a pool of N worker
 processes (default: every core this process may use); ``ray='local'`` starts a Ray instance on this
 machine, ``ray='HOST:PORT'`` (or 'auto') joins a running cluster (``pip install -e '.[cluster]'``;
-every node needs this package installed, see the README).
+every node needs this package installed, see docs/planning.md, "Sweeps").
 """
 from __future__ import annotations
 

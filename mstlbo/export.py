@@ -65,7 +65,7 @@ def path_to_geodetic(scenario: Scenario, path_enu) -> list[dict]:
 
 
 def plan_document(scenario: Scenario, result, optimum=None, collision: str = "segment", weights=None) -> dict:
-    """The plan.json object for an optimiser result (see README, "plan.json")."""
+    """The plan.json object for an optimiser result (see docs/planning.md, "Planning")."""
     path = np.asarray(result.path, float)
     opt_len = None if optimum is None else optimum.length
     gap = None if opt_len is None else 100.0 * (result.terms["length"] - opt_len) / opt_len

@@ -9,7 +9,7 @@ refusal is a :class:`ScenarioError`: one line naming the file, the feature and t
 Libraries: shapely reads GeoJSON geometries (``shapely.geometry.shape``), fastkml reads KML,
 pyosmium (libosmium) reads OSM XML and assembles building multipolygons; no hand-written parser.
 
-What is read (README, "Obstacle files"):
+What is read (docs/obstacle-files.md):
 
 - Point: a pole. ``radius`` (m); else ``diameter_crown`` / 2 (OSM); else, for ``natural=tree``, the
   stated default tree radius. ``height`` (m, optional; absent: taller than the box).

@@ -1,6 +1,6 @@
 """Scenario files: the working area, the altitude band, start, goal, pole and polygon obstacles.
 
-The JSON form is a contract other tools read and write (see README, "Scenario files"). Loading
+The JSON form is a contract other tools read and write (see docs/planning.md, "Scenario files"). Loading
 validates every field and raises :class:`ScenarioError` with one line naming the file and the field.
 """
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
     python scripts/screenshots.py RECORDING.rrd [LAYOUT.rbl] [--out DIR] [--size 1920x1080] [--at 20,40]
                                   [--prefix viewer] [--click X,Y@SECONDS]
-    python scripts/screenshots.py --demo docs --out /tmp/demo      # the README's screenshots, from scratch
+    python scripts/screenshots.py --demo docs --out /tmp/demo      # the docs' screenshots, from scratch
 
 Needs Xvfb, ImageMagick's ``import`` and a Vulkan driver (Debian: ``apt-get install xvfb imagemagick
 mesa-vulkan-drivers``; ``xdotool`` too for ``--click`` and ``--demo``); the viewer is the one rerun-sdk
@@ -120,7 +120,7 @@ DEMO_CAMPAIGN_GUSTS = (0.0, 2.0, 4.0, 7.0, 9.0)  # m/s, one gust each mid-flight
 
 
 def demo(docs: Path, work: Path) -> list[Path]:
-    """The README's screenshots: a planned run of a random scenario flown by scripts/synthetic_flight.py with
+    """The docs' screenshots (docs/judging.md): a planned run of a random scenario flown by scripts/synthetic_flight.py with
     one gust, the viewer on its recording (opening, and with the time cursor moved to mid-flight), a campaign of
     flights with growing gusts, and report.png; each reduced to a small PNG in `docs`."""
     import json
@@ -170,7 +170,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("rrd", type=Path, nargs="*", help="a recording, and optionally a blueprint (.rbl) to open it with")
     p.add_argument("--demo", type=Path, metavar="DOCS",
-                   help="instead: make the README's demo runs (in --out) and write their screenshots into DOCS")
+                   help="instead: make the docs' demo runs (in --out) and write their screenshots into DOCS")
     p.add_argument("--out", type=Path, default=Path("screenshots"))
     p.add_argument("--size", default="1920x1080", help="screen and window size, WIDTHxHEIGHT")
     p.add_argument("--at", default="25", help="comma-separated delays in seconds after the viewer starts")

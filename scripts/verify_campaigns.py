@@ -1,4 +1,4 @@
-"""The README's SITL verification figures, measured: campaigns of `plan-and-fly verify` on the built-in plan.
+"""The SITL verification figures of docs/verification.md, measured: campaigns of `plan-and-fly verify` on the built-in plan.
 
     python scripts/verify_campaigns.py [--which speed,calm,table,auto] [--runs-table 10] [--instance 20]
                                        [--out runs/verify-figures]

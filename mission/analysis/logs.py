@@ -21,7 +21,7 @@ GLOBAL_POSITION_INT alt - relative_alt). ``t`` is seconds on the vehicle's clock
 first item past 0 started, else the first switch to AUTO, else the first sample), as in flown.csv.
 
 DataFlash records are not read one by one: DFReader indexes the file (its offsets per message type) and each
-needed type is unpacked at once with numpy from those offsets, so a 100 MB log takes seconds (README).
+needed type is unpacked at once with numpy from those offsets, so a 100 MB log takes seconds (docs/judging.md).
 """
 from __future__ import annotations
 
