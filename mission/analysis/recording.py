@@ -72,6 +72,8 @@ LANE_DROP_M = 0.2  # the lane lies this far below the planned path
 LANE_MIN_HALF_M = 0.5  # the lane's half width when the p95 limit is 0
 PLAYBACK_S = 45.0  # a long flight plays back in about this long
 MAX_LEGEND_FLIGHTS = 4  # more flights than this: no legend on the plots (names on hover)
+LIVE_HOURS_S = 4 * 3600.0  # a live stream's plots keep everything from the start up to this long
+LIVE_WINDOW_S = 60.0  # a live plot shows at least the last minute
 
 
 @dataclass(frozen=True)
@@ -232,11 +234,15 @@ def map_zoom(tracks: list[Track], pixels: float = 520.0) -> float:
     return float(np.clip(math.log2(metres_per_point_at_zoom_0 * pixels / extent), 1.0, 21.0))
 
 
-def _time_axis(t0: float, t1: float):
+def _time_axis(t0: float, t1: float, live: bool = False):
+    """The whole flight; live, the last (t1 - t0) seconds up to the time cursor, which follows the stream."""
     import rerun as rr
     import rerun.blueprint as rrb
 
     b = rr.TimeRangeBoundary
+    if live:
+        window = max(t1 - t0, LIVE_WINDOW_S)
+        return rrb.TimeAxis(view_range=rr.TimeRange(start=b.cursor_relative(seconds=-window), end=b.cursor_relative(seconds=1.0)))
     return rrb.TimeAxis(view_range=rr.TimeRange(start=b.absolute(seconds=t0), end=b.absolute(seconds=t1)))
 
 
@@ -260,10 +266,11 @@ def _trail_range():
     return rrb.VisibleTimeRanges(timeline=TIMELINE, start=b.cursor_relative(seconds=-TRAIL_S), end=b.cursor_relative())
 
 
-def _series_view(origin: str, name: str, t0: float, t1: float, y_range=None, **kw):
+def _series_view(origin: str, name: str, t0: float, t1: float, y_range=None, live: bool = False, **kw):
     import rerun.blueprint as rrb
 
-    return rrb.TimeSeriesView(origin=origin, name=name, axis_x=_time_axis(t0, t1), time_ranges=_whole(TIMELINE, t0, t1),
+    return rrb.TimeSeriesView(origin=origin, name=name, axis_x=_time_axis(t0, t1, live),
+                              time_ranges=_whole(TIMELINE, min(t0, 0.0) if live else t0, t1 + LIVE_HOURS_S if live else t1),
                               axis_y=None if y_range is None else rrb.ScalarAxis(range=y_range), **kw)
 
 
@@ -306,8 +313,11 @@ def fes_span(doc: dict) -> tuple[int, int]:
     return int(h[:, 0].min()), int(h[:, 0].max())
 
 
-def blueprint(tracks: list[Track], report_figure: bool = False, extra=()):
-    """The layout, made for this data: see the module's docstring."""
+def blueprint(tracks: list[Track], report_figure: bool = False, extra=(), live: bool = False):
+    """The layout, made for this data: see the module's docstring. ``live`` (mission.analysis.live: the
+    stream of a flight under way, ``tracks`` the plan alone): the same views and entity paths, the plots'
+    time axes following the newest data with their y ranges left to the viewer, the vehicle's status
+    (/status) where the report goes, the time panel following the stream."""
     import rerun.blueprint as rrb
 
     a = tracks[0].analysis
@@ -318,10 +328,12 @@ def blueprint(tracks: list[Track], report_figure: bool = False, extra=()):
                               eye_controls=rrb.EyeControls3D(position=position, look_target=target, eye_up=(0, 0, 1)))
     show_legend = not tracks[0].name or len(tracks) <= MAX_LEGEND_FLIGHTS
     legend = rrb.PlotLegend(corner="LeftTop", visible=show_legend)
-    y = plot_ranges(tracks)
-    deviation = _series_view("/plots/deviation", "cross-track deviation (m)", t0, t1, y["deviation"], plot_legend=legend)
+    y = dict.fromkeys(("deviation", "altitude", "clearance", "speed")) if live else plot_ranges(tracks)
+    deviation = _series_view("/plots/deviation", "cross-track deviation (m)", t0, t1, y["deviation"], live, plot_legend=legend)
     side = [rrb.MapView(origin="/map", name="map", zoom=map_zoom(tracks), overrides={f"/{t.map}/trail": _trail_range() for t in tracks})]
-    if not tracks[0].name:
+    if live:
+        side.append(rrb.TextLogView(origin="/status", name="vehicle status (mode, link, mission item)"))
+    elif not tracks[0].name:
         side.append(rrb.TextDocumentView(origin="/report", name="report"))
     if report_figure:
         side.append(rrb.Spatial2DView(origin="/report/figure", name="report figure"))
@@ -331,9 +343,9 @@ def blueprint(tracks: list[Track], report_figure: bool = False, extra=()):
                            time_ranges=_whole(FES_TIMELINE, *fes_span(a.plan_doc)), plot_legend=rrb.PlotLegend(corner="RightTop")),
         row_shares=[3, 1], name="planner"))
     plots = rrb.Tabs(
-        _series_view("/plots/altitude", "altitude (m)", t0, t1, y["altitude"], plot_legend=legend),
-        _series_view("/plots/clearance", "clearance (m)", t0, t1, y["clearance"], plot_legend=legend),
-        _series_view("/plots/speed", "speed (m/s)", t0, t1, y["speed"], plot_legend=legend),
+        _series_view("/plots/altitude", "altitude (m)", t0, t1, y["altitude"], live, plot_legend=legend),
+        _series_view("/plots/clearance", "clearance (m)", t0, t1, y["clearance"], live, plot_legend=legend),
+        _series_view("/plots/speed", "speed (m/s)", t0, t1, y["speed"], live, plot_legend=legend),
         *(_series_view(origin, name, t0, t1, plot_legend=legend) for origin, name in extra),  # a vehicle log's own plots
     )
     duration = t1 - t0
@@ -345,6 +357,7 @@ def blueprint(tracks: list[Track], report_figure: bool = False, extra=()):
         ),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline=TIMELINE, state="collapsed", play_state="following") if live else
         rrb.TimePanel(timeline=TIMELINE, state="collapsed", play_state="playing", loop_mode="all",
                       playback_speed=float(max(1.0, round(duration / PLAYBACK_S)))),
     )
@@ -494,10 +507,17 @@ def log_track(rec, tr: Track) -> None:
         rec.log(f"{tr.map}/truth", rr.GeoLineStrings(lat_lon=_finite_strips(truth_ll), colors=[TRUTH_RGB],
                                                      radii=rr.Radius.ui_points(1.2)), static=True)
     for root, archetype, positions in ((tr.world, rr.Points3D, a.log.enu), (tr.map, rr.GeoPoints, a.log.geo[:, :2])):
-        rec.log(f"{root}/marker", archetype.from_fields(radii=[rr.Radius.ui_points(VEHICLE_PX)], colors=[VEHICLE_RGB]), static=True)
-        rec.log(f"{root}/trail", archetype.from_fields(radii=[rr.Radius.ui_points(TRAIL_PX)], colors=[TRAIL_RGB]), static=True)
+        vehicle_style(rec, root, archetype)
         for leaf in ("marker", "trail"):
             rec.send_columns(f"{root}/{leaf}", indexes=[t], columns=archetype.columns(positions=positions))
+
+
+def vehicle_style(rec, root: str, archetype) -> None:
+    """The moving vehicle's marker and trail under ``root`` (static: the positions come on flight_time)."""
+    import rerun as rr
+
+    rec.log(f"{root}/marker", archetype.from_fields(radii=[rr.Radius.ui_points(VEHICLE_PX)], colors=[VEHICLE_RGB]), static=True)
+    rec.log(f"{root}/trail", archetype.from_fields(radii=[rr.Radius.ui_points(TRAIL_PX)], colors=[TRAIL_RGB]), static=True)
 
 
 # ---------------------------------------------------------------- the map
@@ -522,25 +542,46 @@ def log_map(rec, a: Analysis) -> None:
 # ---------------------------------------------------------------- time series
 
 def _series(rec, path: str, t, values, name: str, colour, width: float = 1.5) -> None:
+    series_style(rec, path, name, colour, width)
+    send_series(rec, path, t, values)
+
+
+def series_style(rec, path: str, name: str, colour, width: float = 1.5) -> None:
     import rerun as rr
 
     rec.log(path, rr.SeriesLines(names=[name], colors=[colour], widths=[width]), static=True)
-    rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t)], columns=rr.Scalars.columns(scalars=np.asarray(values, float)))
+
+
+def send_series(rec, path: str, t, values) -> None:
+    import rerun as rr
+
+    rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(t, float))],
+                     columns=rr.Scalars.columns(scalars=np.asarray(values, float)))
+
+
+# One run's plots (the live stream draws the same): key -> (entity, name, colour, line width).
+RUN_SERIES = {
+    "xtrack": ("plots/deviation/xtrack", "3D cross-track", FLOWN_RGB, 2.0),
+    "horizontal": ("plots/deviation/horizontal", "horizontal", HORIZONTAL_RGB, 1.2),
+    "vertical": ("plots/deviation/vertical", "vertical (+ above plan)", VERTICAL_RGB, 1.2),
+    "planned_altitude": ("plots/altitude/planned", "planned (nearest point)", PLANNED_RGB + (120,), 5.0),
+    "altitude": ("plots/altitude/vehicle", "flown", FLOWN_RGB, 1.5),
+    "speed": ("plots/speed", "speed", SPEED_RGB, 1.5),
+    "clearance": ("plots/clearance/vehicle", "to the nearest obstacle surface", FLOWN_RGB, 1.5),
+}
 
 
 def log_plots(rec, tr: Track) -> None:
     a = tr.analysis
     tw, t = a.log.t[a.window], a.log.t
     if not tr.name:  # one run: every component, the planned altitude under the flown
-        _series(rec, "plots/deviation/xtrack", tw, a.deviation, "3D cross-track", FLOWN_RGB, 2.0)
-        _series(rec, "plots/deviation/horizontal", tw, a.horizontal, "horizontal", HORIZONTAL_RGB, 1.2)
-        _series(rec, "plots/deviation/vertical", tw, a.vertical, "vertical (+ above plan)", VERTICAL_RGB, 1.2)
-        _series(rec, "plots/altitude/planned", tw, a.nearest[:, 2], "planned (nearest point)", PLANNED_RGB + (120,), 5.0)
-        _series(rec, "plots/altitude/vehicle", t, a.log.enu[:, 2], "flown", FLOWN_RGB, 1.5)
-        _series(rec, "plots/speed", t, _speed(a), "speed", SPEED_RGB)
         clearance = sample_clearance(a)
-        if clearance is not None:
-            _series(rec, "plots/clearance/vehicle", t, clearance, "to the nearest obstacle surface", FLOWN_RGB)
+        data = {"xtrack": (tw, a.deviation), "horizontal": (tw, a.horizontal), "vertical": (tw, a.vertical),
+                "planned_altitude": (tw, a.nearest[:, 2]), "altitude": (t, a.log.enu[:, 2]), "speed": (t, _speed(a)),
+                "clearance": None if clearance is None else (t, clearance)}
+        for key, (path, name, colour, width) in RUN_SERIES.items():
+            if data[key] is not None:
+                _series(rec, path, *data[key], name, colour, width)
         return
     _series(rec, f"plots/deviation/{tr.name}", tw, a.deviation, tr.name, tr.colour, 1.2)
     _series(rec, f"plots/altitude/{tr.name}", t, a.log.enu[:, 2], tr.name, tr.colour, 1.2)
@@ -573,10 +614,13 @@ def _speed(a: Analysis) -> np.ndarray:
 
 def sample_clearance(a: Analysis):
     """Per sample: the horizontal distance to the nearest obstacle surface, among those it is below; NaN above all."""
-    s = a.scenario
+    return clearance_of(a.scenario, a.log.enu)
+
+
+def clearance_of(s, x: np.ndarray):
+    """sample_clearance for positions x (N, 3) in scenario s; None without obstacles."""
     if not s.n_obstacles:
         return None
-    x = a.log.enu
     d = np.hypot(x[:, None, 0] - s.centers[:, 0], x[:, None, 1] - s.centers[:, 1]) - s.radii
     d = np.where(x[:, None, 2] <= s.heights, d, np.inf).min(axis=1, initial=np.inf)
     if s.polygons:

@@ -58,6 +58,8 @@ class Job:
     main_task: asyncio.Task | None = None
     cancellable: bool = True  # a first Ctrl-C cancels the session (not the analysis after it)
     tasks: list = field(default_factory=list)  # started by the signal handler; all awaited before exit
+    live: object = None  # the --live stream (mission.analysis.live.LiveStream) and the task feeding it
+    live_task: asyncio.Task | None = None
 
 
 def fly_command(args) -> int:
@@ -79,6 +81,9 @@ def _check_args(args) -> None:
                      ("link_loss_wait", 0 < args.link_loss_wait <= 3600)):
         if not ok:
             raise UsageError(f"--{name.replace('_', '-')}: {getattr(args, name)} is out of range")
+    from .live import live_target
+
+    args.live_target = live_target(args)
     if args.udp:
         try:
             connection_url(args)
@@ -180,6 +185,10 @@ async def _close(job: Job) -> None:
     leave a flying vehicle is said plainly; then the link closes."""
     while job.tasks:
         await asyncio.gather(job.tasks.pop(), return_exceptions=True)
+    from .live import stop_live
+
+    await stop_live(job, job.live, job.live_task)
+    job.live = None
     link = job.link
     if link is None:
         return
@@ -261,6 +270,9 @@ async def _session(job: Job, url: str):
     try:
         with rec.phase("connect"):
             job.link = await open_link(url, CONNECT_TIMEOUT_S, mavlink=job.args.mavlink, solo=job.args.udp == "solo", say=say)
+        from .live import start_live
+
+        job.live, job.live_task = start_live(job, job.link)  # from the first heartbeat: open_link has heard it
         from .disturb import gps_error_running
 
         async with gps_error_running(job.link, job.args.disturbance if job.sitl else None,

@@ -87,7 +87,10 @@ def main_parser() -> argparse.ArgumentParser:
     fly.add_argument("--yes", action="store_true", help="skip the confirmation before arming a real vehicle")
     fly.add_argument("--max-home-distance", type=float, default=10.0,
                      help="refuse to fly if the vehicle's home is farther than this from the scenario's start, m (default: 10)")
-    fly.add_argument("--no-viewer", action="store_true", help="never open the rerun viewer")
+    fly.add_argument("--no-viewer", action="store_true", help="never open the rerun viewer (and no --live stream)")
+    from .live import add_options as live_options
+
+    live_options(fly)
     fly.add_argument("--mavlink", choices=("auto", "1", "2"), default="auto",
                      help="MAVLink version: 1 (pymavlink; a 3DR Solo's link), 2 (MAVSDK), or auto: over UDP from the framing "
                           "of the vehicle's heartbeats, otherwise 2 (default: auto)")
