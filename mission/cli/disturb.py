@@ -47,10 +47,12 @@ def disturbance_from_args(args) -> Disturbance:
     return d
 
 
-def sitl_setup(args, disturbance: dict, run_dir: Path, lat: float) -> tuple[str, list[Path], dict]:
-    """(--model, parameter files, record) for this run's SITL; writes RUN_DIR/sitl/disturbance.parm.
-    ``disturbance`` is a Disturbance's to_dict()."""
-    from sitl import default_params
+def sitl_setup(args, disturbance: dict, run_dir: Path, lat: float, last_seq: int = 1 << 30) -> tuple[str, list[Path], dict]:
+    """(--model, parameter files, record) for this run's SITL; writes RUN_DIR/sitl/disturbance.parm, and
+    the GPS error's script where the binary has Lua scripting (sitl/gps_script.py: the error then runs on
+    the simulator's own clock). ``disturbance`` is a Disturbance's to_dict(); ``last_seq`` the mission's
+    end action, from which the error is held."""
+    from sitl import default_params, gps_script
 
     disturbance = Disturbance.from_dict(disturbance)
     prof = profile(args.vehicle)
@@ -69,6 +71,10 @@ def sitl_setup(args, disturbance: dict, run_dir: Path, lat: float) -> tuple[str,
         path = run_dir / "sitl" / "disturbance.parm"
         path.parent.mkdir(parents=True, exist_ok=True)
         record["boot_params"] = disturbance.boot_params(lat)
+        process = disturbance.gps_process()
+        if process is not None and gps_script.has_scripting(getattr(args, "found_sitl_binary", None) or ""):
+            record["gps_script"] = str(gps_script.install(path.parent, process, lat, last_seq).relative_to(run_dir))
+            record["boot_params"].update(gps_script.BOOT_PARAMS)
         path.write_text(disturbance.parm_text(lat, record["boot_params"]), encoding="utf-8")
         params.append(path)
     return model, params, record
@@ -88,17 +94,75 @@ async def gps_error_running(link, disturbance: dict | None, lat: float, run_dir:
         return
     applied: list = []
     held: dict = {}
-    task = asyncio.create_task(drive_gps_error(link, process.at, lambda e: glitch_params(e, lat), GPS_DRIVE_PERIOD_S,
-                                               applied, lambda: _descending(link, last_seq), held), name="gps-error")
+    from sitl.gps_script import SCRIPT_NAME
+
+    script = (run_dir / "sitl" / "scripts" / SCRIPT_NAME).exists()  # installed by sitl_setup
+    watch = {"script_ran": False}
+
+    def drive():
+        return asyncio.create_task(drive_gps_error(link, process.at, lambda e: glitch_params(e, lat), GPS_DRIVE_PERIOD_S,
+                                                   applied, lambda: _descending(link, last_seq), held), name="gps-error")
+
+    task = asyncio.create_task(_script_or_drive(run_dir / "sitl", drive, watch), name="gps-error-script") if script else drive()
     try:
         yield
     finally:
         task.cancel()
         await asyncio.gather(task, return_exceptions=True)
+        ran = watch["script_ran"]
+        if ran:
+            from sitl.gps_script import read_record
+
+            applied[:] = read_record(run_dir / "sitl")
+            held["t_boot_s"] = _script_held_from(run_dir / "sitl")
         _write_applied(run_dir / "gps_error.csv", applied)
-        record["gps_error"] = {"file": "gps_error.csv", "updates": len(applied), "period_wall_s": GPS_DRIVE_PERIOD_S,
+        record["gps_error"] = {"file": "gps_error.csv", "updates": len(applied),
+                               "mechanism": "script" if ran else "param_set",
+                               "mechanism_note": SCRIPT_NOTE if ran else PARAM_SET_NOTE + (
+                                   " (the script was installed but did not start)" if script else ""),
+                               "period_wall_s": None if ran else GPS_DRIVE_PERIOD_S,
                                "held_from_t_boot_s": held.get("t_boot_s"),
                                "held_when": "the mission reached its end action, or the vehicle is in LAND, RTL or SMART_RTL"}
+
+
+SCRIPT_NOTE = ("set inside the simulator by its Lua script (sitl/gps_script.py), on the simulated clock: "
+               "the same seed gives the same error at the same simulated moments, whatever the load")
+PARAM_SET_NOTE = "set by PARAM_SET from this process every period_wall_s of wall time, stamped with the vehicle's clock"
+SCRIPT_START_S = 20.0  # wall seconds for the script to start after the first heartbeat (it starts at boot)
+
+
+async def _script_or_drive(workdir: Path, drive, watch: dict) -> None:
+    """Wait for the simulator's script to show it runs (its record file appears); where it does not
+    within SCRIPT_START_S, drive the error from here (the same process: at worst both set the same values)."""
+    import asyncio
+
+    from sitl.gps_script import RECORD_NAME
+
+    deadline = asyncio.get_running_loop().time() + SCRIPT_START_S
+    while asyncio.get_running_loop().time() < deadline:
+        if (workdir / RECORD_NAME).exists():
+            watch["script_ran"] = True
+            await asyncio.Event().wait()  # until cancelled: the script drives
+        await asyncio.sleep(0.2)
+    inner = drive()
+    try:
+        await inner
+    finally:
+        inner.cancel()
+        await asyncio.gather(inner, return_exceptions=True)
+
+
+def _script_held_from(workdir: Path) -> float | None:
+    """When the script began to hold the error: its record's '# held' line."""
+    from sitl.gps_script import RECORD_NAME
+
+    try:
+        for line in (workdir / RECORD_NAME).read_text(encoding="utf-8").splitlines():
+            if line.startswith("# held from t_boot_s "):
+                return float(line.split()[-1])
+    except (OSError, ValueError):
+        pass
+    return None
 
 
 HOLD_MODES = (6, 9, 21)  # RTL, LAND, SMART_RTL

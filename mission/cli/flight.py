@@ -232,7 +232,7 @@ async def _with_sitl(job: Job):
 
     binary = job.args.found_sitl_binary  # found by _check_args, before planning
     lat, lon, _ = job.scenario.start_geo
-    model, params, setup = sitl_setup(job.args, job.args.disturbance, job.run_dir, lat)
+    model, params, setup = sitl_setup(job.args, job.args.disturbance, job.run_dir, lat, job.items[-1].seq)
     sitl = SitlProcess(binary, home=(lat, lon, 0.0, 0.0), instance=job.args.instance, speedup=job.args.speedup,
                        workdir=job.run_dir / "sitl", model=model, params=params)
     job.record["sitl"] = {"binary": str(binary), "instance": job.args.instance, "speedup": job.args.speedup,
