@@ -13,7 +13,7 @@ NAV_LOITER_UNLIM at the goal, or NAV_RETURN_TO_LAUNCH. Latitude and longitude ar
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 # MAV_FRAME
 FRAME_GLOBAL, FRAME_MISSION, FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT = 0, 2, 3, 5, 6
@@ -99,6 +99,12 @@ def build_mission(waypoints: list[dict], speed: float = DEFAULT_SPEED_M_S, end: 
     else:
         items.append(Item(len(items), FRAME_MISSION, NAV_RETURN_TO_LAUNCH))
     return items
+
+
+def plain_frames(items: list[Item]) -> list[Item]:
+    """The items with the _INT frames written as their plain numbers (the same frame to ArduPilot):
+    what firmware before 4.1 takes, which answers an _INT frame with UNSUPPORTED_FRAME."""
+    return [replace(i, frame=SAME_FRAME.get(i.frame, i.frame)) for i in items]
 
 
 def waypoint_seqs(items: list[Item]) -> tuple[int, int]:

@@ -23,6 +23,8 @@ Transports: TCP server on 127.0.0.1 (``url``), or UDP (``udp_to=(host, port)``: 
 port to the GCS, as SoloLink's controller does, and answers whoever writes to that port).
 ``mavlink1=True`` frames everything it sends as MAVLink 1 and ignores MAVLink 2 frames (a SoloLink
 stand-in). ``firmware=(major, minor)`` drops what that ArduCopter generation lacks (see FIRMWARE_LACKS).
+``quiet`` sends nothing but HEARTBEAT and STATUSTEXT until a rate is asked for, as old firmware with its
+own default parameters does.
 """
 from __future__ import annotations
 
@@ -49,6 +51,7 @@ FIRMWARE_LACKS = {
     "do_set_mode": (3, 6),        # MAV_CMD_DO_SET_MODE
     "smart_rtl": (3, 6),          # SMART_RTL mode
     "mission_item_int": (3, 4),   # MISSION_ITEM_INT
+    "int_frames": (4, 1),         # MAV_FRAME_*_INT in a mission item (before: MISSION_ACK UNSUPPORTED_FRAME)
 }
 # FENCE_POINT: compiled out of current ArduPilot (AC_POLYFENCE_FENCE_POINT_PROTOCOL_SUPPORT 0 in the 4.7
 # source); when that began is not known here: this double assumes 4.5.
@@ -113,6 +116,10 @@ class FakeVehicle:
         self.refuse_start = False  # answer MISSION_START with MAV_RESULT_FAILED
         self.stream_home = True  # False: HOME_POSITION only when asked for
         self.honour_intervals = True  # False: SET_MESSAGE_INTERVAL is acknowledged but rates stay as they are
+        # True: nothing but HEARTBEAT and STATUSTEXT until a rate is asked for (SET_MESSAGE_INTERVAL, or
+        # REQUEST_DATA_STREAM for the message's group), as ArduCopter 3.6.12 and 4.0.7 SITL with their own defaults.
+        self.quiet = False
+        self._asked: set[int] = set()  # message ids whose rate the GCS set
         self.firmware, self.mavlink1, self.gimbal = tuple(firmware), mavlink1, gimbal
         # Like SITL's SIM_STATE "truth": when asked for message 108, each position is followed by a
         # SIM_STATE placing the vehicle truth_offset (east, north, up metres) away from what it reports.
@@ -333,28 +340,34 @@ class FakeVehicle:
             if self.gimbal:  # base_mode 1 (no armed bit), custom_mode 0: nothing an autopilot would say
                 self.send(self.gimbal_mav.heartbeat_encode(m.MAV_TYPE_GIMBAL, m.MAV_AUTOPILOT_INVALID, 1, 0, m.MAV_STATE_ACTIVE, 3),
                           mav=self.gimbal_mav)
-        if self._due(m.MAVLINK_MSG_ID_SYS_STATUS, 1.0):
+        if self._due(m.MAVLINK_MSG_ID_SYS_STATUS, self._rate(m.MAVLINK_MSG_ID_SYS_STATUS, 1.0)):
             sensors = m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_GPS | PREARM_BIT
             health = sensors if self.ready else sensors & ~PREARM_BIT & ~m.MAV_SYS_STATUS_SENSOR_GPS
             self.send(self.mav.sys_status_encode(sensors, sensors, health, 100, 12600, -1, -1, 0, 0, 0, 0, 0, 0))
-        if self._due(m.MAVLINK_MSG_ID_GPS_RAW_INT, 2.0):
+        if self._due(m.MAVLINK_MSG_ID_GPS_RAW_INT, self._rate(m.MAVLINK_MSG_ID_GPS_RAW_INT, 2.0)):
             fix = 3 if self.ready else 1
             self.send(self.mav.gps_raw_int_encode(int(self._vt * 1e6), fix, int(self.lat * 1e7), int(self.lon * 1e7),
                                                   int((self.home[2] + self.rel_alt) * 1000), 80, 100, 0, 0, 10))
-        if self._due(m.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 1.0):
+        if self._due(m.MAVLINK_MSG_ID_EKF_STATUS_REPORT, self._rate(m.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 1.0)):
             flags = EKF_GOOD if self.ready else m.EKF_ATTITUDE
             self.send(self.mav.ekf_status_report_encode(flags, 0.1, 0.1, 0.1, 0.1, 0.1))
-        if self._due(m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, self.rates[m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT]):
+        if self._due(m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, self._rate(m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 0.0)):
             vn, ve, vd = self.vel
             self.send(self.mav.global_position_int_encode(
                 self.boot_ms, int(round(self.lat * 1e7)), int(round(self.lon * 1e7)), int((self.home[2] + self.rel_alt) * 1000),
                 int(round(self.rel_alt * 1000)), int(vn * 100), int(ve * 100), int(vd * 100), 0))
             if self.rates.get(mavlink.MAVLINK_MSG_ID_SIM_STATE, 0.0) > 0:
                 self._send_truth()
-        if self._due(m.MAVLINK_MSG_ID_MISSION_CURRENT, self.rates[m.MAVLINK_MSG_ID_MISSION_CURRENT]):
+        if self._due(m.MAVLINK_MSG_ID_MISSION_CURRENT, self._rate(m.MAVLINK_MSG_ID_MISSION_CURRENT, 0.0)):
             self.send(self.mav.mission_current_encode(self.current, len(self.missions[0])))
-        if self.stream_home and self.ready and self._due(m.MAVLINK_MSG_ID_HOME_POSITION, 0.5):
+        if self.stream_home and not self.quiet and self.ready and self._due(m.MAVLINK_MSG_ID_HOME_POSITION, 0.5):
             self.send_home()
+
+    def _rate(self, message_id: int, default: float) -> float:
+        """The rate asked for, else ``default`` (0 for a quiet vehicle: nothing until asked)."""
+        if self.quiet and message_id not in self._asked:
+            return 0.0
+        return self.rates.get(message_id, default)
 
     def _fresh(self) -> None:
         self.lat, self.lon, self.rel_alt = self.home[0], self.home[1], 0.0
@@ -462,6 +475,7 @@ class FakeVehicle:
         if not self.honour_intervals:
             return mavlink.MAV_RESULT_ACCEPTED
         self.rates[int(msg.param1)] = 0.0 if interval_us < 0 else (1e6 / interval_us if interval_us > 0 else 4.0)
+        self._asked.add(int(msg.param1))
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _cmd_home(self, msg) -> int:
@@ -477,10 +491,15 @@ class FakeVehicle:
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _on_request_data_stream(self, msg) -> None:  # older firmware's way to set rates
-        if msg.req_stream_id == mavlink.MAV_DATA_STREAM_POSITION and msg.start_stop:
-            self.rates[mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] = float(msg.req_message_rate)
-        if msg.req_stream_id == mavlink.MAV_DATA_STREAM_EXTENDED_STATUS and msg.start_stop:
-            self.rates[mavlink.MAVLINK_MSG_ID_MISSION_CURRENT] = float(msg.req_message_rate)
+        m = mavlink
+        groups = {m.MAV_DATA_STREAM_POSITION: (m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,),
+                  m.MAV_DATA_STREAM_EXTENDED_STATUS: (m.MAVLINK_MSG_ID_MISSION_CURRENT, m.MAVLINK_MSG_ID_SYS_STATUS,
+                                                      m.MAVLINK_MSG_ID_GPS_RAW_INT),
+                  m.MAV_DATA_STREAM_EXTRA3: (m.MAVLINK_MSG_ID_EKF_STATUS_REPORT,)}
+        if msg.start_stop:
+            for mid in groups.get(msg.req_stream_id, ()):
+                self.rates[mid] = float(msg.req_message_rate)
+                self._asked.add(mid)
 
     def _on_fence_point(self, msg) -> None:  # FENCE_POINT upload (firmware without the fence mission type)
         if self.firmware >= FENCE_POINT_UNTIL:
@@ -568,6 +587,10 @@ class FakeVehicle:
         u = self.upload
         if u is None or msg.seq != len(u.items) or getattr(msg, "mission_type", 0) != u.mission_type:
             return  # a duplicate or out of order: the next request asks again
+        if u.mission_type == 0 and msg.frame in FRAME_FROM_INT and self.lacks("int_frames"):
+            self.upload = None  # AP_Mission before 4.1 knows only the plain frame numbers
+            self._mission_ack(mavlink.MAV_MISSION_UNSUPPORTED_FRAME, u.mission_type)
+            return
         u.items.append(Item(msg.seq, msg.frame, msg.command, (msg.param1, msg.param2, msg.param3, msg.param4),
                             msg.x, msg.y, msg.z, u.mission_type))
         u.retries = 0

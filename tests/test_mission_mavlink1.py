@@ -193,3 +193,27 @@ def test_each_generation_gets_exactly_its_fallbacks(tmp_path, firmware, set_mode
     assert bool(vehicle.got("REQUEST_DATA_STREAM")) == data_stream
     assert run["fence"]["method"].startswith(fence_method) and run["fence"]["status"].startswith("enabled")
     assert run["flight"]["done"] and not vehicle.armed
+
+
+@pytest.mark.parametrize("firmware", [(3, 5), (3, 6), (4, 0)], ids=["3.5", "3.6", "4.0"])
+@pytest.mark.parametrize("mavlink1", [True, False], ids=["mavlink1-udp", "mavsdk-tcp"])
+def test_old_generations_streaming_nothing_unasked_fly(tmp_path, firmware, mavlink1):
+    """As ArduCopter 3.5.4, 3.6.12 and 4.0.7 SITL with their own defaults: nothing but HEARTBEAT and
+    STATUSTEXT until asked, and the _INT frames answered UNSUPPORTED_FRAME. Before: 'vehicle not ready
+    after 120 s: no 3D GPS fix' (nothing asked for the streams), then 'upload refused: UNSUPPORTED_FRAME'."""
+    port = free_udp_port()
+    udp = ("127.0.0.1", port) if mavlink1 else None
+    with FakeVehicle(home=HOME, time_scale=10.0, udp_to=udp, mavlink1=mavlink1, firmware=firmware) as vehicle:
+        vehicle.quiet = True
+        if mavlink1:
+            code, out, run = fly_udp(tmp_path, port, "--yes")
+        else:
+            plan = write_plan(tmp_path / "in", AROUND)
+            out = tmp_path / "run"
+            code = main(["--connect", vehicle.url, "--plan", str(plan), "--out", str(out), "--no-progress", "--yes"])
+            run = json.loads((out / "run.json").read_text())
+    assert code == 0, run.get("error")
+    assert run["vehicle_lock"]["backend"] == ("pymavlink" if mavlink1 else "mavsdk")
+    assert {m["frame"] for m in vehicle.got("MISSION_ITEM_INT") if m["mission_type"] == 0} <= {0, 2, 3}  # plain frames
+    assert bool(vehicle.got("REQUEST_DATA_STREAM")) == (firmware < (4, 0))  # 4.0 takes SET_MESSAGE_INTERVAL
+    assert run["flight"]["done"] and not vehicle.armed

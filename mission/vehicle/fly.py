@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass, field
 
 from ..items import END_OF, Item
 from .link import (AUTO, LOITER, MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_ACCEPTED, MAV_RESULT_NAMES,
-                   MAV_RESULT_UNSUPPORTED, MSG_GLOBAL_POSITION_INT, MSG_MISSION_CURRENT, RTL, Link, LinkError, TransferError)
+                   MSG_GLOBAL_POSITION_INT, MSG_MISSION_CURRENT, RTL, Link, LinkError, TransferError)
 
 POSITION_RATE_HZ = 20.0  # asked of the vehicle; flown.csv needs >= 10 Hz
 MISSION_CURRENT_RATE_HZ = 2.0
@@ -72,24 +72,18 @@ def flight_limit_s(length_m: float, speed: float, max_alt: float) -> float:
     return 120.0 + 3.0 * length_m / speed + 4.0 * max_alt
 
 
-MAV_DATA_STREAM_EXTENDED_STATUS, MAV_DATA_STREAM_POSITION = 2, 6
-STREAM_OF = {MSG_GLOBAL_POSITION_INT: MAV_DATA_STREAM_POSITION, MSG_MISSION_CURRENT: MAV_DATA_STREAM_EXTENDED_STATUS}
-
-
 async def configure_streams(link: Link, say=print) -> dict:
     """Ask for positions at POSITION_RATE_HZ and MISSION_CURRENT; returns what the vehicle answered.
     SET_MESSAGE_INTERVAL where the firmware has it (4.0 on), else REQUEST_DATA_STREAM (no answer comes)."""
     out = {}
     for mid, hz in ((MSG_GLOBAL_POSITION_INT, POSITION_RATE_HZ), (MSG_MISSION_CURRENT, MISSION_CURRENT_RATE_HZ)):
         try:
-            result = MAV_RESULT_UNSUPPORTED if link.lacks("message_interval") else await link.set_message_interval(mid, hz)
-            if result == MAV_RESULT_UNSUPPORTED:
-                await link.request_data_stream(STREAM_OF[mid], hz)
-                out[str(mid)] = {"hz": hz, "result": "REQUEST_DATA_STREAM sent (no answer in that protocol)"}
-                continue
+            result = await link.stream(mid, hz)
         except LinkError as exc:
             result = str(exc)
         out[str(mid)] = {"hz": hz, "result": MAV_RESULT_NAMES.get(result, result)}
+        if isinstance(result, str) and result.startswith("REQUEST_DATA_STREAM"):
+            continue
         if result != MAV_RESULT_ACCEPTED:
             say(f"WARNING: the vehicle did not accept message {mid} at {hz:g} Hz ({out[str(mid)]['result']})")
     return out

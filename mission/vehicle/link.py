@@ -33,11 +33,20 @@ NOT_A_VEHICLE = {MAV_TYPE_GCS, MAV_TYPE_GIMBAL, MAV_TYPE_ADSB, MAV_TYPE_ONBOARD_
 MAV_RESULT_ACCEPTED, MAV_RESULT_UNSUPPORTED = 0, 3
 MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED", 5: "IN_PROGRESS",
                     6: "CANCELLED"}
+MSG_SYS_STATUS = 1
+MSG_GPS_RAW_INT = 24
 MSG_GLOBAL_POSITION_INT = 33
 MSG_MISSION_CURRENT = 42
+MSG_EKF_STATUS_REPORT = 193
 MSG_AUTOPILOT_VERSION = 148
 MSG_HOME_POSITION = 242
 AUTO, LOITER, RTL = 3, 5, 6
+# REQUEST_DATA_STREAM's groups (ArduPilot's SRn_ parameters) holding each message asked for: the way to
+# a message's rate on firmware without SET_MESSAGE_INTERVAL (before 4.0), which streams nothing until asked.
+MAV_DATA_STREAM_EXTENDED_STATUS, MAV_DATA_STREAM_POSITION, MAV_DATA_STREAM_EXTRA3 = 2, 6, 12
+STREAM_OF = {MSG_SYS_STATUS: MAV_DATA_STREAM_EXTENDED_STATUS, MSG_GPS_RAW_INT: MAV_DATA_STREAM_EXTENDED_STATUS,
+             MSG_MISSION_CURRENT: MAV_DATA_STREAM_EXTENDED_STATUS, MSG_GLOBAL_POSITION_INT: MAV_DATA_STREAM_POSITION,
+             MSG_EKF_STATUS_REPORT: MAV_DATA_STREAM_EXTRA3}
 FRESH_HEARTBEAT_S = 3.0  # a HEARTBEAT older than this says nothing about the vehicle now
 
 SOLO_PORT = 14550  # the 3DR Solo's controller (10.1.1.1) sends the vehicle's MAVLink to UDP 14550 of every host
@@ -266,6 +275,16 @@ class Link:
 
     async def set_message_interval(self, message_id: int, hz: float) -> int:
         return await self.command(MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / hz)
+
+    async def stream(self, message_id: int, hz: float) -> int | str:
+        """Ask for ``message_id`` at ``hz``: SET_MESSAGE_INTERVAL where the firmware has it, else (and where
+        it is answered UNSUPPORTED: ArduCopter 3.x) REQUEST_DATA_STREAM for the message's group, which
+        has no answer. Returns the MAV_RESULT, or a sentence for the unanswered request."""
+        result = MAV_RESULT_UNSUPPORTED if self.lacks("message_interval") else await self.set_message_interval(message_id, hz)
+        if result == MAV_RESULT_UNSUPPORTED and message_id in STREAM_OF:
+            await self.request_data_stream(STREAM_OF[message_id], hz)
+            return "REQUEST_DATA_STREAM sent (no answer in that protocol)"
+        return result
 
     async def request_data_stream(self, stream_id: int, hz: float) -> None:
         """Older firmware's stream rates (no SET_MESSAGE_INTERVAL before ArduCopter 4.0)."""

@@ -5,7 +5,9 @@ GPS mission. The signals used are the ones ArduPilot itself gives: a 3D GPS fix 
 EKF using GPS (the status text "EKF3 IMU0 is using GPS", or EKF_STATUS_REPORT with absolute
 horizontal and vertical position), a home (HOME_POSITION), pre-arm checks passing (SYS_STATUS's
 MAV_SYS_STATUS_PREARM_CHECK health bit) and, for a vehicle that is booting, "ArduPilot Ready"
-(uploads before it are refused).
+(uploads before it are refused). A vehicle that sends none of those streams unasked (ArduCopter
+3.x and 4.0 with their own default parameters send only HEARTBEAT and STATUSTEXT) is asked for them:
+SET_MESSAGE_INTERVAL, else REQUEST_DATA_STREAM (:meth:`.link.Link.stream`).
 """
 from __future__ import annotations
 
@@ -15,7 +17,8 @@ import time
 from dataclasses import dataclass
 
 from .firmware import Firmware, from_text, from_version_number
-from .link import MSG_AUTOPILOT_VERSION, MSG_HOME_POSITION, Link, LinkError
+from .link import (MSG_AUTOPILOT_VERSION, MSG_EKF_STATUS_REPORT, MSG_GPS_RAW_INT, MSG_HOME_POSITION, MSG_SYS_STATUS, Link,
+                   LinkError)
 
 PREARM_CHECK = 0x10000000  # MAV_SYS_STATUS_PREARM_CHECK
 EKF_POS_HORIZ_ABS, EKF_POS_VERT_ABS = 16, 32
@@ -24,6 +27,13 @@ EKF_TEXT = re.compile(r"EKF\d IMU\d is using GPS")
 VERSION_TEXT = re.compile(r"\b(ArduCopter|APM:Copter|ArduPlane|ArduRover|ArduSub|Rover|Blimp)\s+V\S+(\s+\([0-9a-f]+\))?")
 FW_TYPES = {0: "dev", 64: "alpha", 128: "beta", 192: "rc", 255: "official"}
 ASK_EVERY_S = 2.0
+# The streams readiness is judged from, and the rate asked where one has not been heard for STREAM_GRACE_S:
+# ArduCopter 3.x and 4.0 with their own defaults send only HEARTBEAT and STATUSTEXT until asked. (2 Hz,
+# copter-mstlbo.parm's own rates: a vehicle that streams them already is never asked.)
+READINESS_STREAMS = {"SYS_STATUS": MSG_SYS_STATUS, "GPS_RAW_INT": MSG_GPS_RAW_INT, "EKF_STATUS_REPORT": MSG_EKF_STATUS_REPORT}
+READINESS_STREAM_HZ = 2.0
+STREAM_GRACE_S = 3.0
+STREAMS_AGAIN_S = 5.0  # asked again while still silent (a request lost, or sent while the vehicle booted)
 
 
 class ReadinessError(Exception):
@@ -110,10 +120,11 @@ async def wait_ready(link: Link, timeout: float = 120.0, need_boot: bool = False
     for name in WATCHED:
         if name in link.heard.latest and name != "STATUSTEXT":
             state.update(name, link.heard.latest[name])
-    deadline = time.monotonic() + timeout
+    started = time.monotonic()
+    deadline = started + timeout
     last_gaps = None
     with link.listen(*WATCHED) as q:
-        next_ask = 0.0
+        next_ask, next_streams, streams_said = 0.0, started + STREAM_GRACE_S, False
         while gaps := state.missing(need_boot and not (state.firmware and state.firmware.lacks("ready_text"))):
             link.firmware = state.firmware or link.firmware  # which fallbacks the requests below use
             now = time.monotonic()
@@ -125,6 +136,9 @@ async def wait_ready(link: Link, timeout: float = 120.0, need_boot: bool = False
             if now >= next_ask:
                 next_ask = now + ASK_EVERY_S
                 await _ask(link, state)
+            if now >= next_streams:
+                next_streams = now + STREAMS_AGAIN_S
+                streams_said = await _ask_streams(link, say if not streams_said else None) or streams_said
             await _next(q, state, min(0.5, max(0.01, deadline - now)))
         if state.autopilot is None:  # nice to have for run.json; worth a short wait, no more
             await _ask(link, state)
@@ -142,6 +156,21 @@ async def _next(q: asyncio.Queue, state: Readiness, timeout: float) -> None:
     except TimeoutError:
         return
     state.update(name, m)
+
+
+async def _ask_streams(link: Link, say) -> bool:
+    """Ask for the readiness streams not heard at all since the link opened; whether any was asked for."""
+    silent = [name for name in READINESS_STREAMS if name not in link.heard.latest]
+    if not silent:
+        return False
+    if say is not None:
+        say(f"the vehicle sends no {', '.join(silent)} unasked: asking for {READINESS_STREAM_HZ:g} Hz")
+    for name in silent:
+        try:
+            await link.stream(READINESS_STREAMS[name], READINESS_STREAM_HZ)
+        except LinkError:
+            pass  # asked again; readiness times out naming what never came
+    return True
 
 
 async def _ask(link: Link, state: Readiness) -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import asyncio
 import time
 
-from ..items import MISSION_TYPE_FENCE, Item, compare
+from ..items import MISSION_TYPE_FENCE, Item, compare, plain_frames
 from .link import Link, TransferError
 
 ATTEMPTS = 3
@@ -56,6 +56,8 @@ async def _backoff(attempt: int, attempts: int) -> None:
 
 
 async def _transfer(link: Link, items: list[Item], fence: bool, timeout: float) -> list[Item]:
+    if link.lacks("int_frames"):
+        items = plain_frames(items)  # before 4.1 an _INT frame is UNSUPPORTED_FRAME; compare() takes both as one
     try:
         await link.upload(items, fence, timeout)
     except TransferError as exc:
