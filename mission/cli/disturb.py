@@ -1,10 +1,11 @@
 """The disturbance and vehicle-profile options of ``--sitl`` and ``verify``, and what a flight does with them.
 
 ``--wind``, ``--wind-dir``, ``--turbulence``, ``--gps`` and ``--disturbance-seed`` make a
-sitl.disturbance.Disturbance; ``--vehicle`` picks a sitl.profiles.Profile. The SITL gets the
-profile's frame model and parameter files plus a per-run disturbance.parm (the wind, and the GPS
-error at boot); while connected, mission.vehicle.gps_error drives the GPS error process into it,
-and gps_error.csv keeps what was sent. Everything, seeds included, goes into run.json.
+sitl.disturbance.Disturbance (``verify`` alone takes a list of the first four: a sweep,
+mission.cli.sweep); ``--vehicle`` picks a sitl.profiles.Profile. The SITL gets the profile's
+frame model and parameter files plus a per-run disturbance.parm (the wind, and the GPS error at
+boot); while connected, mission.vehicle.gps_error drives the GPS error process into it, and
+gps_error.csv keeps what was sent. Everything, seeds included, goes into run.json.
 """
 from __future__ import annotations
 
@@ -24,15 +25,31 @@ def add_options(group) -> None:
     group.add_argument("--vehicle", choices=list(PROFILES), default="quad",
                        help="SITL vehicle profile: quad (SITL's generic '+' quad) or solo (a 3DR Solo: its navigation limits "
                             "and frame; default: quad)")
-    group.add_argument("--wind", type=float, default=0.0, metavar="M/S", help="SITL wind speed, m/s (default: 0)")
-    group.add_argument("--wind-dir", type=float, default=None, metavar="DEG",
-                       help="direction the wind blows from, degrees (default: drawn from the disturbance seed)")
-    group.add_argument("--turbulence", type=float, default=0.0, metavar="M/S", help="SITL wind turbulence, m/s (default: 0)")
-    group.add_argument("--gps", choices=list(GPS_MODELS), default="none",
+    group.add_argument("--wind", type=one_value(float, "--wind"), default=0.0, metavar="M/S",
+                       help="SITL wind speed, m/s (default: 0; verify takes a list, 0,3,6: a sweep)")
+    group.add_argument("--wind-dir", type=one_value(float, "--wind-dir"), default=None, metavar="DEG",
+                       help="direction the wind blows from, degrees (default: drawn from the disturbance seed; "
+                            "verify: a list sweeps it)")
+    group.add_argument("--turbulence", type=one_value(float, "--turbulence"), default=0.0, metavar="M/S",
+                       help="SITL wind turbulence, m/s (default: 0; verify: a list sweeps it)")
+    group.add_argument("--gps", type=one_value(str, "--gps"), choices=list(GPS_MODELS), default="none",
                        help="GPS position error driven into SITL: none, rtk (u-blox M8P RTK) or standard (u-blox M8) "
-                            "(default: none)")
+                            "(default: none; verify: a list, none,rtk,standard, sweeps it)")
     group.add_argument("--disturbance-seed", type=int, default=None, metavar="N",
                        help="seed of the wind direction and the GPS error (default: --seed)")
+
+
+def one_value(convert, option: str):
+    """The argparse type of a disturbance option: one value. A list is a sweep, which only ``verify``
+    flies (mission.cli.sweep takes it out before this parser sees it); anywhere else it is refused in
+    one line (a UsageError passes through argparse, which would print its usage text for a ValueError)."""
+    def parse(text: str):
+        if "," in text:
+            raise UsageError(f"{option} {text}: a list of values is a sweep, which only `plan-and-fly verify` flies "
+                             f"(one campaign per value); a single flight takes one value")
+        return convert(text)
+    parse.__name__ = convert.__name__  # argparse names the type in its own errors: "invalid float value"
+    return parse
 
 
 def disturbance_from_args(args) -> Disturbance:

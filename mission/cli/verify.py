@@ -12,6 +12,11 @@ seed ``derive_seed(S, "run", i)`` (sitl.disturbance); slot j of J flies SITL ins
 5760+10*(base+j)). A SITL that will not start or a flight that fails is recorded as such (its own
 run.json says why) and the campaign goes on.
 
+A sweep, ``verify --wind 0,3,6,9`` (or a list for --wind-dir, --turbulence or --gps; one option at a
+time, mission.cli.sweep), flies one such campaign per value into OUT/wind-0/, OUT/wind-3/, ..., all
+with the one plan in OUT/plan/ and the same seeds, and draws P(entered a safe range) against the
+value at OUT/ (mission.analysis.sweep).
+
 Ctrl-C: every Ctrl-C is passed on, once, to every flight in progress, which does what a single
 flight does (first: LOITER if airborne; second: SMART_RTL, else LAND); no new flight starts; the
 finished runs are kept and the campaign files are written for what was done. Flights run in their
@@ -51,6 +56,7 @@ from ..analysis.campaign import NOT_FAILURES, REFUSED, run_entry, status_text, s
 from ..items import build_mission
 from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UsageError, plan_from_args, run_dir_for, say, write_plan_files
 from .rundir import tool_version
+from .sweep import split_sweep
 
 POLL_S = 0.2
 MAX_JOBS = 16
@@ -61,7 +67,10 @@ LOOPBACK = {"127.0.0.1", "localhost", "::1"}
 def verify_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="plan-and-fly verify", description="Fly one plan N times under seeded disturbances "
                                 "(SITL, J at once) and judge the campaign. Every other option is plan-and-fly's own "
-                                "(planning, --speedup, --wind, --gps, --vehicle, ...).")
+                                "(planning, --speedup, --wind, --gps, --vehicle, ...). A disturbance option (--wind, --wind-dir, --turbulence, "
+                                "--gps) given a comma-separated list, --wind 0,3,6,9, is a sweep: one campaign per value "
+                                "(OUT/wind-0/, ...) with the same seeds, and the curve of P(entered a safe range) against "
+                                "the value in OUT/campaign.png and campaign.json.")
     p.add_argument("--runs", type=int, required=True, metavar="N", help="flights to fly")
     p.add_argument("--jobs", type=int, default=1, metavar="J", help="flights at once, one SITL instance each (default: 1)")
     p.add_argument("--connect", action="append", metavar="URL",
@@ -93,11 +102,13 @@ class Campaign:
     jobs: int = 1
     interrupts: int = 0
     t0: float = field(default_factory=time.monotonic)
+    setting: dict | None = None  # in a sweep: the option and the value this campaign flies
 
 
 def verify_command(argv: list[str], main_parser) -> int:
     """``main_parser()`` is plan-and-fly's own parser (mission.cli.main), which checks every other option."""
-    vargs, rest = verify_parser().parse_known_args(argv)
+    sweep = split_sweep(argv)  # a disturbance option given a list: one campaign per value
+    vargs, rest = verify_parser().parse_known_args(sweep.rest if sweep else argv)
     rest, auto = _pop_auto(rest)
     for flag in ("--sitl", "--udp", "--plan-only"):
         if flag in rest:
@@ -105,15 +116,23 @@ def verify_command(argv: list[str], main_parser) -> int:
     if not 1 <= vargs.runs <= 10000:
         raise UsageError(f"--runs: {vargs.runs} is out of range (1-10000)")
     mode = ["--connect", vargs.connect[0]] if vargs.connect else ["--sitl"]
-    args = main_parser().parse_args([*mode, *rest])
-    args.argv = ["verify", *argv]
+    settings = [[*rest, sweep.option, sweep.text(v)] for v in sweep.values] if sweep else [rest]
+    all_args = [main_parser().parse_args([*mode, *r]) for r in settings]
+    args = all_args[0]
+    for a, a_argv in zip(all_args, [sweep.argv(v) for v in sweep.values] if sweep else [argv]):
+        a.argv = ["verify", *a_argv]
     if args.plan and args.scenario:
         raise UsageError("--plan and --scenario together: a plan.json carries its own scenario, which would be flown")
     targets = _targets(vargs, args)
     from .flight import _check_args
 
-    _check_args(args)  # speeds, the SITL binary, the disturbance options: one line before any planning
+    for a in all_args:  # speeds, the SITL binary, the disturbance options (every swept value): before any planning
+        _check_args(a)
     camp = Campaign(run_dir_for(args, "verify"), Path(), args, vargs, argv)
+    if sweep:
+        if auto:
+            raise UsageError(f"--flight-allowance auto with a sweep of {sweep.option}: one search at a time")
+        return _fly_sweep(camp, sweep, all_args, targets)
     if auto:
         if args.plan:
             raise UsageError("--flight-allowance auto plans again each round: give --scenario (or nothing), not --plan")
@@ -256,6 +275,70 @@ def _auto_allowance(camp: Campaign, targets: list[str]) -> int:
 
 def _fmt(v) -> str:
     return "n/a" if v is None else f"{v:.2f}"
+
+
+# ---------------------------------------------------------------- sweeps
+
+DISTURBANCE_KEY = {"wind": "wind_speed", "wind_dir": "wind_dir", "turbulence": "turbulence", "gps": "gps"}
+
+
+def _fly_sweep(camp: Campaign, sweep, settings_args: list, targets: list[str]) -> int:
+    """One ordinary campaign per value, in OUT/<option>-<value>/, each flying OUT/plan/plan.json (the
+    disturbance does not change the plan) with the same runs and so the same disturbance seeds; the
+    curve of P(entered a safe range) against the value at OUT/. A Ctrl-C stops the sweep after the
+    campaign in flight (which handles it as any campaign does); the values flown are kept and drawn."""
+    from ..analysis.sweep import setting_entry, write_sweep
+
+    camp.plan_path = _plan(camp)
+    camp.jobs = len(targets)
+    flown, codes = [], []
+    stop: list = []
+    previous = signal.signal(signal.SIGINT, lambda *_: stop.append(1))  # between campaigns; each puts its own relay
+    try:
+        for k, (value, args) in enumerate(zip(sweep.values, settings_args)):
+            if stop or camp.interrupts:
+                break
+            sub = Campaign(camp.out / sweep.dirname(value), camp.plan_path, args, camp.vargs, sweep.argv(value),
+                           setting={"option": sweep.option, "value": value, "sweep": str(camp.out / "campaign.json")})
+            say(f"sweep {sweep.option} {sweep.text(value)} ({k + 1} of {len(sweep.values)}): {sub.out}")
+            codes.append(_fly_all(sub, targets))
+            camp.interrupts += sub.interrupts
+            doc = json.loads((sub.out / "campaign.json").read_text(encoding="utf-8"))
+            flown.append(setting_entry(value, sub.out, doc))
+            write_sweep(camp.out, _sweep_document(camp, sweep, flown), figure=False)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    camp.interrupts += len(stop)
+    doc = _sweep_document(camp, sweep, flown)
+    write_sweep(camp.out, doc)
+    say(doc["sweep"]["summary"])
+    say(f"wrote {camp.out / 'campaign.json'}, campaign.md, campaign.png (the curve); each value's campaign in "
+        f"{camp.out / (sweep.option.lstrip('-') + '-*')}")
+    if camp.interrupts:
+        return EXIT_INTERRUPTED
+    return EXIT_OK if all(c == EXIT_OK for c in codes) else EXIT_FAILED
+
+
+def _sweep_document(camp: Campaign, sweep, flown: list[dict]) -> dict:
+    from ..analysis.sweep import setting_entry, summary_line, threshold
+
+    a = camp.args
+    settings = flown + [setting_entry(v, camp.out / sweep.dirname(v), None) for v in sweep.values[len(flown):]]
+    disturbance = {"wind_speed": a.wind, "wind_dir": a.wind_dir, "turbulence": a.turbulence, "gps": a.gps}
+    disturbance[DISTURBANCE_KEY[sweep.dest]] = list(sweep.values)
+    sw = {"option": sweep.option, "unit": sweep.unit, "numeric": sweep.numeric,
+          "order": "ascending" if sweep.numeric else "as given", "values": list(sweep.values), "settings": settings,
+          "threshold": threshold(settings)}
+    sw["summary"] = summary_line(sw)
+    return {"format": 1, "kind": "sweep", "tool": "plan-and-fly", "tool_version": tool_version(),
+            "command_line": "plan-and-fly " + " ".join(["verify", *camp.argv]),
+            "plan": str(camp.plan_path), "out": str(camp.out), "seed": a.seed,
+            "seed_rule": "at every value, run i flies disturbance seed sitl.disturbance.derive_seed(seed, 'run', i): "
+                         "the values differ in the swept option only",
+            "runs_per_value": camp.vargs.runs, "jobs": camp.jobs,
+            "targets": camp.vargs.connect or "sitl", "speedup": a.speedup, "vehicle": a.vehicle,
+            "disturbance": disturbance, "interrupted": bool(camp.interrupts), "wall_s": round(time.monotonic() - camp.t0, 3),
+            "sweep": sw}
 
 
 # ---------------------------------------------------------------- one flight as a process
@@ -405,6 +488,7 @@ def _document(camp: Campaign) -> dict:
         "interrupted": bool(camp.interrupts), "wall_s": round(time.monotonic() - camp.t0, 3),
         "runs": sorted(done, key=lambda r: r["index"]),
         "summary": summarize(done, camp.vargs.runs),
+        **({"sweep_setting": camp.setting} if camp.setting else {}),
     }
 
 
