@@ -75,6 +75,7 @@ class LiveStream:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="plan-and-fly live stream", daemon=True)
         self._state = _Track()
+        self._limits: dict[str, float] = {}  # the plots' flat limit lines: entity -> value
 
     # ---------------------------------------------------------------- the flight's side: never blocks
 
@@ -154,13 +155,19 @@ class LiveStream:
         rec = rr.RecordingStream("plan-and-fly", recording_id=uuid.uuid4(), send_properties=False,
                                  batcher_config=rr.ChunkBatcherConfig.LOW_LATENCY())
         if self.url is None:
-            spawn(port=SPAWN_PORT, connect=True, executable_path=self.executable, default_blueprint=layout, recording=rec)
+            spawn(port=SPAWN_PORT, connect=True, executable_path=self.executable, recording=rec)
         else:
-            rec.connect_grpc(self.url, default_blueprint=layout)
+            rec.connect_grpc(self.url)
+        # Active, not only the default: a viewer keeps the layout it last showed for this application (the
+        # recording's, from an earlier `view`), and the live one differs (its plots follow the newest data).
+        rec.send_blueprint(layout, make_active=True, make_default=True)
         rec.send_recording_name(f"{a.report['scenario']} (live)")
         rec_layout.log_world(rec, a, campaign=True)  # campaign: no flown clearance marked before there is one
         rec_layout.log_map(rec, a)
-        rec_layout.log_band(rec, a, (0.0, rec_layout.LIVE_HOURS_S))
+        rec_layout.log_band(rec, a, (0.0, 0.0))  # the limits' lines: drawn on as the flight goes (_send_positions)
+        self._limits = {"plots/altitude/z_max": self.scenario.z_max, "plots/altitude/z_min": self.scenario.z_min}
+        if self.scenario.obstacles:
+            self._limits["plots/clearance/safety_margin"] = self.scenario.safety_margin
         rec_layout.log_planner(rec, self.doc)
         for root, archetype in (("world/vehicle", rr.Points3D), ("map/vehicle", rr.GeoPoints)):
             rec_layout.vehicle_style(rec, root, archetype)
@@ -247,6 +254,8 @@ class LiveStream:
             for leaf in ("marker", "trail"):
                 rec.send_columns(f"{root}/{leaf}", indexes=time_column, columns=archetype.columns(positions=positions))
         series = rec_layout.RUN_SERIES
+        for path, value in self._limits.items():  # up to the newest sample: the viewer follows the newest data
+            rec_layout.send_series(rec, path, t[-1:], [value])
         rec_layout.send_series(rec, series["altitude"][0], t, enu[:, 2])
         rec_layout.send_series(rec, series["speed"][0], t, [r["speed"] for r in rows])
         clearance = rec_layout.clearance_of(self.scenario, enu)

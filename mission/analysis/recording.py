@@ -73,7 +73,7 @@ LANE_MIN_HALF_M = 0.5  # the lane's half width when the p95 limit is 0
 PLAYBACK_S = 45.0  # a long flight plays back in about this long
 MAX_LEGEND_FLIGHTS = 4  # more flights than this: no legend on the plots (names on hover)
 LIVE_HOURS_S = 4 * 3600.0  # a live stream's plots keep everything from the start up to this long
-LIVE_WINDOW_S = 60.0  # a live plot shows at least the last minute
+LIVE_WINDOW_S = 30.0  # a live plot shows at least the last half minute
 
 
 @dataclass(frozen=True)

@@ -84,8 +84,8 @@ async def feed(link, stream) -> None:
                 stream.offer(name, m)
             except TimeoutError:
                 pass
-            silence = link.silence_s("HEARTBEAT")
-            if (silence >= LINK_LOST_S) != lost:
+            silence = link.silence_s("HEARTBEAT")  # inf: none heard yet (that is no loss)
+            if (LINK_LOST_S <= silence < float("inf")) != lost:
                 lost = not lost
                 text = f"link: no heartbeat for {silence:.0f} s" if lost else "link: telemetry back"
                 stream.offer("LINK", {"lost": lost, "text": text})
