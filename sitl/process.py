@@ -28,6 +28,8 @@ import sys
 import time
 from pathlib import Path
 
+from .generations import binary_version, plan_params, write_params
+
 BASE_PORT = 5760
 LOG_NAME = "sitl.log"
 DEFAULT_START_TIMEOUT = 30.0  # seconds for the port to open; it takes well under one normally
@@ -129,6 +131,26 @@ class SitlProcess:
         self.start_timeout = float(start_timeout)
         self.extra_args = [str(a) for a in extra_args]
         self._proc: subprocess.Popen | None = None
+        self._plan = None  # the parameter files as this binary's generation names them (generations.py)
+
+    @property
+    def firmware_version(self) -> tuple[int, int, int] | None:
+        """The ArduCopter version in the binary's banner (None where it holds none)."""
+        return self._param_plan()[0]
+
+    @property
+    def param_changes(self) -> list[str]:
+        """What the parameter files were changed for this binary's generation (empty: passed as they are)."""
+        return self._param_plan()[2]
+
+    def _param_plan(self):
+        if self._plan is None:
+            version = binary_version(self.binary)
+            if any(not p.is_file() for p in self.params):
+                version = None  # _spawn refuses the missing file, naming it
+            plan, changes = plan_params(self.params, version, self._workdir)
+            self._plan = (version, plan, changes)
+        return self._plan
 
     # ---- what the MAVLink layer reads -------------------------------------------------------
     @property
@@ -155,7 +177,7 @@ class SitlProcess:
         cmd = [str(self.binary), "--model", self.model, "--home", f"{lat:.8f},{lon:.8f},{alt:.2f},{heading:.1f}",
                "--speedup", f"{self.speedup:g}", "--instance", str(self.instance)]
         if self.params:
-            cmd += ["--defaults", ",".join(str(p) for p in self.params)]
+            cmd += ["--defaults", ",".join(str(p) for p, _ in self._param_plan()[1])]
         if self.wipe:
             cmd.append("--wipe")  # start from the defaults, not from what an earlier run left in eeprom.bin
         return cmd + self.extra_args
@@ -261,6 +283,7 @@ class SitlProcess:
             raise SitlError(f"TCP port {self.port} (SITL instance {self.instance}) is already in use, "
                             f"probably by another SITL; pick another instance")
         self._workdir.mkdir(parents=True, exist_ok=True)
+        write_params(self._param_plan()[1])
         with open(self.stdout_path, "wb") as out:  # the child keeps its own copy of the descriptor
             try:
                 self._proc = subprocess.Popen(

@@ -1,0 +1,99 @@
+"""The project's parameter files, written for the firmware generation a SITL binary is.
+
+copter-mstlbo.parm (and the profiles' files) name today's parameters. Older ArduCopter knows some of
+them under other names or not at all, and ArduCopter 3.5 rejects a whole defaults file over one name
+it does not know ("invalid param MAV1_POSITION in defaults file": it then never answers). So before a
+binary older than the names is started, each file is rewritten for it, every change said in a comment
+line of the copy: what each generation calls the same thing, read in the generations' own source
+(the 3.5.4, 3.6.12, 4.0.7, 4.1.0 and 4.6 trees):
+
+- MAVn_* (4.7's stream rates) were SRn-1_* before 4.7: dropped (the file sets SR0_* too);
+- GPS1_DELAY_MS was GPS_DELAY_MS before 4.6;
+- FENCE_ACTION 5 (SmartRTL or Land) exists from 4.1; before, 2 (always land) from 3.6, and before
+  3.6 only 1 (RTL or Land).
+
+The version comes from the binary itself: its banner ("ArduCopter V4.7.0-dev", "APM:Copter V3.5.4") is
+a string constant in it.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+BANNER = re.compile(rb"(?:ArduCopter|APM:Copter) V(\d+)\.(\d+)\.(\d+)")
+_CHUNK = 1 << 20
+
+
+def binary_version(path) -> tuple[int, int, int] | None:
+    """The ArduCopter version whose banner a binary holds, or None (not found, unreadable)."""
+    try:
+        with open(path, "rb") as f:
+            tail = b""
+            while chunk := f.read(_CHUNK):
+                m = BANNER.search(tail + chunk)
+                if m:
+                    return tuple(int(g) for g in m.groups())
+                tail = chunk[-64:]
+    except OSError:
+        return None
+    return None
+
+
+def _fence_action(value: str, version) -> str | None:
+    if value.strip() != "5" or version >= (4, 1):
+        return None
+    return "2" if version >= (3, 6) else "1"
+
+
+def adapt_line(line: str, version: tuple) -> tuple[str | None, str | None]:
+    """(the line for ``version`` or None to drop it, what changed or None)."""
+    fields = line.split("#", 1)[0].split()
+    if len(fields) < 2:
+        return line, None
+    name, value = fields[0], fields[1]
+    if re.fullmatch(r"MAV\d+_\w+", name) and version < (4, 7):
+        return None, f"{name} dropped: named SR{int(name[3:name.index('_')]) - 1}_{name[name.index('_') + 1:]} before 4.7"
+    if name == "GPS1_DELAY_MS" and version < (4, 6):
+        return f"GPS_DELAY_MS {value}  # adapted: GPS1_DELAY_MS from 4.6", "GPS1_DELAY_MS written GPS_DELAY_MS (its name before 4.6)"
+    if name == "FENCE_ACTION":
+        new = _fence_action(value, version)
+        if new is not None:
+            return (f"FENCE_ACTION {new}  # adapted: 5 is 4.1's",
+                    f"FENCE_ACTION 5 (SmartRTL or Land, 4.1 on) written {new} ({'always land' if new == '2' else 'RTL or Land'})")
+    return line, None
+
+
+def adapt_text(text: str, version: tuple) -> tuple[str, list[str]]:
+    lines, changes = [], []
+    for line in text.splitlines():
+        new, change = adapt_line(line, version)
+        if change:
+            changes.append(change)
+        if new is not None:
+            lines.append(new)
+    return "\n".join(lines) + "\n", changes
+
+
+def plan_params(files, version: tuple | None, workdir: Path) -> tuple[list[tuple[Path, str | None]], list[str]]:
+    """The files SITL is to load, as (path, text to write there or None): each one that needs a change
+    for ``version`` becomes a copy in ``workdir`` named for the version; the others stay as they are.
+    Also every change, for run.json. Nothing is written here (see :func:`write_params`)."""
+    if version is None:
+        return [(Path(p), None) for p in files], []
+    out, changes = [], []
+    tag = ".".join(str(v) for v in version)
+    for path in files:
+        new, changed = adapt_text(Path(path).read_text(), version)
+        if not changed:
+            out.append((Path(path), None))
+            continue
+        out.append((Path(workdir) / f"{Path(path).stem}.for-{tag}.parm", f"# plan-and-fly: {Path(path).name} for {tag}\n" + new))
+        changes += [f"{Path(path).name}: {c}" for c in changed]
+    return out, changes
+
+
+def write_params(plan) -> None:
+    for path, text in plan:
+        if text is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(text)

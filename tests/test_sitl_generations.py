@@ -1,0 +1,63 @@
+"""The project's parameter files written for an older ArduCopter SITL (sitl/generations.py), against a
+stand-in program whose bytes hold an old firmware's banner as a real binary holds it. ArduCopter 3.5.4
+rejects a defaults file naming a parameter it does not know and then never answers: before, SITL got
+copter-mstlbo.parm with 4.7's MAV1_* names and "no autopilot heard within 30 s" followed."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from sitl import SitlProcess, default_params
+from sitl.generations import adapt_text, binary_version
+from sitl_support import free_instance, make_fake_sitl
+
+HOME = (12.184333, 109.163583, 0.0, 90.0)
+
+
+def fake_with_banner(tmp_path, banner: str):
+    fake = make_fake_sitl(tmp_path)
+    fake.write_text(fake.read_text() + f"# {banner} (284349c3)\n")  # a string constant, as in the binary
+    return fake
+
+
+def names(text: str) -> dict:
+    rows = [ln.split("#", 1)[0].split() for ln in text.splitlines()]
+    return {r[0]: r[1] for r in rows if len(r) >= 2}
+
+
+@pytest.mark.parametrize("banner, version", [("APM:Copter V3.5.4", (3, 5, 4)), ("ArduCopter V3.6.12", (3, 6, 12)),
+                                             ("ArduCopter V4.7.0-dev", (4, 7, 0))])
+def test_the_version_is_read_from_the_binary(tmp_path, banner, version):
+    assert binary_version(fake_with_banner(tmp_path, banner)) == version
+    assert binary_version(tmp_path / "none") is None
+
+
+def test_each_generation_gets_the_names_it_knows():
+    text = default_params().read_text()
+    today = names(text)
+    for version in ((4, 7, 0), (4, 8, 0)):
+        assert adapt_text(text, version) == (text.rstrip("\n") + "\n", [])  # today's file, unchanged
+    v46 = names(adapt_text(text, (4, 6, 0))[0])
+    assert not any(n.startswith("MAV1_") for n in v46) and v46["SR0_POSITION"] == today["SR0_POSITION"]
+    assert v46["GPS1_DELAY_MS"] == today["GPS1_DELAY_MS"] and v46["FENCE_ACTION"] == "5"
+    v40 = names(adapt_text(text, (4, 0, 7))[0])
+    assert "GPS1_DELAY_MS" not in v40 and v40["GPS_DELAY_MS"] == today["GPS1_DELAY_MS"] and v40["FENCE_ACTION"] == "2"
+    v35, changes = adapt_text(text, (3, 5, 4))
+    assert names(v35)["FENCE_ACTION"] == "1" and len(changes) == 7  # 5 MAV1_, GPS1_DELAY_MS, FENCE_ACTION
+    assert all(len(ln) < 100 for ln in v35.splitlines())  # ArduPilot reads 100-byte lines
+    assert set(names(v35)) == set(today) - {n for n in today if n.startswith("MAV1_")} - {"GPS1_DELAY_MS"} | {"GPS_DELAY_MS"}
+
+
+def test_an_old_binary_is_started_with_its_own_names(tmp_path):
+    fake = fake_with_banner(tmp_path, "APM:Copter V3.5.4")
+    work = tmp_path / "w"
+    with SitlProcess(fake, HOME, instance=free_instance(), workdir=work) as sitl:
+        loaded = sitl.command[sitl.command.index("--defaults") + 1].split(",")
+        argv = json.loads((work / "fake-args.json").read_text())["argv"]
+    assert sitl.firmware_version == (3, 5, 4) and any("MAV1_POSITION" in c for c in sitl.param_changes)
+    assert argv[argv.index("--defaults") + 1] == ",".join(loaded)
+    assert loaded[0] != str(default_params()) and "MAV1_" not in open(loaded[0]).read()
+    (tmp_path / "b").mkdir()
+    today = SitlProcess(fake_with_banner(tmp_path / "b", "ArduCopter V4.7.0-dev"), HOME, workdir=tmp_path / "b")
+    assert today.command[today.command.index("--defaults") + 1] == str(default_params()) and today.param_changes == []
