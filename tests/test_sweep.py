@@ -200,3 +200,34 @@ def test_the_threshold_skips_unanalysed_values_and_says_so():
     assert t["value"] is None
     assert "no run entered at any value (at --wind 3 m/s: 0/4, 95% CI 0.00-0.60)" in summary_line(
         {"option": "--wind", "unit": "m/s", "settings": none, "threshold": t})
+
+
+def test_ctrl_c_stops_the_sweep_and_keeps_what_was_flown(tmp_path):
+    """A Ctrl-C during the first value's campaign: that campaign handles it as any campaign does, no other
+    value is flown, and the sweep's files are still written, saying which values were not flown."""
+    import signal
+    import time
+
+    from sitl_support import cli_process
+
+    plan = write_plan(tmp_path / "in", AROUND)
+    out = tmp_path / "sweep"
+    argv = [sys.executable, "-m", "mission.cli", "verify", "--runs", "2", "--plan", str(plan), "--out", str(out),
+            "--no-progress", "--sitl-binary", str(standin_sitl(tmp_path)), "--instance", str(INSTANCE), "--speedup", "1",
+            "--wind", "0,4"]
+    with cli_process(argv) as proc:
+        deadline = time.monotonic() + 90
+        while not (out / "wind-0" / "run-000" / "run.json").exists():  # the first flight is under way
+            assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        output, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, output
+    doc = json.loads((out / "campaign.json").read_text())
+    assert doc["interrupted"]
+    first, second = doc["sweep"]["settings"]
+    sub = json.loads((out / "wind-0" / "campaign.json").read_text())
+    assert first["flown"] and sub["interrupted"] and first["interrupted"] == sub["summary"]["interrupted"] == 1
+    assert not second["flown"] and second["campaign"] is None and not (out / "wind-4").exists()
+    assert "not flown at 4" in doc["sweep"]["summary"] and "not flown" in (out / "campaign.md").read_text()
+    assert (out / "campaign.png").exists() and "Traceback" not in output

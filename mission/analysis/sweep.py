@@ -79,7 +79,7 @@ def markdown(doc: dict) -> str:
     head = f"{sw['option']} ({sw['unit']})" if sw["unit"] else sw["option"]
     lines = ["# Verification sweep\n",
              f"Plan `{doc['plan']}`, {sw['option']} swept over {', '.join(_v(v, None) for v in sw['values'])}"
-             f"{' ' + sw['unit'] if sw['unit'] else ''}, {doc['runs_per_value']} runs per value, {doc['jobs']} at once; "
+             f"{' ' + sw['unit'] if sw['unit'] else ''}, {doc['runs_per_value']} run(s) per value, {doc['jobs']} at once; "
              f"campaign seed {doc['seed']} (the same disturbance seeds at every value); wall {doc['wall_s']:.1f} s.\n",
              f"**{summary_line(sw)}.**\n",
              f"Threshold rule: {sw['threshold']['rule']}. A value where none entered is 'none seen in N runs': its "
@@ -126,10 +126,11 @@ def write_figure(path: Path, doc: dict) -> None:
     ax.set_ylim(-0.04, 1.08)
     ax.set_xlabel(f"{sw['option']}{' (' + sw['unit'] + ')' if sw['unit'] else ''}")
     ax.set_ylabel("P(entered a safe range)")
-    ax.set_title(f"P(entered a safe range) against {sw['option']}: {doc['runs_per_value']} runs per value, "
+    ax.set_title(f"P(entered a safe range) against {sw['option']}: {doc['runs_per_value']} run(s) per value, "
                  "the same disturbance seeds at each", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8)
+    if ax.get_legend_handles_labels()[0]:  # nothing to label when no value was analysed
+        ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
