@@ -136,11 +136,13 @@ def test_a_wind_sweep_flies_a_campaign_per_value_and_draws_the_curve(tmp_path):
     ("--wind", "3,3.0", "--wind 3,3.0: 3.0 is in the list twice"),
     ("--gps", "rtk,gnss", "--gps rtk,gnss: item 2 of the list, 'gnss', is not one of none, rtk, standard"),
     ("--wind-dir", "0,400", "--wind-dir: 400.0 must be between 0 and 360 degrees"),  # each value checked before planning
+    ("--turbulence", "0,40", "--turbulence: 40.0 must be between 0 and 30 m/s"),
     ("--wind", "0,40", "--wind: 40.0 must be between 0 and 30 m/s"),
 ])
 def test_a_bad_list_is_refused_in_one_line(option, text, why, tmp_path, capsys):
+    other = ["--wind", "3"] if option != "--wind" else []  # a wind, so that its direction matters
     code = main(["verify", "--runs", "2", "--sitl-binary", str(standin_sitl(tmp_path)), "--instance", str(INSTANCE),
-                 "--out", str(tmp_path / "c"), "--no-progress", option, text])
+                 "--out", str(tmp_path / "c"), "--no-progress", *other, option, text])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and why in err[0], err
     assert not (tmp_path / "c").exists()
@@ -150,8 +152,10 @@ def test_a_bad_list_is_refused_in_one_line(option, text, why, tmp_path, capsys):
     (["verify", "--runs", "2", "--wind", "1,2", "--gps", "none,rtk"], "--gps and --wind are both given a list"),
     (["verify", "--runs", "2", "--wind", "1,2", "--wind", "3"], "--wind is given more than once"),
     (["verify", "--runs", "2", "--wind", "1,2", "--flight-allowance", "auto"], "--flight-allowance auto with a sweep"),
-    # a disturbance is still refused for --connect vehicles: their wind is not set by this tool
-    (["verify", "--runs", "2", "--connect", "tcpout://127.0.0.1:5760", "--yes", "--wind", "0,3"], "are for --sitl"),
+    # a sweep, as any disturbance, is refused for --connect vehicles: this tool sets no wind on them
+    (["verify", "--runs", "2", "--connect", "tcpout://127.0.0.1:5760", "--yes", "--wind", "0,3"], "a sweep is for --sitl"),
+    (["verify", "--runs", "2", "--connect", "tcpout://127.0.0.1:5760", "--yes", "--wind-dir", "0,90"], "is for --sitl"),
+    (["verify", "--runs", "2", "--wind-dir", "0,90"], "with --wind 0 the wind direction changes nothing"),
     (["verify", "--runs", "2", "--connect", "tcpout://10.1.1.10:5760", "--yes", "--wind", "0,3"], "127.0.0.1"),
     # a single flight flies one value
     (["--sitl", "--wind", "3,6"], "--wind 3,6: a list of values is a sweep, which only `plan-and-fly verify` flies"),

@@ -124,6 +124,8 @@ def verify_command(argv: list[str], main_parser) -> int:
     if args.plan and args.scenario:
         raise UsageError("--plan and --scenario together: a plan.json carries its own scenario, which would be flown")
     targets = _targets(vargs, args)
+    if sweep:
+        _check_sweep(sweep, vargs, args)
     from .flight import _check_args
 
     for a in all_args:  # speeds, the SITL binary, the disturbance options (every swept value): before any planning
@@ -139,6 +141,15 @@ def verify_command(argv: list[str], main_parser) -> int:
         return _auto_allowance(camp, targets)
     camp.plan_path = _plan(camp)
     return _fly_all(camp, targets)
+
+
+def _check_sweep(sweep, vargs, args) -> None:
+    """A sweep whose values would all fly the same is refused: the curve would show a difference that is not there."""
+    if vargs.connect:
+        raise UsageError(f"{sweep.option}: a sweep is for --sitl (verify sets each value in the simulator it starts; "
+                         "--connect vehicles fly as they are)")
+    if sweep.dest == "wind_dir" and args.wind == 0:
+        raise UsageError(f"{sweep.option}: with --wind 0 the wind direction changes nothing; give --wind")
 
 
 def _pop_auto(rest: list[str]) -> tuple[list[str], bool]:
