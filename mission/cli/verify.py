@@ -67,8 +67,9 @@ LOOPBACK = {"127.0.0.1", "localhost", "::1"}
 def verify_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="plan-and-fly verify", description="Fly one plan N times under seeded disturbances "
                                 "(SITL, J at once) and judge the campaign. Every other option is plan-and-fly's own "
-                                "(planning, --speedup, --wind, --gps, --vehicle, ...). A disturbance option (--wind, --wind-dir, --turbulence, "
-                                "--gps) given a comma-separated list, --wind 0,3,6,9, is a sweep: one campaign per value "
+                                "(planning, --speedup, --wind, --gps, --vehicle, ...). A disturbance option (--wind, "
+                                "--wind-dir, --turbulence, --gps) given a comma-separated list, --wind 0,3,6,9, is a "
+                                "sweep: one campaign per value "
                                 "(OUT/wind-0/, ...) with the same seeds, and the curve of P(entered a safe range) against "
                                 "the value in OUT/campaign.png and campaign.json.")
     p.add_argument("--runs", type=int, required=True, metavar="N", help="flights to fly")
