@@ -161,6 +161,27 @@ def test_bad_live_options_are_refused_before_connecting(tmp_path, capsys, monkey
     assert time.monotonic() - t < 5.0  # no connection was tried (it would wait 30 s)
 
 
+def test_the_default_is_a_viewer_for_a_person_at_a_display(monkeypatch):
+    """Spawned by default only with a display and a terminal (a person watching), never for a script's or a test's run."""
+    from argparse import Namespace
+
+    from mission.cli.live import SPAWN, live_target
+
+    default = Namespace(no_viewer=False, live=None)
+    monkeypatch.setenv("DISPLAY", ":99")
+    assert live_target(default) is None  # pytest's stdout is no terminal
+    master, slave = os.openpty()
+    try:
+        with open(slave, "w") as tty:
+            monkeypatch.setattr(sys, "stdout", tty)
+            assert live_target(default) == SPAWN
+            assert live_target(Namespace(no_viewer=True, live=None)) is None
+            monkeypatch.delenv("DISPLAY")
+            assert live_target(default) is None
+    finally:
+        os.close(master)
+
+
 def test_a_full_queue_drops_and_counts_never_waits(tmp_path):
     """The flight's side of the stream: offer() into a queue nobody empties (the stream's thread not started)."""
     doc = plan_doc(AROUND)

@@ -1,6 +1,6 @@
 """``--live [URL]``: the flight streamed to a rerun viewer while it flies (mission.analysis.live).
 
-On by default where a display is (a viewer is spawned); ``--live URL`` streams to a running viewer or
+On by default where a display is and a person runs it (stdout a terminal): a viewer is spawned; ``--live URL`` streams to a running viewer or
 server instead (``rerun --port P``, ``rerun --serve-web``: ``rerun+http://HOST:PORT/proxy``), so that
 another laptop or a browser can watch; ``--no-viewer`` means no stream. The stream starts when the
 link has its first heartbeat and ends after the flight. The flight's side is one small task: it
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import re
+import sys
 
 from ..analysis.viewer import has_display, viewer_executable
 from .common import UsageError, say
@@ -25,7 +26,7 @@ URL_FORM = re.compile(r"^(rerun|rerun\+https?)://[^/\s]+/proxy$")
 def add_options(group) -> None:
     group.add_argument("--live", nargs="?", const=SPAWN, metavar="URL",
                        help="stream the flight to a rerun viewer while it flies: without URL spawn one (the default "
-                            "where a display is); with URL a running viewer or server, rerun+http://HOST:PORT/proxy "
+                            "where a display is, run from a terminal); with URL a running viewer or server, rerun+http://HOST:PORT/proxy "
                             "(what `rerun --port P` and `rerun --serve-web` listen on)")
 
 
@@ -36,8 +37,8 @@ def live_target(args) -> str | None:
         if live is not None:
             raise UsageError("--live and --no-viewer contradict each other: give one of them")
         return None
-    if live is None:  # the default: a viewer where one can be shown
-        return SPAWN if has_display() and viewer_executable() else None
+    if live is None:  # the default: a viewer where one can be shown, to a person at a terminal (not a script's run)
+        return SPAWN if has_display() and sys.stdout.isatty() and viewer_executable() else None
     if live == SPAWN:
         if not has_display():
             raise UsageError("--live without URL spawns a viewer, and there is no display (DISPLAY/WAYLAND_DISPLAY unset): "
