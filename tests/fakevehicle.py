@@ -119,6 +119,9 @@ class FakeVehicle:
         # True: nothing but HEARTBEAT and STATUSTEXT until a rate is asked for (SET_MESSAGE_INTERVAL, or
         # REQUEST_DATA_STREAM for the message's group), as ArduCopter 3.6.12 and 4.0.7 SITL with their own defaults.
         self.quiet = False
+        # True: 3DR's stock Solo firmware: AUTOPILOT_VERSION with flight_sw_version 0, and its banner
+        # "APM:Copter solo-1.5.3 (...)" only when asked (MAV_CMD_DO_SEND_BANNER).
+        self.stock = False
         self._asked: set[int] = set()  # message ids whose rate the GCS set
         self.firmware, self.mavlink1, self.gimbal = tuple(firmware), mavlink1, gimbal
         # Like SITL's SIM_STATE "truth": when asked for message 108, each position is followed by a
@@ -310,14 +313,24 @@ class FakeVehicle:
     def _boot_messages(self) -> None:
         if not self._sent_boot and self.up_s >= self.boot_s:
             self._sent_boot = True
-            major, minor = self.firmware
-            self.statustext(f"ArduCopter V{major}.{minor}.0-dev (fake0001)" if self.firmware >= (4, 0)
-                            else f"APM:Copter V{major}.{minor}.4 (fake0001)")
+            if not self.stock:
+                self.statustext(self.banner)
             if not self.lacks("ready_text"):
                 self.statustext("ArduPilot Ready")
         if not self._sent_ekf and self.up_s >= self.ekf_s:
             self._sent_ekf = True
             self.statustext("EKF3 IMU0 is using GPS")
+
+    @property
+    def banner(self) -> str:
+        major, minor = self.firmware
+        if self.stock:
+            return "APM:Copter solo-1.5.3 (fake0001)"
+        return f"ArduCopter V{major}.{minor}.0-dev (fake0001)" if self.firmware >= (4, 0) else f"APM:Copter V{major}.{minor}.4 (fake0001)"
+
+    def _cmd_banner(self, msg) -> int:
+        self.statustext(self.banner)
+        return mavlink.MAV_RESULT_ACCEPTED
 
     def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         self.send(self.mav.statustext_encode(severity, text.encode()))
@@ -421,7 +434,7 @@ class FakeVehicle:
         handlers = {m.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm, m.MAV_CMD_DO_SET_MODE: self._cmd_mode,
                     m.MAV_CMD_MISSION_START: self._cmd_mission_start, m.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_interval,
                     m.MAV_CMD_REQUEST_MESSAGE: self._cmd_request, m.MAV_CMD_GET_HOME_POSITION: self._cmd_home,
-                    m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_capabilities}
+                    m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_capabilities, m.MAV_CMD_DO_SEND_BANNER: self._cmd_banner}
         lacking = {m.MAV_CMD_DO_SET_MODE: "do_set_mode", m.MAV_CMD_SET_MESSAGE_INTERVAL: "message_interval",
                    m.MAV_CMD_REQUEST_MESSAGE: "request_message"}
         h = None if cmd in lacking and self.lacks(lacking[cmd]) else handlers.get(cmd)
@@ -486,7 +499,8 @@ class FakeVehicle:
 
     def _cmd_capabilities(self, msg) -> int:
         major, minor = self.firmware
-        self.send(self.mav.autopilot_version_encode(0xFFEF, (major << 24) | (minor << 16) | (0 << 8) | 0, 0, 0, 0,
+        number = 0 if self.stock else (major << 24) | (minor << 16) | (0 << 8) | 0
+        self.send(self.mav.autopilot_version_encode(0xFFEF, number, 0, 0, 0,
                                                     b"fake0001", b"\0" * 8, b"\0" * 8, 0, 0, 1))
         return mavlink.MAV_RESULT_ACCEPTED
 

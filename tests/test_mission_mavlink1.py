@@ -133,6 +133,18 @@ def test_stock_solo_firmware_is_refused_before_consent(tmp_path, capsys):
     assert vehicle.got("MISSION_COUNT") == [] and vehicle.commands(MAV_CMD_ARM) == []
 
 
+def test_stock_solo_firmware_naming_itself_by_its_release_tag_is_refused(tmp_path, capsys):
+    """As 3DR's own firmware does: AUTOPILOT_VERSION says version 0, the banner (asked for) says
+    'APM:Copter solo-1.5.3'. Before, no version was found, so nothing was refused and it was flown as if modern."""
+    port = free_udp_port()
+    with FakeVehicle(home=HOME, time_scale=10.0, udp_to=("127.0.0.1", port), mavlink1=True, firmware=(3, 2)) as vehicle:
+        vehicle.stock = True
+        code, out, run = fly_udp(tmp_path, port, "--yes")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1 and "stock Solo firmware solo-1.5.3" in err[0] and "3.2" in err[0], err
+    assert "OpenSolo" in err[0] and vehicle.got("MISSION_COUNT") == [] and vehicle.commands(MAV_CMD_ARM) == []
+
+
 async def test_the_same_vehicle_from_a_new_port_is_taken_back_after_silence():
     """A relay restarted (the Solo's controller, say): the locked vehicle's own heartbeat from a new port
     of the same host, after 5 s of silence, is taken back; another host never is."""

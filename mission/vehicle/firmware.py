@@ -29,6 +29,11 @@ WHAT = {
 }
 OLDEST = (3, 4)
 VERSION_IN_TEXT = re.compile(r"\b(?:ArduCopter|APM:Copter)\s+V(\d+)\.(\d+)(?:\.(\d+))?")
+# 3DR's stock Solo firmware (github:3drobotics/ardupilot-solo, ArduCopter 3.2 with 3DR's changes, a 3.3-dev
+# tree) names itself by its release tag, "APM:Copter solo-1.5.3 (...)", and its AUTOPILOT_VERSION carries
+# flight_sw_version 0: without this pattern it would pass for a firmware of unknown, hence modern, age.
+STOCK_IN_TEXT = re.compile(r"\bAPM:Copter\s+(solo-\d+\.\d+\.\d+)")
+STOCK_BASE = (3, 2)
 
 
 @dataclass(frozen=True)
@@ -36,6 +41,7 @@ class Firmware:
     major: int
     minor: int
     patch: int = 0
+    stock: str | None = None  # 3DR's release tag ("solo-1.5.3") for its stock Solo firmware
 
     @property
     def version(self) -> tuple[int, int]:
@@ -48,6 +54,8 @@ class Firmware:
         return [f for f in SINCE if self.lacks(f)]
 
     def __str__(self) -> str:
+        if self.stock:
+            return f"3DR's stock Solo firmware {self.stock} (based on ArduCopter {self.major}.{self.minor})"
         return f"ArduCopter {self.major}.{self.minor}.{self.patch}"
 
 
@@ -59,7 +67,11 @@ def from_version_number(v: int) -> Firmware | None:
 
 
 def from_text(text: str) -> Firmware | None:
-    """The version status text: 'ArduCopter V4.7.0-dev (...)', or 'APM:Copter V3.5.4 (...)' before 4.0."""
+    """The version status text: 'ArduCopter V4.7.0-dev (...)', or 'APM:Copter V3.5.4 (...)' before 4.0, or
+    3DR's stock 'APM:Copter solo-1.5.3 (...)'."""
+    stock = STOCK_IN_TEXT.search(text)
+    if stock:
+        return Firmware(*STOCK_BASE, stock=stock.group(1))
     m = VERSION_IN_TEXT.search(text)
     return None if m is None else Firmware(int(m.group(1)), int(m.group(2)), int(m.group(3) or 0))
 
@@ -69,5 +81,6 @@ def refusal(fw: Firmware | None) -> str | None:
     if fw is None or fw.version >= OLDEST:
         return None
     lacking = [WHAT[f] for f in ("mission_item_int", "fence_polygon") if fw.lacks(f)]
+    instead = "; OpenSolo 3 (ArduCopter 3.5.4) or OpenSolo 4 (4.0.7) can be flown" if fw.stock else ""
     return (f"{fw} is older than the oldest supported {OLDEST[0]}.{OLDEST[1]}: it lacks " + " and ".join(lacking)
-            + "; refusing before anything is uploaded")
+            + f"; refusing before anything is uploaded{instead}")

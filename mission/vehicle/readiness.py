@@ -24,7 +24,8 @@ PREARM_CHECK = 0x10000000  # MAV_SYS_STATUS_PREARM_CHECK
 EKF_POS_HORIZ_ABS, EKF_POS_VERT_ABS = 16, 32
 GPS_FIX_3D = 3
 EKF_TEXT = re.compile(r"EKF\d IMU\d is using GPS")
-VERSION_TEXT = re.compile(r"\b(ArduCopter|APM:Copter|ArduPlane|ArduRover|ArduSub|Rover|Blimp)\s+V\S+(\s+\([0-9a-f]+\))?")
+VERSION_TEXT = re.compile(r"\b(ArduCopter|APM:Copter|ArduPlane|ArduRover|ArduSub|Rover|Blimp)\s+(V\S+|solo-\d\S*)(\s+\([0-9a-f]+\))?")
+MAV_CMD_DO_SEND_BANNER = 42428
 FW_TYPES = {0: "dev", 64: "alpha", 128: "beta", 192: "rc", 255: "official"}
 ASK_EVERY_S = 2.0
 # The streams readiness is judged from, and the rate asked where one has not been heard for STREAM_GRACE_S:
@@ -52,6 +53,7 @@ class Readiness:
     version_text: str | None = None
     version: str | None = None  # from AUTOPILOT_VERSION
     version_number: int = 0  # AUTOPILOT_VERSION's flight_sw_version
+    version_seen: bool = False  # an AUTOPILOT_VERSION came (3DR's stock firmware sends one with version 0)
 
     def missing(self, need_boot: bool) -> list[str]:
         gaps = [("heartbeat", self.heartbeat), ("3D GPS fix", self.gps_3d), ("EKF using GPS", self.ekf_gps),
@@ -83,6 +85,7 @@ class Readiness:
         elif name == "HOME_POSITION":
             self.home = (m["latitude"] / 1e7, m["longitude"] / 1e7, m["altitude"] / 1000.0)
         elif name == "AUTOPILOT_VERSION":
+            self.version_seen = True
             self.version_number = int(m.get("flight_sw_version", 0))
             self.version = decode_version(self.version_number, m.get("flight_custom_version") or [])
         elif name == "STATUSTEXT":
@@ -180,6 +183,11 @@ async def _ask(link: Link, state: Readiness) -> None:
         wants.append(MSG_HOME_POSITION)
     if state.version is None:
         wants.append(MSG_AUTOPILOT_VERSION)
+    if state.version_seen and state.firmware is None:  # no version number: the banner names the firmware
+        try:
+            await link.command(MAV_CMD_DO_SEND_BANNER)
+        except LinkError:
+            pass
     for mid in wants:
         try:
             await link.request_message(mid)
