@@ -156,6 +156,9 @@ async def _run(job: Job) -> int:
                 url = connection_url(job.args)
                 job.record["vehicle"] = url
                 code, status, error = await _session(job, url)
+                from .fetchlog import download_after_landing
+
+                await download_after_landing(job)  # the link still open; a Ctrl-C here stops only the download
         except asyncio.CancelledError:
             job.main_task.uncancel()
             code, status, error = EXIT_INTERRUPTED, "interrupted", "interrupted"

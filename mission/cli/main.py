@@ -7,6 +7,7 @@
     plan-and-fly analyze RUN_DIR
     plan-and-fly analyze --plan plan.json --log FLIGHT.BIN|FLIGHT.tlog [--out DIR]
     plan-and-fly view RUN_DIR
+    plan-and-fly fetch-log RUN_DIR [--connect URL | --udp solo|HOST:PORT]
     plan-and-fly sitl install|find
     plan-and-fly scenario import FILE... --start LAT,LON --goal LAT,LON [--area ...] [--out scenario.json]
 
@@ -35,6 +36,7 @@ SUBCOMMANDS = {
     "verify": "fly one plan N times in SITL under seeded disturbances and judge the campaign",
     "analyze": "judge a flown run against its plan, or a vehicle's own log (--plan plan.json --log FILE)",
     "view": "open the rerun viewer on a run's recording (recording.rrd)",
+    "fetch-log": "download the vehicle's DataFlash log of a run into its directory (resumes), then analyse it again",
     "scenario": "scenario import FILE...: write a scenario from GeoJSON, KML or OpenStreetMap obstacle files",
     "sitl": "sitl find|install: say which ArduCopter SITL binary --sitl uses, or install one",
 }
@@ -91,6 +93,9 @@ def main_parser() -> argparse.ArgumentParser:
     from .live import add_options as live_options
 
     live_options(fly)
+    from .fetchlog import add_options as log_options
+
+    log_options(fly)
     fly.add_argument("--mavlink", choices=("auto", "1", "2"), default="auto",
                      help="MAVLink version: 1 (pymavlink; a 3DR Solo's link), 2 (MAVSDK), or auto: over UDP from the framing "
                           "of the vehicle's heartbeats, otherwise 2 (default: auto)")
@@ -157,6 +162,10 @@ def subcommand(argv) -> int:
         from .verify import verify_command
 
         return verify_command(rest, main_parser)  # passed in: verify must not import main (a circle)
+    if name == "fetch-log":
+        from .fetchlog import fetch_log_command
+
+        return fetch_log_command(rest)
     if name == "scenario":
         from .scenario import scenario_command
 

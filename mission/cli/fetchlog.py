@@ -1,0 +1,141 @@
+"""The vehicle's DataFlash log into the run directory: after landing (``--no-log-download`` skips it), or
+later with ``plan-and-fly fetch-log RUN_DIR`` for a run that skipped it or was cut off (it resumes a
+partial download). Only from a vehicle a fresh heartbeat shows disarmed (mission.vehicle.logdownload).
+The analysis then checks the flight against it (report.json ``dataflash_check``: the mission in the log
+against the upload, the log's track against flown.csv)."""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+from pathlib import Path
+
+from mstlbo.scenario import ScenarioError
+
+from .common import EXIT_FAILED, EXIT_OK, die, say
+
+
+def add_options(group) -> None:
+    group.add_argument("--no-log-download", action="store_true",
+                       help="after landing, do not download the vehicle's DataFlash log into the run directory "
+                            "(plan-and-fly fetch-log RUN_DIR gets it later)")
+
+
+async def vehicle_log(link, run_dir: Path, log_id: int | None = None) -> dict:
+    """Download the newest log (or ``log_id``) of a disarmed vehicle into ``run_dir``; returns run.json's
+    ``log_download`` (``complete`` False with ``error`` when it could not)."""
+    from ..vehicle.link import LinkError
+    from ..vehicle.logdownload import download_log, list_logs
+
+    if link.fresh_mode() is None:  # a link just opened: its next heartbeat tells
+        try:
+            await link.wait_message("HEARTBEAT", timeout=5.0, fresh=True)
+        except TimeoutError:
+            pass
+    if link.armed is not False or link.fresh_mode() is None:
+        return _failed("the vehicle is not seen disarmed (ArduPilot serves its logs on the ground, disarmed)")
+    try:
+        entries = await list_logs(link)
+        if not entries:
+            return _failed("the vehicle offered no log (no LOG_ENTRY answered LOG_REQUEST_LIST)")
+        chosen = [e for e in entries if log_id is None or e["id"] == log_id]
+        if not chosen:
+            return _failed(f"the vehicle has no log {log_id} (it has {', '.join(str(e['id']) for e in entries)})")
+        entry = chosen[-1]  # the newest: ArduPilot starts a log at arming, so the flight's own
+        say(f"log download: log {entry['id']} of {len(entries)}, {entry['size'] / 1e6:.2f} MB, into {run_dir}")
+        return await download_log(link, entry, run_dir, say)
+    except LinkError as exc:  # LogDownloadError too: the partial file stays for fetch-log
+        return _failed(str(exc))
+
+
+def _failed(why: str) -> dict:
+    return {"complete": False, "error": why}
+
+
+async def download_after_landing(job) -> None:
+    """The flight's log, with the link still open; a Ctrl-C stops the download (the partial file stays)."""
+    if job.args.no_log_download or job.sitl or job.link is None or job.recorder is None or not job.recorder.samples:
+        return  # SITL's log is copied from its directory; no flight, no log of it
+    try:
+        found = await vehicle_log(job.link, job.run_dir)
+    except asyncio.CancelledError:
+        asyncio.current_task().uncancel()
+        found = _failed("interrupted (Ctrl-C)")
+    job.record["log_download"] = found
+    if not found["complete"]:
+        say(f"log download: not done: {found['error']}; `plan-and-fly fetch-log {job.run_dir}` gets it later")
+
+
+def fetch_log_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="plan-and-fly fetch-log", description="Download the vehicle's DataFlash log of a run "
+                                "into RUN_DIR (resuming a partial download), then analyse the run again with it. "
+                                "Exit 0 done, 1 no log or the download stopped, 2 bad input.")
+    p.add_argument("run_dir", metavar="RUN_DIR")
+    p.add_argument("--connect", metavar="URL", help="the vehicle (default: the one run.json recorded)")
+    p.add_argument("--udp", metavar="solo|HOST:PORT", help="the vehicle over UDP, as for a flight")
+    p.add_argument("--mavlink", choices=("auto", "1", "2"), default="auto", help="MAVLink version, as for a flight (default: auto)")
+    p.add_argument("--id", type=int, help="the log's number on the vehicle (default: the newest)")
+    return p
+
+
+def fetch_log_command(argv: list[str]) -> int:
+    args = fetch_log_parser().parse_args(argv)
+    run_dir = Path(args.run_dir)
+    if not run_dir.is_dir():
+        return die(f"{run_dir}: not a run directory")
+    run_path = run_dir / "run.json"
+    try:
+        run = json.loads(run_path.read_text()) if run_path.exists() else {}
+    except (OSError, ValueError) as exc:
+        return die(f"{run_path}: cannot be read: {exc}")
+    from ..vehicle.link import connection_url
+
+    try:
+        url = connection_url(args) if (args.connect or args.udp) else run.get("vehicle")
+    except ValueError as exc:
+        return die(str(exc))
+    if not isinstance(url, str) or "://" not in url:
+        return die(f"{run_path}: vehicle: no vehicle URL recorded (a SITL run keeps its log already); give --connect URL or --udp")
+    solo = args.udp == "solo" or (not args.udp and (run.get("parameters") or {}).get("udp") == "solo")
+    found = asyncio.run(_fetch(url, args.mavlink, solo, run_dir, args.id))
+    if run:
+        run["log_download"] = found
+        from mstlbo.export import write_json
+
+        write_json(run_path, run)
+    if not found["complete"]:
+        return die(f"log download: {found['error']}", EXIT_FAILED)
+    return _analyse_again(run_dir)
+
+
+async def _fetch(url: str, mavlink: str, solo: bool, run_dir: Path, log_id: int | None) -> dict:
+    from ..vehicle.connect import open_link
+    from ..vehicle.link import LinkError
+
+    try:
+        link = await open_link(url, 30.0, mavlink=mavlink, solo=solo, say=say)
+    except LinkError as exc:
+        return _failed(str(exc))
+    try:
+        return await vehicle_log(link, run_dir, log_id)
+    finally:
+        await link.close()
+
+
+def _analyse_again(run_dir: Path) -> int:
+    """report.json again, now with the log check (dataflash_check); none without a flight to analyse."""
+    if not (run_dir / "flown.csv").exists():
+        return EXIT_OK
+    from ..analysis.report import summary_lines
+    from .analyze import analyze_and_report
+
+    try:
+        report = analyze_and_report(run_dir).report
+    except ScenarioError as exc:
+        return die(str(exc))
+    for line in summary_lines(report):
+        say(f"analysis: {line}")
+    check = report.get("dataflash_check") or {}
+    if "mission_matches_upload" in check:
+        say(f"log check: the mission in {check['file']} {'matches' if check['mission_matches_upload'] else 'DIFFERS from'} the upload")
+    return EXIT_OK

@@ -1,0 +1,69 @@
+"""The loopback test vehicle (tests/fakevehicle.py) with DataFlash logs to download, as ArduPilot serves them
+(GCS_MAVLINK::handle_log_request_list / handle_log_request_data): LOG_ENTRY per log, LOG_DATA in 90-byte
+chunks at their offsets, nothing while armed.
+
+Faults: ``log_drop`` (probability a LOG_DATA is lost), ``log_pause`` ((after_bytes, seconds): the link
+carries no LOG_DATA for that long once that many bytes went out, and requests meanwhile go unanswered;
+seconds may be ``math.inf``: the link never comes back for the log), ``log_rate`` (chunks a second: the
+link's bandwidth).
+"""
+from __future__ import annotations
+
+import time
+
+from fakevehicle import FakeVehicle
+
+CHUNK = 90
+
+
+class LogVehicle(FakeVehicle):
+    def __init__(self, *args, logs: dict[int, bytes] | None = None, log_drop: float = 0.0, log_pause=None,
+                 log_rate: float = 3000.0, **kw):
+        super().__init__(*args, **kw)
+        self.logs = dict(logs or {})
+        self.log_drop, self.log_pause, self.log_rate = log_drop, log_pause, log_rate
+        self.log_sent = 0  # bytes of LOG_DATA sent
+        self.log_requests: list[tuple[int, int, int]] = []  # (id, ofs, count) as asked
+        self.log_ends = 0
+        self._quiet_until = 0.0
+
+    def _on_log_request_list(self, msg) -> None:
+        ids = sorted(self.logs)
+        if not ids:
+            self.send(self.mav.log_entry_encode(0, 0, 0, 0, 0))
+            return
+        for i in ids:
+            self.send(self.mav.log_entry_encode(i, len(ids), ids[-1], 1_700_000_000 + i, len(self.logs[i])))
+
+    def _on_log_request_data(self, msg) -> None:
+        self.log_requests.append((msg.id, msg.ofs, msg.count))
+        data = self.logs.get(msg.id)
+        if data is None or self.armed or time.monotonic() < self._quiet_until:
+            return
+        end = min(len(data), msg.ofs + msg.count)
+        delay, ofs = 0.0, msg.ofs
+        while ofs < end:
+            n = min(CHUNK, end - ofs)
+            if self._pausing(n):
+                return
+            self.log_sent += n
+            delay += 1.0 / self.log_rate
+            if self.rng.random() >= self.log_drop:
+                chunk = data[ofs:ofs + n] + bytes(CHUNK - n)
+                self.send(self.mav.log_data_encode(msg.id, ofs, n, chunk), delay=delay)
+            ofs += n
+        if msg.ofs >= len(data):  # past the end: ArduPilot answers with an empty chunk
+            self.send(self.mav.log_data_encode(msg.id, msg.ofs, 0, bytes(CHUNK)))
+
+    def _pausing(self, n: int) -> bool:
+        if self.log_pause is None:
+            return False
+        after, seconds = self.log_pause
+        if self.log_sent + n > after:
+            self.log_pause = None  # once
+            self._quiet_until = time.monotonic() + seconds
+            return True
+        return False
+
+    def _on_log_request_end(self, msg) -> None:
+        self.log_ends += 1

@@ -1,0 +1,140 @@
+"""The vehicle's DataFlash log, downloaded after landing and with ``plan-and-fly fetch-log`` (issue 23, item 2).
+
+Against the loopback test vehicle serving logs as ArduPilot does (tests/logvehicle.py), over MAVLink 2
+(MAVSDK, TCP) and over MAVLink 1 (pymavlink, the SoloLink stand-in on UDP), with lost chunks and a link
+that goes quiet mid-download. The log served is a synthetic DataFlash flight of the plan (tests/synthetic_logs.py),
+so the analysis's log check runs on what was downloaded.
+"""
+from __future__ import annotations
+
+import json
+import math
+import random
+
+import pytest
+
+from logvehicle import LogVehicle
+from mission.cli import main
+from mission.items import DEFAULT_END, DEFAULT_SPEED_M_S, build_mission
+from mission.vehicle import logdownload
+from mission_plans import AROUND, HOME, plan_doc, write_plan
+from mstlbo.scenario import scenario_from_dict
+from sitl_support import free_udp_port
+from synthetic_logs import dataflash_flight
+
+
+def flight_log(tmp_path) -> bytes:
+    """The DataFlash log of this plan's flight, with the mission the CLI uploads (default speed and end)."""
+    doc = plan_doc(AROUND)
+    items = build_mission(doc["waypoints"], DEFAULT_SPEED_M_S, DEFAULT_END)
+    path, _ = dataflash_flight(doc, scenario_from_dict(doc["scenario"]), tmp_path / "served.BIN", mission_items=items)
+    return path.read_bytes()
+
+
+def logs(tmp_path) -> dict[int, bytes]:
+    return {1: random.Random(1).randbytes(7000), 2: flight_log(tmp_path)}  # 2, the newest: the flight's
+
+
+def fly(tmp_path, vehicle_args: list[str], *extra):
+    plan = write_plan(tmp_path / "in", AROUND)
+    out = tmp_path / "run"
+    code = main([*vehicle_args, "--plan", str(plan), "--out", str(out), "--no-progress", "--yes", *extra])
+    return code, out, json.loads((out / "run.json").read_text())
+
+
+def _downloaded(out, served: bytes, run: dict, vehicle) -> None:
+    got = run["log_download"]
+    assert got["complete"] and got["file"] == "log2.BIN" and got["size"] == len(served)
+    assert (out / "log2.BIN").read_bytes() == served  # byte for byte, the lost chunks and the quiet link made good
+    assert not list(out.glob("*.part")) and not list(out.glob("*.ranges"))
+    assert vehicle.log_ends == 1 and len(vehicle.log_requests) > 1  # the holes were asked for again
+    report = json.loads((out / "report.json").read_text())
+    check = report["dataflash_check"]
+    assert check["file"] == "log2.BIN" and check["mission_matches_upload"] is True  # the log check ran on it
+
+
+def test_the_flight_log_is_downloaded_after_landing_over_mavlink2(tmp_path, capsys):
+    served = logs(tmp_path)
+    with LogVehicle(home=HOME, time_scale=10.0, logs=served, log_drop=0.05, log_pause=(20_000, 2.5)) as v:
+        code, out, run = fly(tmp_path, ["--connect", v.url])
+    assert code == 0, run.get("error")
+    assert run["vehicle_lock"]["backend"] == "mavsdk"
+    _downloaded(out, served[2], run, v)
+    text = capsys.readouterr().out
+    assert "log download: log 2 of 2" in text and "log download: log 2 complete" in text
+    assert any(line.startswith("log download: ") and "%" in line for line in text.splitlines())  # progress
+
+
+def test_the_flight_log_is_downloaded_over_mavlink1(tmp_path):
+    """The SoloLink stand-in: MAVLink 1 frames only, over UDP, at a tenth of TCP's rate."""
+    served = logs(tmp_path)
+    port = free_udp_port()
+    with LogVehicle(home=HOME, time_scale=10.0, udp_to=("127.0.0.1", port), mavlink1=True, logs=served, log_drop=0.05,
+                    log_rate=300.0) as v:
+        code, out, run = fly(tmp_path, ["--udp", f"127.0.0.1:{port}"])
+    assert code == 0, run.get("error")
+    assert run["vehicle_lock"]["backend"] == "pymavlink" and v.dropped_mavlink2 == 0
+    _downloaded(out, served[2], run, v)
+
+
+def test_no_log_download_and_fetch_log_resumes_later(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(logdownload, "STALL_S", 0.4)  # so that the test's dead link is given up on in seconds
+    monkeypatch.setattr(logdownload, "MAX_STALLS", 4)
+    served = logs(tmp_path)
+    with LogVehicle(home=HOME, time_scale=10.0, logs=served, log_pause=(15_000, math.inf)) as v:
+        code, out, run = fly(tmp_path, ["--connect", v.url], "--no-log-download")
+        assert code == 0 and "log_download" not in run and not list(out.glob("log*"))
+        assert v.log_requests == []
+        capsys.readouterr()
+        # The link dies for the log after 15 kB: the command says so in one line, exit 1, the part kept.
+        assert main(["fetch-log", str(out)]) == 1
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "log download stopped" in err and "fetch-log" in err
+        part = json.loads((out / "log2.BIN.ranges").read_text())
+        assert part["size"] == len(served[2]) and 0 < part["spans"][0][1] <= 15_000
+        assert json.loads((out / "run.json").read_text())["log_download"]["complete"] is False
+        v._quiet_until = 0.0  # the link is back
+        assert main(["fetch-log", str(out)]) == 0
+    run = json.loads((out / "run.json").read_text())
+    assert run["log_download"]["resumed_from_bytes"] == part["spans"][0][1]  # went on from where it stopped
+    assert (out / "log2.BIN").read_bytes() == served[2]
+    assert json.loads((out / "report.json").read_text())["dataflash_check"]["mission_matches_upload"] is True
+    assert "log check: the mission in log2.BIN matches the upload" in capsys.readouterr().out
+
+
+def test_fetch_log_without_a_vehicle_to_ask_is_refused_in_one_line(tmp_path, capsys):
+    (tmp_path / "run.json").write_text(json.dumps({"status": "ok", "vehicle": "sitl"}))
+    assert main(["fetch-log", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "run.json: vehicle" in err
+
+
+def test_ranges_merge_and_holes():
+    r = logdownload.Ranges()
+    for a, b in ((90, 180), (0, 90), (270, 360), (100, 120)):
+        r.add(a, b)
+    assert r.spans == [[0, 180], [270, 360]] and r.received == 270
+    assert r.holes(400) == [(180, 270), (360, 400)] and r.holes(360) == [(180, 270)]
+
+
+@pytest.mark.parametrize("armed", [True])
+def test_no_log_is_asked_of_an_armed_vehicle(tmp_path, armed):
+    """ArduPilot serves logs disarmed only, and a flying vehicle is not to be busied: nothing is asked."""
+    import asyncio
+
+    from mission.cli.fetchlog import vehicle_log
+    from mission.vehicle.connect import open_link
+
+    async def ask(v):
+        link = await open_link(v.url, 10.0)
+        try:
+            v.armed = armed
+            await link.wait_message("HEARTBEAT", lambda m: bool(m["base_mode"] & 128), 5.0, fresh=True)
+            return await vehicle_log(link, tmp_path)
+        finally:
+            await link.close()
+
+    with LogVehicle(home=HOME, time_scale=10.0, logs={1: b"x" * 500}) as v:
+        found = asyncio.run(ask(v))
+        assert not found["complete"] and "not seen disarmed" in found["error"]
+        assert v.log_requests == [] and not any(n == "LOG_REQUEST_LIST" for n, _ in v.received)
