@@ -60,6 +60,7 @@ from .sweep import split_sweep
 
 POLL_S = 0.2
 MAX_JOBS = 16
+MAX_RAY_JOBS = 1000  # flights at once on a Ray cluster
 KILL_AFTER_S = 120.0  # after a run's timeout and SIGINT, SIGTERM if it still has not exited
 LOOPBACK = {"127.0.0.1", "localhost", "::1"}
 
@@ -77,6 +78,9 @@ def verify_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect", action="append", metavar="URL",
                    help="fly simulators already running on this machine at these URLs (one per job, 127.0.0.1 only; "
                         "needs --yes) instead of starting SITL")
+    p.add_argument("--ray", metavar="local|ADDRESS", help="fly each run as a Ray task, with its own SITL on whichever node "
+                   "runs it ('local': a Ray instance on this machine; HOST:PORT or auto: a running cluster); --jobs flights "
+                   f"at once (up to {MAX_RAY_JOBS}); the run directories come back here")
     p.add_argument("--run-timeout", type=float, default=900.0, metavar="S",
                    help="wall seconds one flight may take before it is interrupted (default: 900)")
     return p
@@ -177,6 +181,10 @@ def _targets(vargs, args) -> list[str]:
         if not args.yes:
             raise UsageError("verify --connect arms and flies each vehicle without asking: give --yes (simulators only)")
         return list(vargs.connect)[: max(1, vargs.jobs)] if vargs.jobs < len(vargs.connect) else list(vargs.connect)
+    if vargs.ray:  # each task takes a free SITL instance on its own node
+        if not 1 <= vargs.jobs <= MAX_RAY_JOBS:
+            raise UsageError(f"--jobs: {vargs.jobs} is out of range (1-{MAX_RAY_JOBS}) with --ray")
+        return ["ray"] * vargs.jobs
     if not 1 <= vargs.jobs <= MAX_JOBS:
         raise UsageError(f"--jobs: {vargs.jobs} is out of range (1-{MAX_JOBS})")
     from sitl.process import BASE_PORT, _port_in_use
@@ -394,10 +402,16 @@ def _start(camp: Campaign, slot: Slot, i: int) -> None:
     seed = run_seed(camp.args.seed, i)
     d = run_dir(camp, i)
     d.mkdir(parents=True, exist_ok=True)
-    with open(d / "console.log", "wb") as out:
-        slot.proc = subprocess.Popen([sys.executable, "-m", "mission.cli", *flight_argv(camp, i, seed, slot.target)],
-                                     stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-                                     start_new_session=True, preexec_fn=_child_preexec())
+    if camp.vargs.ray:  # the task's node picks the SITL instance (and finds the binary where this path is not there)
+        from .ray_flights import RayFlight
+
+        hint = None if camp.vargs.connect else str(camp.args.found_sitl_binary)
+        slot.proc = RayFlight(flight_argv(camp, i, seed, "0" if slot.target == "ray" else slot.target), camp.plan_path, d, hint)
+    else:
+        with open(d / "console.log", "wb") as out:
+            slot.proc = subprocess.Popen([sys.executable, "-m", "mission.cli", *flight_argv(camp, i, seed, slot.target)],
+                                         stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                                         start_new_session=True, preexec_fn=_child_preexec())
     slot.run, slot.started, slot.interrupted_at = i, time.monotonic(), None
     camp.runs.append({"index": i, "seed": seed, "status": "running"})
 
@@ -424,6 +438,10 @@ def _collect(camp: Campaign, slot: Slot) -> dict:
 def _fly_all(camp: Campaign, targets: list[str]) -> int:
     from tqdm import tqdm
 
+    if camp.vargs.ray:
+        from .ray_flights import init
+
+        init(camp.vargs.ray)
     slots = [Slot(j, t) for j, t in enumerate(targets)]
     camp.jobs = len(slots)
     todo = deque(range(camp.vargs.runs))
