@@ -151,3 +151,31 @@ async def test_fence_installed_or_refusal_reported(fake_vehicle):
     assert len(fake_vehicle.missions[1]) == 4
     # A polygon refused: the altitude ceiling and a circle about home instead, and the refusal said.
     assert refused["status"] == "enabled: altitude and circle only" and "UNSUPPORTED" in refused["polygon_error"]
+
+
+class ReadyTextMissed(FakeVehicle):
+    """A vehicle whose one-time "ArduPilot Ready" came before the tool listened (SITL at --speedup 50)."""
+
+    def statustext(self, text):
+        if text != "ArduPilot Ready":
+            super().statustext(text)
+
+
+async def test_readiness_does_not_hang_on_a_boot_text_it_missed():
+    with ReadyTextMissed(home=HOME, time_scale=10.0) as vehicle:
+        link = await Link.open(vehicle.url, 10)
+        try:
+            ready = await wait_ready(link, 10, need_boot=True, say=quiet)
+        finally:
+            await link.close()
+    assert not ready.booted and ready.main_loop_ran  # ready from what it can be asked for, not from the text
+    assert ready.missing(need_boot=True) == []
+
+
+async def test_a_vehicle_still_booting_is_not_taken_for_ready():
+    from mission.vehicle.readiness import Readiness
+
+    r = Readiness(heartbeat=True, gps_3d=True, ekf_gps=True, home=HOME, prearm=False, prearm_reported=True)
+    assert r.missing(need_boot=True) == ["'ArduPilot Ready'", "pre-arm checks passing"]
+    r.prearm_reported = False  # pre-arm health not reported: no evidence that the main loop ran
+    assert "'ArduPilot Ready'" in r.missing(need_boot=True)

@@ -59,8 +59,16 @@ class Readiness:
         gaps = [("heartbeat", self.heartbeat), ("3D GPS fix", self.gps_3d), ("EKF using GPS", self.ekf_gps),
                 ("home position", self.home is not None), ("pre-arm checks passing", self.prearm or not self.prearm_reported)]
         if need_boot:
-            gaps.insert(1, ("'ArduPilot Ready'", self.booted))
+            gaps.insert(1, ("'ArduPilot Ready'", self.booted or self.main_loop_ran))
         return [name for name, ok in gaps if not ok]
+
+    @property
+    def main_loop_ran(self) -> bool:
+        """What "ArduPilot Ready" says, from facts that can be asked for again: it is sent once, at the end
+        of AP_Vehicle::setup(), and a tool that listens later (SITL at --speedup 50 boots in a blink) never
+        hears it. The EKF using GPS, a home and pre-arm checks reported passing only come from the main
+        loop's tasks, which run after setup() has returned: all three, and the boot is done."""
+        return self.ekf_gps and self.home is not None and self.prearm and self.prearm_reported
 
     @property
     def firmware(self) -> Firmware | None:
