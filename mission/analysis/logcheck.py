@@ -206,9 +206,20 @@ def dataflash_of(run_dir: Path, run_info: dict) -> Path | None:
     return bins[0] if len(bins) == 1 else None
 
 
-def check_run_log(run_dir: Path, a: Analysis, run_info: dict, thresholds: Thresholds | None = None) -> dict | None:
-    """Where the run's .BIN and its flown.csv disagree; None when the run has no .BIN. Never raises for a bad
-    log: an unreadable one is reported as such (the flight's own analysis stands)."""
+@dataclass
+class RunLog:
+    """A run's own DataFlash log, read, with its samples' times on flown.csv's time base."""
+
+    path: Path
+    vlog: VehicleLog
+    t: np.ndarray  # the log's estimate samples' times, as flown.csv's t
+    shift_s: float
+    how: str  # how the two clocks were aligned
+
+
+def read_run_log(run_dir: Path, a: Analysis, run_info: dict) -> RunLog | dict | None:
+    """The run's .BIN (mission.analysis.logcheck.dataflash_of); None without one, {file, error} for one
+    that cannot be read."""
     path = dataflash_of(Path(run_dir), run_info)
     if path is None:
         return None
@@ -216,6 +227,19 @@ def check_run_log(run_dir: Path, a: Analysis, run_info: dict, thresholds: Thresh
         vlog = read_vehicle_log(path, a.scenario.frame)
     except VehicleLogError as exc:
         return {"file": path.name, "error": str(exc)}
+    shift, how = _clock_shift(vlog, a.log, run_info)
+    return RunLog(path, vlog, vlog.flight.t + shift, shift, how)
+
+
+def check_run_log(run_dir: Path, a: Analysis, run_info: dict, thresholds: Thresholds | None = None,
+                  run_log: RunLog | dict | None = None) -> dict | None:
+    """Where the run's .BIN and its flown.csv disagree; None when the run has no .BIN. Never raises for a bad
+    log: an unreadable one is reported as such (the flight's own analysis stands). ``run_log``: the log
+    :func:`read_run_log` read already."""
+    found = read_run_log(run_dir, a, run_info) if run_log is None else run_log
+    if not isinstance(found, RunLog):
+        return found
+    vlog, path, shift, how = found.vlog, found.path, found.shift_s, found.how
     out = {"file": path.name}
     rows = run_info.get("mission_items")
     if vlog.mission and isinstance(rows, list) and rows:
@@ -223,9 +247,8 @@ def check_run_log(run_dir: Path, a: Analysis, run_info: dict, thresholds: Thresh
         out["mission_matches_upload"] = not diffs
         if diffs:
             out["mission_differences"] = diffs[:5]
-    shift, how = _clock_shift(vlog, a.log, run_info)
     out["time_alignment"] = {"shift_s": shift, "how": how}
-    bin_t = vlog.flight.t + shift  # on flown.csv's time base
+    bin_t = found.t  # on flown.csv's time base
     flown = a.log
     out["gaps"], every_gap = flown_gaps(flown.t, bin_t)
     out["coverage"] = {"flown_csv_s": [float(flown.t[0]), float(flown.t[-1])],

@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .logfill import from_log_mask
 from .measure import Analysis, Thresholds, analyze
 
 # Colours for the viewer's dark background (the report's colours are for white paper).
@@ -48,6 +49,7 @@ PLANNED_RGB = (242, 194, 0)  # the report's yellow
 LANE_RGB = (200, 160, 30)  # the planned path under the flown: the yellow, dimmed
 FLOWN_RGB = (205, 150, 255)  # the report's purple, lightened to read on dark grey
 TRUTH_RGB = (120, 230, 255)  # the simulator's true position
+FROM_LOG_RGB = (255, 140, 40)  # samples the link lost, filled from the vehicle's own log
 VEHICLE_RGB = (255, 255, 255)
 TRAIL_RGB = (225, 225, 225)  # the last seconds behind the vehicle, in white dots
 OBSTACLE_RGB = (112, 178, 88)
@@ -506,6 +508,10 @@ def log_track(rec, tr: Track) -> None:
     if truth_ll is not None:
         rec.log(f"{tr.map}/truth", rr.GeoLineStrings(lat_lon=_finite_strips(truth_ll), colors=[TRUTH_RGB],
                                                      radii=rr.Radius.ui_points(1.2)), static=True)
+    filled = from_log_mask(a.log)
+    if filled is not None:  # the samples the link lost, from the vehicle's own log
+        rec.log(f"{tr.world}/from_log", rr.Points3D(a.log.enu[filled], colors=[FROM_LOG_RGB], radii=[rr.Radius.ui_points(2.5)],
+                                                     labels=["from the vehicle's log (link gap)"], show_labels=False), static=True)
     for root, archetype, positions in ((tr.world, rr.Points3D, a.log.enu), (tr.map, rr.GeoPoints, a.log.geo[:, :2])):
         vehicle_style(rec, root, archetype)
         for leaf in ("marker", "trail"):

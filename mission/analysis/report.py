@@ -18,6 +18,7 @@ import numpy as np
 from mstlbo.export import atomic_write
 
 from .completeness import record_lines, record_markdown
+from .logfill import filled_lines, from_log_mask
 from .text import metres as _m, table as _table
 
 PLANNED = "#f2c200"  # the paper's yellow
@@ -26,6 +27,7 @@ FLOWN = "#7b1fa2"  # the paper's purple
 OBSTACLE = "#4e7d3a"
 SAFE = "#c0392b"
 FAIL = "#d32f2f"
+FROM_LOG = "#ef6c00"  # samples the link lost, filled from the vehicle's own log
 
 
 def write_reports(run_dir: Path, analysis) -> list[Path]:
@@ -46,7 +48,7 @@ def write_reports(run_dir: Path, analysis) -> list[Path]:
 
 def summary_lines(r: dict) -> list[str]:
     """The CLI summary: safety first."""
-    lines = [safety_line(r), *record_lines(r)]
+    lines = [safety_line(r), *record_lines(r), *filled_lines(r)]
     ct, win = r["cross_track"], r["window"]
     if ct["max"] is not None:
         lines.append(f"cross-track: mean {ct['mean']:.2f} m, RMS {ct['rms']:.2f} m, p95 {ct['p95']:.2f} m, max {ct['max']:.2f} m "
@@ -135,6 +137,7 @@ def markdown(r: dict) -> str:
         f"Run `{r['run_dir']}`: scenario **{r['scenario']}**, plan by {r['algorithm']} (seed {r['seed']}).\n",
         f"**Verdict: {verdict}**\n",
         record_markdown(r),
+        "".join(f"**{line}** (report.json `telemetry_from_log`; drawn as orange dots in report.png)\n" for line in filled_lines(r)),
         "Units: metres, seconds, m/s. Frame: ENU metres about the scenario start (east, north, up); up = altitude "
         "above the start's ground (= relative altitude above home); t = the vehicle's clock, seconds since mission start.\n",
         _safety_section(r, safety_line(r)),
@@ -329,6 +332,10 @@ def _draw_top(ax, a, labels: bool) -> None:
     ax.plot(x[:, 0], x[:, 1], color=FLOWN, lw=1.0, ls="--", alpha=0.6, zorder=5, label="flown (takeoff/landing)" if labels else None)
     xw = x[a.window]
     ax.plot(xw[:, 0], xw[:, 1], color=FLOWN, lw=1.8, zorder=6, label="flown (measured)" if labels else None)
+    filled = from_log_mask(a.log)
+    if filled is not None:
+        ax.plot(x[filled, 0], x[filled, 1], ".", ms=3.5, color=FROM_LOG, zorder=7,
+                label="from the vehicle's log (link gap)" if labels else None)
 
 
 def _draw_polygon(ax, o: dict, margin: float, labels: bool) -> None:
@@ -476,6 +483,9 @@ def altitude_panel(ax, a) -> None:
     tw, upw = a.log.t[a.window], a.log.enu[a.window, 2]
     ax.plot(tw, a.nearest[:, 2], color=PLANNED, lw=2.5, label="planned (at the nearest point)", path_effects=_outlined(2.5))
     ax.plot(tw, upw, color=FLOWN, lw=1.5, label="flown")
+    filled = from_log_mask(a.log)
+    if filled is not None:
+        ax.plot(t_all[filled], up_all[filled], ".", ms=3, color=FROM_LOG, label="from the vehicle's log (link gap)")
     bad = (upw < s.z_min) | (upw > s.z_max)
     if bad.any():
         ax.plot(tw[bad], upw[bad], "o", ms=3, color=FAIL, label=f"outside the band ({int(bad.sum())} samples)")

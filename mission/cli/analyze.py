@@ -10,7 +10,8 @@ from pathlib import Path
 
 from mstlbo.scenario import ScenarioError
 
-from ..analysis.logcheck import analyze_log, check_run_log
+from ..analysis.logcheck import RunLog, analyze_log, check_run_log, read_run_log
+from ..analysis.logfill import fill_gaps
 from ..analysis.measure import Analysis, Thresholds, load_run, measure
 from ..analysis.report import summary_lines, write_reports
 from .common import die
@@ -19,12 +20,24 @@ from .common import die
 def analyze_and_report(run_dir: Path, thresholds: Thresholds | None = None, run_info: dict | None = None) -> Analysis:
     """Analyse a run directory and write report.json, report.md and report.png into it; returns the analysis.
     A run with its own DataFlash log (SITL keeps one) is also checked against it (report.json ``dataflash_check``),
-    with ``run_info`` (the flight's record while run.json is not yet written) or run.json. ``run_info`` given means
+    with ``run_info`` (the flight's record while run.json is not yet written) or run.json; where flown.csv
+    has telemetry gaps, they are filled from that log and the flight is judged on the whole track
+    (mission.analysis.logfill; report.json ``telemetry_from_log``). ``run_info`` given means
     the process that flew analyses its own flight: its run.json's "running" is no sign of a killed process."""
     run_dir = Path(run_dir)
     doc, scenario, planned, log, on_disk = load_run(run_dir)  # run.json read once, for all three uses
-    result = measure(run_dir, doc, scenario, planned, log, on_disk, thresholds, live=run_info is not None)
-    found = check_run_log(run_dir, result, on_disk if run_info is None else run_info, thresholds)
+    live = run_info is not None
+    info = on_disk if run_info is None else run_info
+    result = measure(run_dir, doc, scenario, planned, log, on_disk, thresholds, live=live)
+    run_log = read_run_log(run_dir, result, info)
+    found = check_run_log(run_dir, result, info, thresholds, run_log)  # flown.csv as the link carried it
+    if isinstance(run_log, RunLog) and result.report["telemetry_gaps"]["count"]:
+        # The link's gaps filled from the vehicle's own log, and the flight judged again on the whole track.
+        merged, filled = fill_gaps(log, run_log.vlog.flight, run_log.t, (thresholds or Thresholds()).max_sample_gap_s,
+                                   run_log.path.name)
+        if filled["samples_added"]:
+            result = measure(run_dir, doc, scenario, planned, merged, on_disk, thresholds, live=live)
+            result.report["telemetry_from_log"] = {**filled, "time_alignment": run_log.how}
     if found is not None:
         result.report["dataflash_check"] = found
     write_reports(run_dir, result)
