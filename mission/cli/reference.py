@@ -14,6 +14,7 @@ def parsers() -> list[tuple[str, argparse.ArgumentParser]]:
     from sitl.install import _parser as sitl_parser
 
     from .analyze import analyze_parser
+    from .fetchlog import fetch_log_parser
     from .main import main_parser
     from .scenario import import_parser
     from .verify import verify_parser
@@ -22,7 +23,8 @@ def parsers() -> list[tuple[str, argparse.ArgumentParser]]:
     sitl = sitl_parser()
     sitl_actions = next(a for a in sitl._actions if isinstance(a, argparse._SubParsersAction))  # noqa: SLF001
     return [("plan-and-fly", main_parser()), ("plan-and-fly verify", verify_parser()), ("plan-and-fly analyze", analyze_parser()),
-            ("plan-and-fly view", view_parser()), ("plan-and-fly scenario import", import_parser()),
+            ("plan-and-fly view", view_parser()), ("plan-and-fly fetch-log", fetch_log_parser()),
+            ("plan-and-fly scenario import", import_parser()),
             *((f"plan-and-fly sitl {name}", sub) for name, sub in sitl_actions.choices.items())]
 
 
