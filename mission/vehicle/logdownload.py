@@ -23,8 +23,8 @@ from .link import Link, LinkError
 
 CHUNK = 90  # LOG_DATA's payload
 WINDOW = CHUNK * 512  # bytes asked for per LOG_REQUEST_DATA (a hole is asked for in windows of this)
-STALL_S = 1.5  # no LOG_DATA this long: the outstanding request is lost, ask for the holes again
-MAX_STALLS = 20  # in a row, without a byte between them: the link is gone, keep the partial file and stop
+STALL_S = 0.5  # no LOG_DATA this long: the outstanding request is lost, ask for the holes again (a link round trip is far less)
+MAX_STALLS = 60  # in a row, without a byte between them: the link is gone, keep the partial file and stop
 LIST_TIMEOUT_S = 3.0  # ArduPilot answers at once; a vehicle that never does costs this much per flight
 PROGRESS_EVERY_S = 2.0
 
