@@ -123,16 +123,20 @@ async def _fetch(url: str, mavlink: str, solo: bool, run_dir: Path, log_id: int 
 
 
 def _analyse_again(run_dir: Path) -> int:
-    """report.json again, now with the log check (dataflash_check); none without a flight to analyse."""
+    """The reports and recording.rrd again, now with the log (its check, the gaps it fills); none without a
+    flight to analyse."""
     if not (run_dir / "flown.csv").exists():
         return EXIT_OK
+    from ..analysis.recording import write_recording
     from ..analysis.report import summary_lines
     from .analyze import analyze_and_report
 
     try:
-        report = analyze_and_report(run_dir).report
+        analysis = analyze_and_report(run_dir)
+        write_recording(run_dir, analysis)
     except ScenarioError as exc:
         return die(str(exc))
+    report = analysis.report
     for line in summary_lines(report):
         say(f"analysis: {line}")
     check = report.get("dataflash_check") or {}
