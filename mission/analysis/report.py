@@ -27,7 +27,7 @@ FLOWN = "#7b1fa2"  # the paper's purple
 OBSTACLE = "#4e7d3a"
 SAFE = "#c0392b"
 FAIL = "#d32f2f"
-FROM_LOG = "#ef6c00"  # samples the link lost, filled from the vehicle's own log
+FROM_LOG = "#00897b"  # samples the link lost, filled from the vehicle's own log (teal: apart from yellow and purple)
 
 
 def write_reports(run_dir: Path, analysis) -> list[Path]:
@@ -137,7 +137,7 @@ def markdown(r: dict) -> str:
         f"Run `{r['run_dir']}`: scenario **{r['scenario']}**, plan by {r['algorithm']} (seed {r['seed']}).\n",
         f"**Verdict: {verdict}**\n",
         record_markdown(r),
-        "".join(f"**{line}** (report.json `telemetry_from_log`; drawn as orange dots in report.png)\n" for line in filled_lines(r)),
+        "".join(f"**{line}** (report.json `telemetry_from_log`; drawn as teal dots in report.png)\n" for line in filled_lines(r)),
         "Units: metres, seconds, m/s. Frame: ENU metres about the scenario start (east, north, up); up = altitude "
         "above the start's ground (= relative altitude above home); t = the vehicle's clock, seconds since mission start.\n",
         _safety_section(r, safety_line(r)),
@@ -334,7 +334,7 @@ def _draw_top(ax, a, labels: bool) -> None:
     ax.plot(xw[:, 0], xw[:, 1], color=FLOWN, lw=1.8, zorder=6, label="flown (measured)" if labels else None)
     filled = from_log_mask(a.log)
     if filled is not None:
-        ax.plot(x[filled, 0], x[filled, 1], ".", ms=3.5, color=FROM_LOG, zorder=7,
+        ax.plot(x[filled, 0], x[filled, 1], ".", ms=4.5, color=FROM_LOG, zorder=8,
                 label="from the vehicle's log (link gap)" if labels else None)
 
 
@@ -485,7 +485,7 @@ def altitude_panel(ax, a) -> None:
     ax.plot(tw, upw, color=FLOWN, lw=1.5, label="flown")
     filled = from_log_mask(a.log)
     if filled is not None:
-        ax.plot(t_all[filled], up_all[filled], ".", ms=3, color=FROM_LOG, label="from the vehicle's log (link gap)")
+        ax.plot(t_all[filled], up_all[filled], ".", ms=4, color=FROM_LOG, zorder=6, label="from the vehicle's log (link gap)")
     bad = (upw < s.z_min) | (upw > s.z_max)
     if bad.any():
         ax.plot(tw[bad], upw[bad], "o", ms=3, color=FAIL, label=f"outside the band ({int(bad.sum())} samples)")
