@@ -304,3 +304,26 @@ def test_a_taken_sitl_port_is_refused_before_planning(tmp_path, capsys, monkeypa
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "6070" in err[0] and "instance 31" in err[0]
     assert not (tmp_path / "c").exists()
+
+
+def test_a_campaign_says_whether_it_was_flown_faithfully(tmp_path):
+    """Telemetry at the asked rate in vehicle time, without gaps: the check that a speed-up is not too fast."""
+    from mission.analysis.campaign import telemetry, telemetry_summary, telemetry_text
+
+    def run(name, t):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "run.json").write_text(json.dumps({"streams": {"33": {"hz": 20.0, "result": "ACCEPTED"}}}))
+        rows = ["t,lat,lon,alt,east,north,up,vn,ve,vd,seq"] + [f"{x:.3f},12.1,109.1,5,0,0,5,0,0,0,2" for x in t]
+        (d / "flown.csv").write_text("\n".join(rows) + "\n")
+        return {"telemetry": telemetry(d)}
+
+    steady = [k * 0.05 for k in range(400)]
+    gappy = steady[:100] + steady[110:]  # half a second lost
+    good, bad = run("good", steady), run("bad", gappy)
+    assert good["telemetry"] == {"asked_hz": 20.0, "samples": 400, "rate_hz": 20.0, "longest_gap_s": 0.05}
+    assert bad["telemetry"]["longest_gap_s"] == 0.55
+    assert telemetry_summary([good], 20)["faithful"]
+    summary = telemetry_summary([good, bad], 50)
+    assert not summary["faithful"] and summary["longest_gap_s_max"] == 0.55
+    assert "NOT flown faithfully" in telemetry_text(summary) and "--speedup 50" in telemetry_text(summary)

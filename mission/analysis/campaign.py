@@ -44,13 +44,47 @@ DISTRIBUTED = (("cross_track_mean", ("cross_track", "mean")), ("cross_track_rms"
                ("navigation_error_max", ("navigation_error", "horizontal", "max")))
 
 
+# A flight is flown faithfully at its speed-up when its telemetry came at the rate it asked for, in vehicle
+# time, without gaps: a simulator running faster than the machine can keep up with drops samples first.
+FAITHFUL_RATE_SHARE = 0.95  # of the position rate asked (run.json streams)
+FAITHFUL_GAP_S = 0.25  # the longest interval between two samples (five at 20 Hz)
+POSITION_STREAM = "33"  # GLOBAL_POSITION_INT, flown.csv's samples
+
+
+def telemetry(run_dir: Path) -> dict | None:
+    """The flight's telemetry in vehicle time: asked rate, samples, rate, longest interval (flown.csv's t)."""
+    try:
+        run = json.loads((Path(run_dir) / "run.json").read_text(encoding="utf-8"))
+        t = read_flown(Path(run_dir) / "flown.csv").t
+    except (OSError, ValueError, FlightLogError):
+        return None
+    if len(t) < 2 or not t[-1] > t[0]:
+        return None
+    asked = ((run.get("streams") or {}).get(POSITION_STREAM) or {}).get("hz")
+    return {"asked_hz": asked, "samples": int(len(t)), "rate_hz": round(float((len(t) - 1) / (t[-1] - t[0])), 3),
+            "longest_gap_s": round(float(np.max(np.diff(t))), 3)}
+
+
+def telemetry_summary(runs: list[dict], speedup) -> dict | None:
+    """Whether the campaign was flown faithfully at its speed-up (see FAITHFUL_*), over the runs that recorded."""
+    seen = [r["telemetry"] for r in runs if r.get("telemetry")]
+    if not seen:
+        return None
+    asked = max((x["asked_hz"] for x in seen if x["asked_hz"]), default=None)
+    rate, gap = min(x["rate_hz"] for x in seen), max(x["longest_gap_s"] for x in seen)
+    return {"speedup": speedup, "asked_hz": asked, "rate_hz_min": rate, "longest_gap_s_max": gap,
+            "faithful": bool(asked and rate >= FAITHFUL_RATE_SHARE * asked and gap <= FAITHFUL_GAP_S),
+            "rule": f"every run's samples at >= {FAITHFUL_RATE_SHARE:g} x the asked rate in vehicle time, "
+                    f"no interval over {FAITHFUL_GAP_S:g} s"}
+
+
 def run_entry(run_dir: Path, index: int, seed: int, status: str, exit_code: int | None, error: str | None = None,
               wall_s: float | None = None) -> dict:
     """One run's line in campaign.json, from its run directory (report.json where the flight was analysed)."""
     entry = {"index": index, "run_dir": str(run_dir), "seed": seed, "status": status, "exit_code": exit_code,
              "error": error, "wall_s": wall_s, "analysed": False, "measured_on": None, "cross_track": None,
              "min_clearance": None, "min_safe_range_margin": None, "entered_safe_range": None, "flight_time_s": None,
-             "navigation_error": None, "estimate": None, "passed": None}
+             "navigation_error": None, "estimate": None, "passed": None, "telemetry": telemetry(run_dir)}
     report_path = Path(run_dir) / "report.json"
     if report_path.exists():
         try:
@@ -158,6 +192,14 @@ def write_campaign(out: Path, doc: dict) -> list[Path]:
     return written
 
 
+def telemetry_text(tel: dict | None) -> str:
+    if not tel:
+        return "Telemetry: no run recorded any."
+    verdict = "flown faithfully" if tel["faithful"] else "NOT flown faithfully (samples lost: fly it slower)"
+    return (f"Telemetry at --speedup {tel['speedup']:g}: at least {tel['rate_hz_min']:.1f} Hz of vehicle time (asked "
+            f"{tel['asked_hz'] or 'n/a'}), longest interval {tel['longest_gap_s_max']:.2f} s: {verdict}.")
+
+
 def markdown(doc: dict) -> str:
     s = doc["summary"]
     ci = s["entered_ci95"]
@@ -175,6 +217,7 @@ def markdown(doc: dict) -> str:
         f"**Entered a safe range: {s['entered']} of {s['analysed']} runs "
         f"({frac}), 95% interval {ci_txt} "
         f"(Clopper-Pearson).** Measured on: {', '.join(s['measured_on']) or 'n/a'}.\n",
+        telemetry_text(doc.get("telemetry")) + "\n",
         "## Distributions across runs (m, s)\n",
         "| figure | n | mean | std | min | median | p95 | max |", "|---|---|---|---|---|---|---|---|",
     ]

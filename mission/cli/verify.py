@@ -52,7 +52,7 @@ import numpy as np
 from mstlbo.scenario import ScenarioError
 from sitl.disturbance import derive_seed
 
-from ..analysis.campaign import NOT_FAILURES, REFUSED, run_entry, status_text, summarize, write_campaign
+from ..analysis.campaign import NOT_FAILURES, REFUSED, run_entry, status_text, summarize, telemetry_summary, write_campaign
 from ..items import build_mission
 from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UsageError, plan_from_args, run_dir_for, say, write_plan_files
 from .rundir import tool_version
@@ -518,6 +518,7 @@ def _document(camp: Campaign) -> dict:
         "interrupted": bool(camp.interrupts), "wall_s": round(time.monotonic() - camp.t0, 3),
         "runs": sorted(done, key=lambda r: r["index"]),
         "summary": summarize(done, camp.vargs.runs),
+        "telemetry": telemetry_summary(done, a.speedup),
         **({"sweep_setting": camp.setting} if camp.setting else {}),
     }
 
