@@ -52,7 +52,8 @@ import numpy as np
 from mstlbo.scenario import ScenarioError
 from sitl.disturbance import derive_seed
 
-from ..analysis.campaign import NOT_FAILURES, REFUSED, run_entry, status_text, summarize, telemetry_summary, write_campaign
+from ..analysis.campaign import (NOT_FAILURES, REFUSED, run_entry, status_text, summarize, telemetry_summary, telemetry_text,
+                                 write_campaign)
 from ..items import build_mission
 from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UsageError, plan_from_args, run_dir_for, say, write_plan_files
 from .rundir import tool_version
@@ -540,4 +541,5 @@ def _print_summary(camp: Campaign, doc: dict) -> None:
         + ("" if ct is None else f"; cross-track p95 median {ct['median']:.2f} m, max over runs "
                                  f"{s['distributions']['cross_track_max']['max']:.2f} m")
         + f" ({', '.join(s['measured_on']) or 'nothing measured'}); {doc['wall_s']:.0f} s wall")
+    say(telemetry_text(doc.get("telemetry")))
     say(f"wrote {camp.out / 'campaign.json'}, campaign.md, campaign.png, campaign.rrd")
