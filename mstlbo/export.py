@@ -69,6 +69,10 @@ def plan_document(scenario: Scenario, result, optimum=None, collision: str = "se
     path = np.asarray(result.path, float)
     opt_len = None if optimum is None else optimum.length
     gap = None if opt_len is None else 100.0 * (result.terms["length"] - opt_len) / opt_len
+    # Where the optimum is a lower bound, the shortest feasible 3D path the reference found: the true
+    # optimum lies between the two, so the plan's gap to it lies between gap_percent and this one.
+    upper = None if optimum is None else getattr(optimum, "upper", None)
+    gap_upper = None if upper is None else 100.0 * (result.terms["length"] - upper) / upper
     return {
         "format": PLAN_FORMAT,
         "scenario": scenario.to_dict(),
@@ -84,8 +88,9 @@ def plan_document(scenario: Scenario, result, optimum=None, collision: str = "se
         "feasible": result.feasible,
         # null: no obstacle to clear (an open field), the least clearance of no obstacles being infinite.
         "min_clearance_m": result.min_clearance if math.isfinite(result.min_clearance) else None,
-        "optimum": None if optimum is None else {"length": optimum.length, "exact": optimum.exact},
+        "optimum": None if optimum is None else {"length": optimum.length, "exact": optimum.exact, "upper_bound": upper},
         "gap_percent": gap,
+        "gap_upper_percent": gap_upper,
         "waypoints": path_to_geodetic(scenario, path),
         "path_enu": path.round(6).tolist(),
         "history": [[int(f), float(c)] for f, _, c in result.history],

@@ -65,6 +65,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import visibility
 from .polygons import _point_segment, convex_corners, polygon_arrays, prism_gaps, segment_prism_sd
 from .problem import segment_axis_distance
 from .scenario import Scenario
@@ -77,6 +78,10 @@ ARC_STEP = 0.1
 # polyline and the analytic path differ by well under this.
 OVERFLY_CLEARANCE = 1.0e-2
 TWO_PI = 2.0 * math.pi
+# From this many circles (poles and buildings' convex corners) on, the 2D optimum is searched lazily
+# over a spatial index (mstlbo.visibility): compiled, it loads in a second, which a small scene would
+# not win back.
+INDEXED_FROM = 150
 # Segment-circle pairs checked at once: a few tens of MB of temporaries, whatever the scene.
 CHUNK = 2_000_000
 
@@ -86,6 +91,10 @@ class Optimum:
     length: float  # analytic length of the optimum (exact arcs), metres
     exact: bool  # False: a lower bound (overflyable obstacles were ignored)
     path: np.ndarray  # (M, 3) ENU polyline approximating it, for plotting and checks
+    # A feasible 3D path and its length where the length is a lower bound (exact: the optimum's own
+    # polyline and length): the optimum lies between the two (see _upper_bound). None: none found.
+    upper: float | None = None
+    upper_path: np.ndarray | None = None
 
 
 def optimum_label(exact: bool) -> str:
@@ -93,8 +102,9 @@ def optimum_label(exact: bool) -> str:
     return "exact optimum" if exact else "lower-bound optimum"
 
 
-def optimum(scenario: Scenario) -> Optimum:
-    """The shortest collision-free start-goal path of ``scenario`` (see the module docstring)."""
+def optimum(scenario: Scenario, method: str = "auto") -> Optimum:
+    """The shortest collision-free start-goal path of ``scenario`` (see the module docstring);
+    ``method``: how the 2D optima are searched (_shortest_among)."""
     m = scenario.safety_margin
     pole_ceil = scenario.heights + m
     prism_ceil = np.array([q.height + m for q in scenario.polygons], float)
@@ -102,17 +112,18 @@ def optimum(scenario: Scenario) -> Optimum:
     start, goal = scenario.start, scenario.goal
     dz = float(goal[2] - start[2])
     # The lower bound: the blocking obstacles alone. Where its path clears the others, it is the optimum.
-    length2d, pieces = _shortest_among(scenario, blocking, prisms_blocking)
+    length2d, pieces = _shortest_among(scenario, blocking, prisms_blocking, method)
     path = _polyline(pieces, start, goal)
     if (blocking.all() and prisms_blocking.all()) or _clears(path, scenario, ~blocking, ~prisms_blocking):
-        return Optimum(math.hypot(length2d, dz), True, path)
+        return Optimum(math.hypot(length2d, dz), True, path, math.hypot(length2d, dz), path)
     ts = [-math.inf, *sorted(set(pole_ceil[~blocking]) | set(prism_ceil[~prisms_blocking]))]
     plan_lengths = {len(ts) - 1: (length2d, pieces)}  # the highest candidate keeps the blocking ones alone
 
     def plan_length(k):  # L2(t_k) and its pieces; inf where no way round those obstacles exists
         if k not in plan_lengths:
             try:
-                plan_lengths[k] = _shortest_among(scenario, blocking | (pole_ceil > ts[k]), prisms_blocking | (prism_ceil > ts[k]))
+                plan_lengths[k] = _shortest_among(scenario, blocking | (pole_ceil > ts[k]), prisms_blocking | (prism_ceil > ts[k]),
+                                                  method)
             except ValueError:  # round these obstacles there is no way (or the start is inside one)
                 plan_lengths[k] = (math.inf, None)
         return plan_lengths[k][0]
@@ -134,34 +145,155 @@ def optimum(scenario: Scenario) -> Optimum:
         if math.hypot(plan_length(mid), climb(mid)) < best:
             best_k, best = mid, math.hypot(plan_length(mid), climb(mid))
         stack += [(i, mid), (mid, j)]
+    upper, upper_path = None, None  # the shortest feasible 3D path over the 2D paths found
+    for k, (length_k, pieces_k) in plan_lengths.items():
+        if pieces_k is not None:
+            u = _upper_bound(scenario, pieces_k, ts[k])
+            if u is not None and (upper is None or u[0] < upper):
+                upper, upper_path = u
     if not math.isfinite(best):  # no candidate has a way round: the lower bound's own answer
-        return Optimum(math.hypot(length2d, dz), False, path)
-    return Optimum(best, best_k == 0, _polyline(plan_lengths[best_k][1], start, goal))
+        return Optimum(math.hypot(length2d, dz), False, path, upper, upper_path)
+    if best_k == 0:
+        upper, upper_path = best, _polyline(plan_lengths[0][1], start, goal)
+    return Optimum(best, best_k == 0, _polyline(plan_lengths[best_k][1], start, goal), upper, upper_path)
 
 
-def _shortest_among(scenario: Scenario, poles: np.ndarray, prisms_kept: np.ndarray):
-    """``shortest_2d`` among the poles and prisms selected by the two masks."""
+def _upper_bound(scenario: Scenario, pieces, t: float):
+    """A feasible 3D path over the 2D path ``pieces`` (round every obstacle whose ceiling is above
+    ``t``), and its length, or None. Its altitude is the larger of the line from start to goal and a
+    trapezoid: up to ``h`` (the highest ceiling among the obstacles the path crosses, plus
+    OVERFLY_CLEARANCE, at most the band's top) before the first segment that enters one of their safe
+    ranges, level to the end of the last, down to the goal (vertical at start or goal where the
+    crossing begins or ends there). Every crossed safe range is passed above its ceiling, every other
+    one is missed in plan, and the band holds both altitudes."""
+    start, goal = scenario.start, scenario.goal
+    path = _densified(_polyline(pieces, start, goal))
+    enter, top = _crossings(path, scenario, t)
+    if not enter.any():
+        return _length3(path), path
+    h = min(top + OVERFLY_CLEARANCE, scenario.z_max)
+    xy = path[:, :2]
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    first, last = int(np.argmax(enter)), len(enter) - 1 - int(np.argmax(enter[::-1]))
+    s1, s2 = s[first], s[last + 1]
+    ramp_up = start[2] + (h - start[2]) * np.divide(s, s1, out=np.ones_like(s), where=s1 > 0)
+    ramp_down = goal[2] + (h - goal[2]) * np.divide(s[-1] - s, s[-1] - s2, out=np.ones_like(s), where=s[-1] > s2)
+    z = np.maximum(path[:, 2], np.where(s < s1, ramp_up, np.where(s > s2, ramp_down, h)))
+    pts = np.column_stack([xy, z])
+    # The ends stay where they are: a crossing that starts (ends) at the start (goal) climbs (descends) vertically.
+    pts = np.vstack([start[None], pts, goal[None]])
+    keep = np.ones(len(pts), bool)
+    keep[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-12
+    pts = pts[keep]
+    return _length3(pts), pts
+
+
+# The upper bound's path is cut into pieces this long (m; at most UPPER_PIECES of them) so that its
+# climbs begin and end near the safe ranges it crosses.
+UPPER_STEP, UPPER_PIECES = 0.25, 20_000
+
+
+def _densified(path: np.ndarray) -> np.ndarray:
+    """The polyline with every segment cut into equal pieces of at most UPPER_STEP (or total/UPPER_PIECES)."""
+    seg = np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1)
+    step = max(UPPER_STEP, float(seg.sum()) / UPPER_PIECES)
+    parts = [path[:1]]
+    for a, b, n in zip(path[:-1], path[1:], np.maximum(1, np.ceil(seg / step)).astype(int)):
+        parts.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+    return np.vstack(parts)
+
+
+def _length3(path) -> float:
+    return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+
+
+def _crossings(path: np.ndarray, scenario: Scenario, t: float):
+    """(S,) which segments of the polyline enter (in plan, within OVERFLY_CLEARANCE) the safe range
+    of an obstacle whose ceiling is at most ``t``, and the highest such ceiling they meet."""
+    import types
+
+    m = scenario.safety_margin
+    enter, top = np.zeros(len(path) - 1, bool), -math.inf
+    poles = np.nonzero(scenario.heights + m <= t)[0]
+    poles = poles[_near_path(path, scenario.centers[poles], scenario.safe_radii[poles] + OVERFLY_CLEARANCE)]
+    if len(poles):
+        flat = np.column_stack([path[:, :2], np.zeros(len(path))])
+        d = segment_axis_distance(flat[:-1], flat[1:], scenario.centers[poles], np.full(len(poles), np.inf))
+        hit = d < (scenario.safe_radii[poles] + OVERFLY_CLEARANCE)
+        enter |= hit.any(axis=1)
+        if hit.any():
+            top = max(top, float((scenario.heights[poles] + m)[hit.any(axis=0)].max()))
+    walls = [q for q in scenario.polygons if q.height + m <= t]
+    walls = [walls[k] for k in _near_prisms(path, walls, m + OVERFLY_CLEARANCE)]
+    if walls:
+        flat = np.column_stack([path[:, :2], np.full(len(path), -1.0)])  # below every ceiling
+        gaps = prism_gaps(flat, types.SimpleNamespace(safety_margin=m, polygons=walls))
+        hit = gaps < OVERFLY_CLEARANCE
+        enter |= hit.any(axis=1)
+        if hit.any():
+            top = max(top, max(q.height + m for q, h in zip(walls, hit.any(axis=0)) if h))
+    return enter, top
+
+
+def _near_path(path: np.ndarray, centers: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """Indices of the discs (centers, reach) that the 2D polyline comes within reach of, found with a
+    shapely STRtree (then checked exactly by the caller): a map's thousands of trees, a path's few."""
+    import shapely
+
+    if not len(reach):
+        return np.zeros(0, np.int64)
+    tree = shapely.STRtree(shapely.points(centers))
+    idx = tree.query(shapely.LineString(path[:, :2]) if len(path) > 1 else shapely.Point(path[0, :2]),
+                     predicate="dwithin", distance=float(reach.max()))
+    return np.sort(idx)
+
+
+def _shortest_among(scenario: Scenario, poles: np.ndarray, prisms_kept: np.ndarray, method: str = "auto"):
+    """``shortest_2d`` among the poles and prisms selected by the two masks; the same graph searched
+    lazily over a spatial index (mstlbo.visibility) where there are INDEXED_FROM circles or more
+    (``method`` 'auto'), or as asked: 'dense' (the whole graph, numpy) or 'indexed'."""
     walls = [q for q, keep in zip(scenario.polygons, prisms_kept) if keep]
     centers, radii = scenario.centers[poles], scenario.safe_radii[poles]
+    n_poles = len(radii)
     if walls:
         corners = np.concatenate([convex_corners(q) for q in walls])
         centers = np.concatenate([centers, corners])
         radii = np.concatenate([radii, np.full(len(corners), scenario.safety_margin)])
     box = (scenario.lower[:2], scenario.upper[:2])
+    if method == "indexed" or (method == "auto" and len(radii) >= INDEXED_FROM and visibility.AVAILABLE):
+        return visibility.shortest_indexed(scenario.start[:2], scenario.goal[:2], centers, radii, n_poles, box,
+                                           [np.asarray(q.xy, float) for q in walls], scenario.safety_margin)
     prisms = polygon_arrays(scenario, polygons=walls) if walls else None
     return shortest_2d(scenario.start[:2], scenario.goal[:2], centers, radii, box, prisms)
 
 
 def _clears(path: np.ndarray, scenario: Scenario, which: np.ndarray, which_prisms=None) -> bool:
     """Whether ``path`` keeps clear of the obstacles selected by ``which`` (with their ceilings)
-    and of the prisms selected by ``which_prisms``."""
-    ceil = (scenario.heights + scenario.safety_margin)[which]
-    d = segment_axis_distance(path[:-1], path[1:], scenario.centers[which], ceil)
-    if not np.all(d - scenario.safe_radii[which] >= OVERFLY_CLEARANCE):
+    and of the prisms selected by ``which_prisms`` (only those near the path are measured)."""
+    import types
+
+    idx = np.nonzero(which)[0]
+    idx = idx[_near_path(path, scenario.centers[idx], scenario.safe_radii[idx] + OVERFLY_CLEARANCE)]
+    ceil = (scenario.heights + scenario.safety_margin)[idx]
+    d = segment_axis_distance(path[:-1], path[1:], scenario.centers[idx], ceil)
+    if not np.all(d - scenario.safe_radii[idx] >= OVERFLY_CLEARANCE):
         return False
     if which_prisms is not None and np.any(which_prisms):
-        return bool(np.all(prism_gaps(path, scenario)[:, which_prisms] >= OVERFLY_CLEARANCE))
+        walls = [q for q, w in zip(scenario.polygons, which_prisms) if w]
+        near = _near_prisms(path, walls, scenario.safety_margin + OVERFLY_CLEARANCE)
+        sub = types.SimpleNamespace(safety_margin=scenario.safety_margin, polygons=[walls[k] for k in near])
+        return bool(np.all(prism_gaps(path, sub) >= OVERFLY_CLEARANCE))
     return True
+
+
+def _near_prisms(path: np.ndarray, prisms, reach: float) -> np.ndarray:
+    """Indices of the prisms whose footprint the 2D polyline comes within ``reach`` of (STRtree)."""
+    import shapely
+
+    if not len(prisms):
+        return np.zeros(0, np.int64)
+    tree = shapely.STRtree([q.shape for q in prisms])
+    return np.sort(tree.query(shapely.LineString(path[:, :2]), predicate="dwithin", distance=reach))
 
 
 # ---------------------------------------------------------------- 2D tangent visibility graph

@@ -199,6 +199,10 @@ def test_a_lower_bound_is_called_a_bound_in_the_summary_and_on_plan_png(tmp_path
     doc = json.loads((tmp_path / "out" / "plan.json").read_text())
     assert doc["optimum"]["exact"] is False
     assert "vs the lower-bound optimum" in r.stdout and "exact" not in r.stdout
+    # ... and beside it the feasible 3D path it found (over the pole), the optimum lying between the two.
+    upper = doc["optimum"]["upper_bound"]
+    assert doc["optimum"]["length"] < upper and f"vs a feasible 3D path of {upper:.2f} m" in r.stdout
+    assert doc["gap_upper_percent"] == pytest.approx(100 * (doc["cost"]["length"] - upper) / upper, abs=1e-9)
     sc = load_scenario(f)
     ref = optimum(sc)
     ax = Figure().subplots()

@@ -365,3 +365,138 @@ def test_bound_equals_the_least_over_every_candidate(seed):
         climb = abs(dz) if t == -math.inf else max(abs(dz), max(t - sc.start[2], 0) + max(t - sc.goal[2], 0))
         least = min(least, math.hypot(l2, climb))
     assert optimum(sc).length == pytest.approx(least, abs=1e-9)
+
+
+# ---------------------------------------------------------------- at map scale: the indexed lazy search
+
+def _scene(seed):
+    """Random poles (a quarter overflyable), or poles and buildings (a third of these lower than the band)."""
+    from mstlbo.generate import random_mixed_scenario_dict, random_scenario as random_scene
+
+    if seed % 2:
+        return random_scene(seed)
+    return scenario_from_dict(random_mixed_scenario_dict(seed, poles=20, buildings=6), "mixed")
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_the_indexed_search_gives_the_dense_graphs_optimum(seed):
+    """mstlbo.visibility (lazy A*, grid, culling, compiled) against the whole tangent graph in numpy:
+    the same length, the same verdict, on maps of poles and buildings, some of them overflyable."""
+    sc = _scene(seed)
+    try:
+        dense = optimum(sc, method="dense")
+    except ValueError:
+        with pytest.raises(ValueError):
+            optimum(sc, method="indexed")
+        return
+    fast = optimum(sc, method="indexed")
+    assert fast.length == pytest.approx(dense.length, abs=1e-9) and fast.exact == dense.exact
+    if fast.exact:
+        assert_feasible(sc, fast.path, tol=1e-6)
+
+
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_the_indexed_search_matches_a_fine_grid_search(seed):
+    sc = random_scenario(seed)
+    grid, path = grid_shortest(sc, 0.1)
+    if grid is None:
+        with pytest.raises(ValueError):
+            optimum(sc, method="indexed")
+        return
+    opt = optimum(sc, method="indexed")
+    assert_feasible(sc, opt.path)
+    assert opt.length - 1e-9 <= grid <= opt.length * 1.02
+    assert opt.length - 1e-9 <= polyline_length(shortcut(sc, path)) <= opt.length * 1.01
+
+
+QUAD = 16  # segments a quarter circle of the brute force's boundaries
+
+
+def sampled_visibility_shortest(sc):
+    """A brute force apart from the tangent graph: Dijkstra over the visibility graph of points
+    sampled on every safe range's boundary (shapely buffers circumscribing the circles, QUAD segments
+    a quarter circle, pushed 1 mm out), every edge checked with shapely against their union.
+    Feasible, so an upper bound, and within centimetres of the optimum."""
+    import shapely
+
+    # Circumscribed (the chords touch the true circles): blocked covers every open safe range.
+    out = 1.0 / math.cos(math.pi / (4 * QUAD))
+    ranges = [shapely.Point(c).buffer(r * out, quad_segs=QUAD) for c, r in zip(sc.centers, sc.safe_radii)]
+    ranges += [q.shape.buffer(sc.safety_margin * out, quad_segs=QUAD) for q in sc.polygons]
+    blocked = shapely.union_all(ranges)
+    shapely.prepare(blocked)
+    box = shapely.box(*sc.lower[:2], *sc.upper[:2])
+    pts = [sc.start[:2], sc.goal[:2]]
+    for g in ranges:
+        ring = np.asarray(g.buffer(1e-3, quad_segs=QUAD).exterior.coords)[:-1]
+        pts += [p for p in ring if box.contains(shapely.Point(p)) and not blocked.contains(shapely.Point(p))]
+    pts = np.array(pts)
+    i, j = np.triu_indices(len(pts), 1)
+    lines = shapely.linestrings(np.stack([pts[i], pts[j]], axis=1))
+    free = ~shapely.intersects(lines, blocked) & shapely.within(lines, box)
+    w = np.hypot(*(pts[i] - pts[j]).T)
+    adj = [[] for _ in pts]
+    for a, b, d in zip(i[free], j[free], w[free]):
+        adj[a].append((b, d))
+        adj[b].append((a, d))
+    dist = np.full(len(pts), np.inf)
+    dist[0] = 0.0
+    heap = [(0.0, 0)]
+    while heap:
+        d, u = heapq.heappop(heap)
+        if u == 1:
+            return d
+        if d > dist[u]:
+            continue
+        for v, x in adj[u]:
+            if d + x < dist[v]:
+                dist[v] = d + x
+                heapq.heappush(heap, (d + x, v))
+    return None
+
+
+@pytest.mark.parametrize("seed", [0, 2, 4])
+def test_the_optimum_round_buildings_and_poles_against_a_sampled_brute_force(seed):
+    """Tall buildings and poles (everything blocking, so the 2D optimum is the optimum): both the
+    dense and the indexed search give it, and the brute force over sampled boundaries is a hair longer."""
+    from mstlbo.generate import random_mixed_scenario_dict
+
+    d = random_mixed_scenario_dict(seed, poles=6, buildings=4)
+    for o in d["obstacles"]:
+        o.pop("height", None)
+    for q in d["polygons"]:
+        q.pop("height", None)
+    sc = scenario_from_dict(d, "mixed")
+    brute = sampled_visibility_shortest(sc)
+    for method in ("dense", "indexed"):
+        opt = optimum(sc, method=method)
+        assert opt.exact
+        assert opt.length - 1e-9 <= brute <= opt.length * 1.002 + 0.05, method
+
+
+# ---------------------------------------------------------------- the feasible 3D upper bound
+
+def test_an_overflight_bound_comes_with_a_feasible_path_above_it():
+    # The 4 m pole on the line (test_overflyable_obstacle_gives_a_lower_bound): the bound is the
+    # straight line with the climb in quadrature; the upper bound climbs over the pole, feasibly.
+    sc = make_scenario([(8.0, 0.0, 2.0, 4.0)], (16.0, 0.0, 3.0), (-3, -10, 19, 10), start_alt=3.0)
+    opt = optimum(sc)
+    assert not opt.exact and opt.upper is not None
+    assert_feasible(sc, opt.upper_path)
+    assert opt.upper == pytest.approx(polyline_length(opt.upper_path), abs=1e-9)
+    assert opt.length < opt.upper < around_one_circle(8.0, 2.5)
+    assert opt.upper_path[:, 2].max() == pytest.approx(4.5 + 1e-2, abs=1e-9)  # just above the ceiling
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_upper_bound_is_feasible_and_above_the_lower_one(seed):
+    from mstlbo.generate import random_scenario as random_scene
+
+    sc = random_scene(300 + seed)
+    opt = optimum(sc)
+    assert opt.upper is not None and opt.upper >= opt.length - 1e-9
+    assert_feasible(sc, opt.upper_path, tol=1e-6)
+    if opt.exact:  # the optimum itself, its polyline a hair longer (the arcs' chords)
+        assert opt.upper == opt.length <= polyline_length(opt.upper_path) <= opt.length * (1 + 1e-3)
+    else:  # the path found, measured as it is flown
+        assert opt.upper == pytest.approx(polyline_length(opt.upper_path), rel=1e-9)

@@ -44,7 +44,7 @@ def test_an_open_field_plans_its_straight_line_and_writes_no_clearance(tmp_path)
     (it raised "Out of range float values are not JSON compliant: inf")."""
     doc, scenario, path = planned(*plan_only(tmp_path, enu_dict(obstacles=[], waypoints=4)))
     assert doc["min_clearance_m"] is None and doc["feasible"]
-    assert doc["optimum"] == {"length": pytest.approx(20.0, abs=1e-6), "exact": True}
+    assert doc["optimum"] == {"length": pytest.approx(20.0, abs=1e-6), "exact": True, "upper_bound": pytest.approx(20.0, abs=1e-6)}
     assert length(path) == pytest.approx(20.0, rel=1e-3)
     # The line itself: every waypoint within centimetres of start-goal.
     np.testing.assert_allclose(path[:, 1:], np.tile([0.0, 5.0], (len(path), 1)), atol=0.05)

@@ -125,6 +125,9 @@ def plan_only(args) -> int:
         gap_txt = f"the optimum is {doc['optimum']['length']:.2f} m"
     else:
         gap_txt = f"{gap:+.2f}% vs the {optimum_label(doc['optimum']['exact'])} {doc['optimum']['length']:.2f} m"
+        upper = doc["optimum"].get("upper_bound")
+        if not doc["optimum"]["exact"] and upper is not None:
+            gap_txt += f", {doc['gap_upper_percent']:+.2f}% vs a feasible 3D path of {upper:.2f} m"
     print(f"{args.algorithm} seed {args.seed}: cost {doc['cost']['total']:.3f}, length {doc['cost']['length']:.2f} m ({gap_txt}), "
           f"{'feasible' if doc['feasible'] else 'NOT FEASIBLE'}, {doc['fes_used']} evaluations, {result.wall_time:.2f} s")
     if doc["least_cost_collides"]:
