@@ -229,3 +229,17 @@ def test_old_generations_streaming_nothing_unasked_fly(tmp_path, firmware, mavli
     assert {m["frame"] for m in vehicle.got("MISSION_ITEM_INT") if m["mission_type"] == 0} <= {0, 2, 3}  # plain frames
     assert bool(vehicle.got("REQUEST_DATA_STREAM")) == (firmware < (4, 0))  # 4.0 takes SET_MESSAGE_INTERVAL
     assert run["flight"]["done"] and not vehicle.armed
+
+
+@pytest.mark.parametrize("accel, warned", [(100.0, True), (250.0, False)])
+def test_a_gentle_waypoint_acceleration_is_warned_about_before_consent(tmp_path, capsys, accel, warned):
+    """ArduCopter 3.5 to 4.0 default to WPNAV_ACCEL 100: in SITL their corners came 0.5 m inside the plan, into
+    the safety margin (4.x's 250: 0.17 m). The owner's tuning is left alone; the summary before consent says it."""
+    port = free_udp_port()
+    with FakeVehicle(home=HOME, time_scale=10.0, udp_to=("127.0.0.1", port), mavlink1=True, firmware=(3, 6),
+                     params={"WPNAV_ACCEL": accel}) as vehicle:
+        code, out, run = fly_udp(tmp_path, port, "--yes")
+    said = capsys.readouterr().out
+    assert code == 0, run.get("error")
+    assert ("WPNAV_ACCEL is 100 cm/s/s" in said) == warned and run["cornering"]["WPNAV_ACCEL"] == accel
+    assert vehicle.params["WPNAV_ACCEL"] == accel  # never changed

@@ -26,7 +26,7 @@ from ..vehicle.mavsdk_link import mavsdk_log_lines
 from ..vehicle.readiness import ReadinessError, wait_ready
 from ..vehicle.recorder import Recorder
 from ..vehicle.safety import (SafetyError, check_home, check_plan, check_rtl, check_takeoff, confirm_async,
-                              failsafe_returns, flight_summary, path_length, rtl_altitude)
+                              cornering_warning, failsafe_returns, flight_summary, path_length, rtl_altitude)
 from ..vehicle.upload import UploadError, upload_verified
 from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError, die, plan_from_args, run_dir_for, say,
                      write_plan_files)
@@ -316,11 +316,14 @@ async def _mission(job: Job, link: Link):
     returns = failsafe_returns(scenario, ready.home, job.path_enu,
                                {**params, "FENCE_ACTION": flight_fence_action(params.get("FENCE_ACTION"))}, rtl)
     rec["failsafe_returns"] = returns
-    for w in returns["warnings"]:
+    corners = cornering_warning(params.get("WPNAV_ACCEL"))
+    rec["cornering"] = {"WPNAV_ACCEL": params.get("WPNAV_ACCEL"), "warning": corners}
+    warnings = returns["warnings"] + ([corners] if corners else [])
+    for w in warnings:
         say(f"WARNING: {w}")
     if not job.sitl:
         summary = flight_summary(rec["vehicle"], ready.home, dist, job.items, job.path_enu, args.end, args.speed,
-                                 describe_fence(scenario, link), returns["warnings"])
+                                 describe_fence(scenario, link), warnings)
         await confirm_async(summary, args.yes)
         rec["confirmed"] = "--yes" if args.yes else "typed yes"
     rec["fence"] = {}
@@ -348,9 +351,10 @@ async def _mission(job: Job, link: Link):
 
 
 async def _failsafe_params(link: Link) -> dict:
-    """The parameters that decide the vehicle's own returns; a missing one is left out (unknown)."""
+    """The parameters that decide the vehicle's own returns, and WPNAV_ACCEL (how wide it rounds corners);
+    a missing one is left out (unknown)."""
     out = {}
-    for name in ("RTL_ALT", "FENCE_MARGIN", "FENCE_ACTION", "BATT_FS_LOW_ACT", "FS_THR_ENABLE", "FS_GCS_ENABLE"):
+    for name in ("RTL_ALT", "FENCE_MARGIN", "FENCE_ACTION", "BATT_FS_LOW_ACT", "FS_THR_ENABLE", "FS_GCS_ENABLE", "WPNAV_ACCEL"):
         try:
             out[name] = await link.get_param(name, timeout=3.0)
         except LinkError:

@@ -147,6 +147,23 @@ def failsafe_returns(scenario, home, path_enu, params: dict, rtl: ReturnAltitude
     return out
 
 
+# Waypoint acceleration: ArduCopter 4.x's default; 3.5 to 4.0 default to 100 cm/s/s, and a vehicle that
+# accelerates that gently rounds each corner wider. Measured in SITL behind the SoloLink stand-in on the
+# built-in plan at 5 m/s (its planned corner clearance 1.51 m = 1 m margin + 0.5 m flight allowance):
+# ArduCopter 3.6.12 with its own WPNAV_ACCEL 100 came within 0.98 m and 1.02 m of a tree (two flights),
+# with WPNAV_ACCEL 250 within 1.35 m; 4.0.7 with its own 100 within 1.02 m.
+WPNAV_ACCEL_TODAY = 250.0
+
+
+def cornering_warning(wpnav_accel: float | None) -> str | None:
+    """One line where WPNAV_ACCEL (cm/s/s) makes corners wider than the flight allowance was sized for."""
+    if wpnav_accel is None or wpnav_accel >= WPNAV_ACCEL_TODAY:
+        return None
+    return (f"WPNAV_ACCEL is {wpnav_accel:g} cm/s/s, below ArduCopter 4.x's {WPNAV_ACCEL_TODAY:g}: the vehicle rounds "
+            "corners wider (in SITL, 3.6.12 with 100 flew 0.5 m inside a corner at 5 m/s, into the safety margin); "
+            "plan with a larger --flight-allowance (1 m), fly a lower --speed, or raise WPNAV_ACCEL")
+
+
 def path_length(path_enu) -> float:
     p = np.asarray(path_enu, float)
     return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
