@@ -195,3 +195,28 @@ def test_a_full_queue_drops_and_counts_never_waits(tmp_path):
         worst = max(worst, time.perf_counter() - t)
     assert stream.stats.offered == 2000 and stream.stats.dropped == 2000 - 8
     assert worst < 0.05  # loosely: a put_nowait, never a wait
+
+
+@pytest.mark.viewer
+def test_a_screenshot_of_the_live_viewer_changes_as_the_vehicle_flies(tmp_path):
+    """The real viewer under Xvfb, streamed to with --live (scripts/live_screenshot.py): two screenshots mid-flight,
+    4 s apart, are not black and differ (the vehicle, its trail and the plots moved on without a click)."""
+    import importlib.util
+    from pathlib import Path
+
+    from matplotlib.image import imread
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("live_screenshot", root / "scripts" / "live_screenshot.py")
+    shots = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(shots)
+    missing = shots.missing_tools()
+    if missing:
+        pytest.skip(f"screenshots need {', '.join(missing)} (Debian: apt-get install xvfb imagemagick mesa-vulkan-drivers xdotool)")
+    first, second = shots.shoot(tmp_path / "live.png", 9887, 0.5, 30.0, [6.0, 10.0])
+    a, b = imread(first)[..., :3], imread(second)[..., :3]
+    assert a.shape[:2] == (1080, 1920) and a.std() > 0.05 and b.std() > 0.05  # not a black screen
+    # The altitude plot (bottom right of the layout): its flown curve grows as the samples stream in.
+    changed = np.abs(a - b)[700:1030, 1180:1910].max(axis=2) > 0.1
+    print(f"altitude plot: {changed.mean():.4f} of its pixels changed in 4 s")
+    assert changed.mean() > 0.002, "the live view did not change in 4 s of flight"
