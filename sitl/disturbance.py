@@ -72,34 +72,6 @@ def derive_seed(seed: int, *names) -> int:
     return random.Random(":".join(str(p) for p in (seed, *names))).getrandbits(63)
 
 
-class SplitMix64:
-    """Steele, Lea and Flood's SplitMix64 (2014), with Box-Muller normals: a generator small enough to
-    write again, bit for bit, in the simulator's Lua (sitl/gps_script.py), which Python's Mersenne
-    Twister is not. 64-bit integer arithmetic modulo 2**64, as Lua 5.3's integers wrap."""
-
-    MASK = (1 << 64) - 1
-    GOLDEN, MIX1, MIX2 = 0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
-
-    def __init__(self, seed: int):
-        self.state = seed & self.MASK
-
-    def next_u64(self) -> int:
-        self.state = (self.state + self.GOLDEN) & self.MASK
-        z = self.state
-        z = ((z ^ (z >> 30)) * self.MIX1) & self.MASK
-        z = ((z ^ (z >> 27)) * self.MIX2) & self.MASK
-        return z ^ (z >> 31)
-
-    def uniform(self) -> float:
-        """In (0, 1]: the top 53 bits, plus one, times 2**-53 (never 0: Box-Muller takes its log)."""
-        return ((self.next_u64() >> 11) + 1) * 2.0 ** -53
-
-    def gauss(self) -> float:
-        u1 = self.uniform()
-        u2 = self.uniform()
-        return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
-
-
 class GaussMarkov:
     """Three independent Gauss-Markov errors (east, north, up) on a vehicle-time grid, smoothed.
 
@@ -114,10 +86,6 @@ class GaussMarkov:
 
     ``at(t)`` is the sample of the grid cell t falls in, a function of the seed and t only: whenever
     the driver asks, it gets the same series, whatever the wall clock or the speed-up did.
-
-    The random numbers are :class:`SplitMix64`'s through Box-Muller, not Python's own generator, so
-    that the script that replays the process inside the simulator (sitl/gps_script.py, Lua) draws the
-    very same numbers: its state after the burn-in is handed over by :meth:`handover`.
     """
 
     def __init__(self, model: GpsErrorModel, seed: int, dt: float = GPS_DT_S, smooth_s: float = GPS_SMOOTH_S):
@@ -129,23 +97,17 @@ class GaussMarkov:
         # Var(y) / Var(u) for y[k] = psi y[k-1] + b u[k], u an AR(1) with coefficient phi.
         ratio = b * b * (1 + phi * psi) / ((1 - psi * psi) * (1 - phi * psi)) if psi > 0 else 1.0
         self._gain = math.sqrt(1.0 - phi ** 2)
-        self._rng = SplitMix64(seed)
+        self._rng = random.Random(seed)
         self._sig_u = tuple(s / math.sqrt(ratio) for s in (model.sigma_h_m, model.sigma_h_m, model.sigma_v_m))
-        u = [s * self._rng.gauss() for s in self._sig_u]
+        u = [s * self._rng.gauss(0.0, 1.0) for s in self._sig_u]
         y = list(u)
         for _ in range(int(10 * max(model.tau_s, smooth_s) / dt)):  # burn-in to the stationary law
             u, y = self._step(u, y)
         self._state = (u, y)
-        self._handover = {"rng": self._rng.state, "u": tuple(u), "y": tuple(y)}
         self._series: list[tuple[float, float, float]] = [tuple(y)]
 
-    def handover(self) -> dict:
-        """What a replay needs to go on from t = 0 exactly as :meth:`at` does: the generator's state, the
-        process's (u, y) per axis, and its coefficients (each a float given to the last bit)."""
-        return {**self._handover, "phi": self.phi, "psi": self.psi, "gain": self._gain, "sig_u": self._sig_u, "dt": self.dt}
-
     def _step(self, u, y):
-        u = [self.phi * ui + s * self._gain * self._rng.gauss() for ui, s in zip(u, self._sig_u)]
+        u = [self.phi * ui + s * self._gain * self._rng.gauss(0.0, 1.0) for ui, s in zip(u, self._sig_u)]
         y = [self.psi * yi + (1.0 - self.psi) * ui for yi, ui in zip(y, u)]
         return u, y
 

@@ -1,4 +1,4 @@
-"""The GPS error replayed inside the simulator, on its own clock: a Lua script for ArduPilot's scripting.
+"""The GPS error set inside the simulator, on its own clock: a Lua script for ArduPilot's scripting.
 
 Why: driven from outside by PARAM_SET every 0.1 s of wall time (mission/vehicle/gps_error.py), the
 error's steps land at moments of simulated time that depend on the machine's load and the speed-up,
@@ -7,108 +7,88 @@ scheduler, whose clock (``millis()``) is simulated time; a script there sets SIM
 the same simulated moments whatever the load, so the same seed gives the same disturbance, sample by
 sample.
 
-The script is the same process as :class:`sitl.disturbance.GaussMarkov`, written again in Lua: the
-same SplitMix64 generator and Box-Muller normals (64-bit integers wrap in Lua 5.3 as they are masked
-in Python; the floating-point operations are the same, in the same order), started from the state
-the Python process hands over after its burn-in (:meth:`GaussMarkov.handover`), so it draws exactly
-what ``GaussMarkov.at`` returns (tests/test_gps_script.py runs the script under a stock Lua 5.3).
+The series itself is computed here, by :class:`sitl.disturbance.GaussMarkov` as before, and written
+to a file in SITL's working directory, one line per 0.2 s cell (one per simulated 5 Hz fix): the
+three parameter values, then the (east, north, up) error in metres. The script only reads the next
+line when its cell comes. (ArduPilot builds Lua with 32-bit integers and floats, LUA_32BITS, so the
+process could not be run there as Python runs it; the values it sets are float32 parameters either
+way, exactly what a PARAM_SET of the same value sets.)
 
-Timing: the sample of grid cell k (dt = 0.2 s, one per simulated GPS fix at 5 Hz) is set from
-100 ms before the cell starts (the script runs every 50 ms), so the fix at the cell's start always
-reads it, never the one before. Once the mission reaches its end action, or the vehicle is in LAND,
-RTL or SMART_RTL, the error is held (mission/cli/disturb.py says why). Every sample set is written
-to ``gps_error.csv`` in SITL's working directory (flushed each line), the record of what was flown.
+Timing: the sample of cell k is set from 100 ms before the cell starts (the script runs every 50 ms),
+so the fix at the cell's start always reads it, never the one before. Once the mission reaches its
+end action, or the vehicle is in LAND, RTL or SMART_RTL, the error is held (mission/cli/disturb.py
+says why). Every sample set is written to ``gps_error.csv`` in SITL's working directory (flushed each
+line), the record of what was flown.
 
-Where it runs: the binary must have scripting (ArduCopter 4.0 on; :func:`has_scripting` looks for
-its parameter group in the binary, because a parameter the firmware does not know in a defaults
-file stops old SITL from booting) and the Lua API this uses (io, param:set, mission, vehicle; 4.1
-on). Where the script does not start, nothing of it runs (it opens its file before anything else),
-and the caller drives the error by PARAM_SET as before.
+Where it runs: the binary must have scripting (:func:`has_scripting` looks for its parameter group
+in the binary: a parameter the firmware does not know in a defaults file stops old SITL from booting)
+and the Lua API this uses (io, param:set, mission, vehicle: 4.1 on). Where the script does not start,
+nothing of it runs (it opens its files before anything else) and the caller drives the error by
+PARAM_SET as before.
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
-from .disturbance import GaussMarkov, SplitMix64, metres_per_degree
+from .disturbance import GaussMarkov, glitch_params
 
 SCRIPT_NAME = "plan_and_fly_gps_error.lua"
+SERIES_NAME = "gps_error_series.csv"
 RECORD_NAME = "gps_error.csv"
 CSV_HEADER = "t_boot_s,east_m,north_m,up_m"
 LEAD_MS = 100  # set each cell's sample this long before the cell starts
 POLL_MS = 50
+SERIES_S = 7200.0  # the series written: two hours of vehicle time (then the last value is held, and said)
 HOLD_MODES = (6, 9, 21)  # RTL, LAND, SMART_RTL
-# SCR_VM_I_COUNT: the instructions one call may take; catching up several cells after a slow start
-# takes more than the default 10,000.
-BOOT_PARAMS = {"SCR_ENABLE": 1.0, "SCR_VM_I_COUNT": 200000.0}
+BOOT_PARAMS = {"SCR_ENABLE": 1.0}
 
-TEMPLATE = """-- plan-and-fly: this run's GPS error, inside the simulator on its own clock (sitl/gps_script.py).
--- seed {seed}; the process continues from the state Python's GaussMarkov handed over at t = 0.
+SCRIPT = """-- plan-and-fly: this run's GPS error, set inside the simulator on its own clock (sitl/gps_script.py).
+-- Cell k's line of SERIES: SIM_GPS1_GLTCH_X, _Y, _Z, then east, north, up (m); cell 0 is in the boot parameters.
+local series = io.open("{series}", "r")
 local out = io.open("{record}", "w")
 out:write("{header}\\n")
 out:flush()
-local DT_MS, LEAD_MS, POLL_MS = {dt_ms}, {lead_ms}, {poll_ms}
-local PHI, PSI, GAIN = {phi}, {psi}, {gain}
-local SIG = {{{sig}}}
-local PER_N, PER_E = {per_n}, {per_e}
-local LAST_SEQ = {last_seq}
+local DT_MS, LEAD_MS, POLL_MS, LAST_SEQ = {dt_ms}, {lead_ms}, {poll_ms}, {last_seq}
 local HOLD = {{{hold}}}
-local state = {state}
-local u = {{{u}}}
-local y = {{{y}}}
-local k = 0
-local held = false
+local k, held, line = 0, false, nil
 
-local function next_u64()
-  state = state + {golden}
-  local z = state
-  z = (z ~ (z >> 30)) * {mix1}
-  z = (z ~ (z >> 27)) * {mix2}
-  return z ~ (z >> 31)
+local function stamp(t_ms)  -- seconds with three decimals, from integers (this Lua's floats are 32-bit)
+  return string.format("%d.%03d", t_ms // 1000, t_ms % 1000)
 end
 
-local function uniform()
-  return ((next_u64() >> 11) + 1) * 0x1p-53
-end
-
-local function gauss()
-  local u1 = uniform()
-  local u2 = uniform()
-  return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
-end
-
-local function step()
-  for i = 1, 3 do
-    u[i] = PHI * u[i] + SIG[i] * GAIN * gauss()
-  end
-  for i = 1, 3 do
-    y[i] = PSI * y[i] + (1.0 - PSI) * u[i]
-  end
-end
-
-local function apply(t_ms)
-  param:set("SIM_GPS1_GLTCH_X", y[2] / PER_N)
-  param:set("SIM_GPS1_GLTCH_Y", y[1] / PER_E)
-  param:set("SIM_GPS1_GLTCH_Z", y[3])
-  out:write(string.format("%.3f,%.17g,%.17g,%.17g\\n", t_ms / 1000.0, y[1], y[2], y[3]))
+local function hold(why)
+  held = true
+  out:write("# held from t_boot_s " .. stamp(millis():toint()) .. ": " .. why .. "\\n")
   out:flush()
+  gcs:send_text(6, "plan-and-fly: GPS error held: " .. why)
 end
 
 local function update()
-  if not held and (mission:get_current_nav_index() >= LAST_SEQ or HOLD[vehicle:get_mode()]) then
-    held = true
-    out:write(string.format("# held from t_boot_s %.3f\\n", millis():tofloat() / 1000.0))
-    out:flush()
-    gcs:send_text(6, string.format("plan-and-fly: GPS error held from t %.1f s", millis():tofloat() / 1000.0))
+  if not held and mission:get_current_nav_index() >= LAST_SEQ then
+    hold("the mission reached its end action")
+  elseif not held and HOLD[vehicle:get_mode()] then
+    hold("a landing or return mode")
   end
-  if not held then
-    local want = (millis():toint() + LEAD_MS) // DT_MS
-    if want > k then
-      while k < want do
-        step()
-        k = k + 1
+  if held then
+    return update, POLL_MS
+  end
+  local want = (millis():toint() + LEAD_MS) // DT_MS
+  if want > k then
+    while k < want do
+      local next_line = series:read("l")
+      if next_line == nil then
+        hold("the series ended")
+        return update, POLL_MS
       end
-      apply(k * DT_MS)
+      line, k = next_line, k + 1
     end
+    local x, y, z, enu = string.match(line, "^([^,]+),([^,]+),([^,]+),(.*)$")
+    param:set("SIM_GPS1_GLTCH_X", tonumber(x))
+    param:set("SIM_GPS1_GLTCH_Y", tonumber(y))
+    param:set("SIM_GPS1_GLTCH_Z", tonumber(z))
+    out:write(stamp(k * DT_MS) .. "," .. enu .. "\\n")
+    out:flush()
   end
   return update, POLL_MS
 end
@@ -118,28 +98,31 @@ return update, POLL_MS
 """
 
 
-def _f(x: float) -> str:
-    """A float as a Lua literal that reads back as the same double (hexadecimal: exact)."""
-    return float(x).hex()
+def render(process: GaussMarkov, last_seq: int) -> str:
+    """The script; ``last_seq`` is the mission's end action, from which the error is held."""
+    return SCRIPT.format(series=SERIES_NAME, record=RECORD_NAME, header=CSV_HEADER, dt_ms=int(round(process.dt * 1000)),
+                         lead_ms=LEAD_MS, poll_ms=POLL_MS, last_seq=int(last_seq),
+                         hold=", ".join(f"[{m}] = true" for m in HOLD_MODES))
 
 
-def render(process: GaussMarkov, lat_deg: float, last_seq: int) -> str:
-    """The script for this process at this latitude; ``last_seq`` is the mission's end action."""
-    h = process.handover()
-    per_n, per_e = metres_per_degree(lat_deg)
-    return TEMPLATE.format(
-        seed=process.seed, record=RECORD_NAME, header=CSV_HEADER, dt_ms=int(round(h["dt"] * 1000)), lead_ms=LEAD_MS,
-        poll_ms=POLL_MS, phi=_f(h["phi"]), psi=_f(h["psi"]), gain=_f(h["gain"]), sig=", ".join(map(_f, h["sig_u"])),
-        per_n=_f(per_n), per_e=_f(per_e), last_seq=int(last_seq), hold=", ".join(f"[{m}] = true" for m in HOLD_MODES),
-        state=f"0x{h['rng']:016x}", u=", ".join(map(_f, h["u"])), y=", ".join(map(_f, h["y"])),
-        golden=f"0x{SplitMix64.GOLDEN:016x}", mix1=f"0x{SplitMix64.MIX1:016x}", mix2=f"0x{SplitMix64.MIX2:016x}")
+def series_lines(process: GaussMarkov, lat_deg: float, seconds: float = SERIES_S) -> list[str]:
+    """Cells 1.. of the process: the three SIM_GPS1_GLTCH_* values, then east, north, up (m)."""
+    n = int(math.ceil(seconds / process.dt))
+    rows = []
+    for e, nn, u in process.series(n + 1)[1:]:
+        p = glitch_params((e, nn, u), lat_deg)
+        rows.append(f"{p['SIM_GPS1_GLTCH_X']:.9g},{p['SIM_GPS1_GLTCH_Y']:.9g},{p['SIM_GPS1_GLTCH_Z']:.9g},"
+                    f"{e:.4f},{nn:.4f},{u:.4f}")
+    return rows
 
 
 def install(workdir: Path, process: GaussMarkov, lat_deg: float, last_seq: int) -> Path:
-    """Write the script where SITL looks for scripts (``scripts/`` in its working directory)."""
-    path = Path(workdir) / "scripts" / SCRIPT_NAME
+    """Write the series into SITL's working directory and the script where SITL looks for scripts."""
+    workdir = Path(workdir)
+    path = workdir / "scripts" / SCRIPT_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(render(process, lat_deg, last_seq), encoding="utf-8")
+    (workdir / SERIES_NAME).write_text("\n".join(series_lines(process, lat_deg)) + "\n", encoding="utf-8")
+    path.write_text(render(process, last_seq), encoding="utf-8")
     return path
 
 
@@ -151,21 +134,22 @@ def has_scripting(binary: Path | str) -> bool:
         return False
 
 
-def read_record(workdir: Path) -> list[tuple[float, float, float, float]]:
-    """The samples the script set, (t_boot_s, east, north, up); [] where it never started. A last line
-    cut short (SITL stopped mid-write) is left out."""
-    path = Path(workdir) / RECORD_NAME
+def read_record(workdir: Path) -> tuple[list[tuple[float, float, float, float]], float | None]:
+    """What the script set, [(t_boot_s, east, north, up)], and when it began to hold (None: never); ([], None)
+    where it never started. A last line cut short (SITL stopped mid-write) is left out."""
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        lines = (Path(workdir) / RECORD_NAME).read_text(encoding="utf-8").splitlines()
     except OSError:
-        return []
-    rows = []
+        return [], None
+    rows, held = [], None
     for line in lines[1:]:
-        parts = line.split(",")
-        if len(parts) != 4:
+        if line.startswith("# held from t_boot_s "):
+            held = float(line.split()[4].rstrip(":"))
             continue
+        parts = line.split(",")
         try:
-            rows.append(tuple(float(p) for p in parts))
+            if len(parts) == 4:
+                rows.append(tuple(float(p) for p in parts))
         except ValueError:
             continue
-    return rows
+    return rows, held

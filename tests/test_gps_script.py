@@ -1,8 +1,7 @@
-"""The GPS error script (sitl/gps_script.py) draws, in Lua, exactly the series GaussMarkov.at gives in
-Python, sets it on the simulator's clock, and holds it at the mission's end; run here under a stock Lua
-5.3 (ArduPilot's scripting is Lua 5.3) with ArduPilot's bindings played by a small harness: millis()
-advancing 50 ms a call as the scheduler would, param:set recorded, the mission's item and the mode set
-by the test. In SITL the same script flies (tests/test_replay_sitl.py)."""
+"""The GPS error script (sitl/gps_script.py) sets, on the simulator's clock, the series Python computed,
+cell by cell, and holds it at the mission's end; run here under a stock Lua 5.3 with ArduPilot's bindings
+played by a small harness: millis() advancing 50 ms a call as the scheduler would, param:set recorded, the
+mission's item and the mode set by the test. In SITL the same script flies (tests/test_replay_sitl.py)."""
 import math
 import shutil
 import subprocess
@@ -10,7 +9,7 @@ import subprocess
 import pytest
 
 from sitl import gps_script
-from sitl.disturbance import GPS_MODELS, GaussMarkov, SplitMix64, glitch_params
+from sitl.disturbance import GPS_MODELS, GaussMarkov, glitch_params
 
 LUA = shutil.which("lua5.3")
 needs_lua = pytest.mark.skipif(LUA is None, reason="no lua5.3 here (Debian: apt-get install lua5.3)")
@@ -43,6 +42,7 @@ set_log:close()
 
 def run_script(tmp_path, process, lat, last_seq, end_ms, hold_at_ms):
     script = gps_script.install(tmp_path, process, lat, last_seq)
+    assert (tmp_path / gps_script.SERIES_NAME).exists()
     (tmp_path / "harness.lua").write_text(HARNESS)
     done = subprocess.run([LUA, str(tmp_path / "harness.lua"), str(script), str(tmp_path / "set.csv"), str(end_ms), str(hold_at_ms)],
                           cwd=tmp_path, capture_output=True, text=True, timeout=60)
@@ -51,36 +51,31 @@ def run_script(tmp_path, process, lat, last_seq, end_ms, hold_at_ms):
     return gps_script.read_record(tmp_path), sets
 
 
-def test_splitmix64_is_the_published_generator():
-    # SplitMix64 seeded with 1234567: the reference sequence (Vigna's splitmix64.c)
-    g = SplitMix64(1234567)
-    assert [g.next_u64() for _ in range(3)] == [6457827717110365317, 3203168211198807973, 9817491932198370423]
-
-
 @needs_lua
 @pytest.mark.parametrize("name", ["rtk", "standard"])
-def test_the_script_draws_the_series_python_draws(tmp_path, name):
+def test_the_script_sets_the_series_python_computed(tmp_path, name):
     process = GaussMarkov(GPS_MODELS[name], seed=424242)
-    record, sets = run_script(tmp_path, process, lat=-35.36, last_seq=1 << 30, end_ms=60_000, hold_at_ms=10 ** 9)
-    assert len(record) == 300  # one sample per 0.2 s cell over 60 s
+    (record, held), sets = run_script(tmp_path, process, lat=-35.36, last_seq=1 << 30, end_ms=60_000, hold_at_ms=10 ** 9)
+    assert held is None and len(record) == 300  # one sample per 0.2 s cell over 60 s
     series = process.series(302)
     for t, e, n, u in record:
-        assert (e, n, u) == series[round(t / 0.2)]  # bit for bit: the same numbers, drawn the same way
-    # the parameters are the sample's, in degrees and metres, as the Python driver sends them
-    t_ms, name_x, x = sets[-3]
-    want = glitch_params(series[round(record[-1][0] / 0.2)], -35.36)
-    assert name_x == "SIM_GPS1_GLTCH_X" and math.isclose(float(x), want["SIM_GPS1_GLTCH_X"], rel_tol=1e-15)
+        assert (e, n, u) == tuple(round(v, 4) for v in series[round(t / 0.2)])
+    # the parameters set are the sample's, in degrees and metres, as the Python driver sends them
+    xs = [(int(t), float(v)) for t, what, v in sets if what == "SIM_GPS1_GLTCH_X"]
+    assert len(xs) == 300
+    want = glitch_params(series[300], -35.36)["SIM_GPS1_GLTCH_X"]
+    assert math.isclose(xs[-1][1], want, rel_tol=1e-8)
 
 
 @needs_lua
 def test_each_sample_is_set_before_its_cell_starts_and_held_at_the_end(tmp_path):
     process = GaussMarkov(GPS_MODELS["standard"], seed=7)
-    record, sets = run_script(tmp_path, process, lat=12.18, last_seq=14, end_ms=20_000, hold_at_ms=12_000)
+    (record, held), sets = run_script(tmp_path, process, lat=12.18, last_seq=14, end_ms=20_000, hold_at_ms=12_000)
     set_times = [int(t) for t, what, _ in sets if what == "SIM_GPS1_GLTCH_X"]
-    for (t_cell, *_), t_set in zip(record, set_times):
+    for (t_cell, *_), t_set in zip(record, set_times, strict=True):
         assert t_cell * 1000 - gps_script.LEAD_MS <= t_set < t_cell * 1000  # before the fix at the cell's start
-    assert record[-1][0] <= 12.0 + gps_script.LEAD_MS / 1000  # nothing set after the end action began
-    assert any(what == "TEXT" and "held from t 12.0" in text for _, what, text in sets)
+    assert held == 12.0 and record[-1][0] <= 12.0 + gps_script.LEAD_MS / 1000  # nothing set after the end action
+    assert any(what == "TEXT" and "held: the mission reached its end action" in text for _, what, text in sets)
 
 
 def test_scripting_is_found_in_the_binary_by_its_parameter_group(tmp_path):

@@ -14,6 +14,7 @@ import shutil
 from pathlib import Path
 
 from sitl.disturbance import GPS_MODELS, Disturbance, glitch_params
+from sitl.gps_script import HOLD_MODES
 from sitl.profiles import PROFILES, profile
 
 from .common import UsageError
@@ -130,8 +131,7 @@ async def gps_error_running(link, disturbance: dict | None, lat: float, run_dir:
         if ran:
             from sitl.gps_script import read_record
 
-            applied[:] = read_record(run_dir / "sitl")
-            held["t_boot_s"] = _script_held_from(run_dir / "sitl")
+            applied[:], held["t_boot_s"] = read_record(run_dir / "sitl")
         _write_applied(run_dir / "gps_error.csv", applied)
         record["gps_error"] = {"file": "gps_error.csv", "updates": len(applied),
                                "mechanism": "script" if ran else "param_set",
@@ -142,22 +142,23 @@ async def gps_error_running(link, disturbance: dict | None, lat: float, run_dir:
                                "held_when": "the mission reached its end action, or the vehicle is in LAND, RTL or SMART_RTL"}
 
 
-SCRIPT_NOTE = ("set inside the simulator by its Lua script (sitl/gps_script.py), on the simulated clock: "
-               "the same seed gives the same error at the same simulated moments, whatever the load")
+SCRIPT_NOTE = ("set inside the simulator by its Lua script (sitl/gps_script.py) from the series computed here, on the "
+               "simulated clock: the same seed gives the same error at the same simulated moments, whatever the load")
 PARAM_SET_NOTE = "set by PARAM_SET from this process every period_wall_s of wall time, stamped with the vehicle's clock"
 SCRIPT_START_S = 20.0  # wall seconds for the script to start after the first heartbeat (it starts at boot)
 
 
 async def _script_or_drive(workdir: Path, drive, watch: dict) -> None:
-    """Wait for the simulator's script to show it runs (its record file appears); where it does not
-    within SCRIPT_START_S, drive the error from here (the same process: at worst both set the same values)."""
+    """Wait for the simulator's script to show it runs (a first sample in its record); where it does not
+    within SCRIPT_START_S, drive the error from here (the same series: at worst both set the same values)."""
     import asyncio
 
-    from sitl.gps_script import RECORD_NAME
+    from sitl.gps_script import read_record
 
     deadline = asyncio.get_running_loop().time() + SCRIPT_START_S
     while asyncio.get_running_loop().time() < deadline:
-        if (workdir / RECORD_NAME).exists():
+        rows, held = read_record(workdir)
+        if rows or held is not None:
             watch["script_ran"] = True
             await asyncio.Event().wait()  # until cancelled: the script drives
         await asyncio.sleep(0.2)
@@ -167,22 +168,6 @@ async def _script_or_drive(workdir: Path, drive, watch: dict) -> None:
     finally:
         inner.cancel()
         await asyncio.gather(inner, return_exceptions=True)
-
-
-def _script_held_from(workdir: Path) -> float | None:
-    """When the script began to hold the error: its record's '# held' line."""
-    from sitl.gps_script import RECORD_NAME
-
-    try:
-        for line in (workdir / RECORD_NAME).read_text(encoding="utf-8").splitlines():
-            if line.startswith("# held from t_boot_s "):
-                return float(line.split()[-1])
-    except (OSError, ValueError):
-        pass
-    return None
-
-
-HOLD_MODES = (6, 9, 21)  # RTL, LAND, SMART_RTL
 
 
 def _descending(link, last_seq: int) -> bool:

@@ -1,0 +1,61 @@
+"""In real ArduCopter SITL (skipped without a binary): a disturbed campaign flies again the same, to the
+centimetre, because the GPS error runs inside the simulator on its own clock (sitl/gps_script.py); at
+--speedup 5 twice and at 20, and on a local Ray instance. Uses SITL instances 16 and 17."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.sitl, pytest.mark.slow]
+CLI = [sys.executable, "-m", "mission.cli"]
+ROOT = Path(__file__).resolve().parents[1]
+TOLERANCE_M = 0.02
+DISTURBED = ("--runs", "2", "--jobs", "2", "--seed", "7", "--wind", "5", "--turbulence", "2", "--gps", "standard")
+
+
+def campaign(binary, out, speedup, *extra):
+    r = subprocess.run([*CLI, "verify", "--sitl-binary", str(binary), "--instance", "16", "--speedup", str(speedup),
+                        "--max-fes", "20000", "--out", str(out), "--no-progress", *DISTURBED, *extra],
+                       capture_output=True, text=True, timeout=600, cwd=ROOT)
+    doc = json.loads((out / "campaign.json").read_text())
+    assert doc["summary"]["completed"] == 2, r.stdout + r.stderr
+    return doc
+
+
+@pytest.fixture(scope="module")
+def first(sitl_binary, tmp_path_factory):
+    from sitl.gps_script import has_scripting
+
+    if not has_scripting(sitl_binary):
+        pytest.skip(f"{sitl_binary} has no Lua scripting: its GPS error is driven from outside, which replays only approximately")
+    return campaign(sitl_binary, tmp_path_factory.mktemp("replay") / "a", 5)
+
+
+def assert_same_flights(a, b):
+    for x, y in zip(a["runs"], b["runs"], strict=True):
+        assert x["seed"] == y["seed"]
+        assert x["entered_safe_range"] == y["entered_safe_range"]
+        assert abs(x["cross_track"]["p95"] - y["cross_track"]["p95"]) <= TOLERANCE_M, (x["cross_track"], y["cross_track"])
+        assert abs(x["min_clearance"] - y["min_clearance"]) <= TOLERANCE_M, (x["min_clearance"], y["min_clearance"])
+
+
+def test_the_gps_error_ran_inside_the_simulator(first):
+    for entry in first["runs"]:
+        run = json.loads((Path(entry["run_dir"]) / "run.json").read_text())
+        assert run["disturbance"]["gps_error"]["mechanism"] == "script", run["disturbance"]["gps_error"]
+        assert run["disturbance"]["gps_error"]["updates"] > 50
+
+
+def test_the_same_campaign_twice_flies_the_same(sitl_binary, first, tmp_path):
+    assert_same_flights(first, campaign(sitl_binary, tmp_path / "b", 5))
+
+
+def test_speedup_20_flies_what_speedup_5_flies(sitl_binary, first, tmp_path):
+    assert_same_flights(first, campaign(sitl_binary, tmp_path / "fast", 20))
+
+
+def test_ray_local_flies_what_jobs_fly(sitl_binary, first, tmp_path):
+    pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[cluster]')")
+    assert_same_flights(first, campaign(sitl_binary, tmp_path / "ray", 5, "--ray", "local"))
