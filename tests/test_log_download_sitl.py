@@ -12,20 +12,23 @@ from sololink import solo_stand_in
 from test_solo_sitl import START, built_in_plan, fly, mid_mission  # noqa: F401 (built_in_plan: a fixture)
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
+LINK_CUT_S = 10.0
+
+
+def link_cut(relay) -> None:
+    """The relay drops everything, both ways, for LINK_CUT_S seconds."""
+    relay.cut = True
+    try:
+        time.sleep(LINK_CUT_S)
+    finally:
+        relay.cut = False
 
 
 def test_a_link_cut_flight_is_judged_complete_from_the_downloaded_log(sitl_binary, built_in_plan, tmp_path):  # noqa: F811
-    instance = free_instance((1, 0))
-    port = free_udp_port()
-
-    def cut(relay):
-        relay.cut = True
-        time.sleep(10)
-        relay.cut = False
-
+    port, instance = free_udp_port(), free_instance((1, 0))
     with solo_stand_in(sitl_binary, tmp_path / "solo", instance, START, dest_port=port, speedup=2) as relay:
-        code, output, run = fly(relay, built_in_plan, tmp_path / "run", f"127.0.0.1:{port}", when=mid_mission, action=cut,
-                                timeout=600)
+        code, output, run = fly(relay, built_in_plan, tmp_path / "run", f"127.0.0.1:{port}", when=mid_mission,
+                                action=link_cut, timeout=600)
     print(output)
     got = run["log_download"]
     assert got["complete"], output
