@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .optimum import _segments_free
+from . import visibility
+from .optimum import _segments_free, _shortest_among
 from .polygons import convex_corners_outward, polygon_arrays
 from .problem import PathProblem
 
@@ -31,12 +32,18 @@ BEARINGS = 8  # nodes round each safe range
 OUTSIDE = 1.02 / np.cos(np.pi / BEARINGS)
 NEIGHBOURS = 4  # gap nodes between each obstacle and this many nearest others
 REUSE_PENALTY = 1.6  # a node a route used costs this much more to the next routes (per use)
+# Poles plus buildings' convex corners from which the routes come from the indexed visibility graph.
+MAP_ROUTES_FROM = 1000
 
 
 def route_seeds(problem: PathProblem, count: int) -> list[np.ndarray]:
     """Up to ``count`` distinct decision vectors (D,), shortest route first; fewer where the roadmap
-    has fewer distinct routes, none where it joins start and goal by no route."""
+    has fewer distinct routes, none where it joins start and goal by no route. On a map (MAP_ROUTES_FROM
+    circles or more) the dense roadmap's sight tests would take minutes (11 min for a town of 913
+    obstacles): the routes are then the exact 2D optima of the indexed visibility graph (map_routes)."""
     sc = problem.scenario
+    if _circle_count(sc) >= MAP_ROUTES_FROM and visibility.AVAILABLE:
+        return map_routes(problem, count)
     centers, radii, prisms, corner_nodes = _circles(sc)
     box = (sc.lower[:2], sc.upper[:2])
     nodes = _nodes(sc.start[:2], sc.goal[:2], centers, radii, corner_nodes, box, prisms)
@@ -60,6 +67,44 @@ def route_seeds(problem: PathProblem, count: int) -> list[np.ndarray]:
             if len(out) == count:
                 break
     return out
+
+
+def _circle_count(sc) -> int:
+    return len(sc.obstacles) + sum(len(convex_corners_outward(q)[0]) for q in sc.polygons)
+
+
+def map_routes(problem: PathProblem, count: int) -> list[np.ndarray]:
+    """The shortest way round every obstacle, and the shortest round those that cannot be flown over
+    (the reference optimum's lower bound's own path), as decision vectors: the optimiser starts from
+    the way the exact optimum goes, not from a staircase of streets."""
+    sc = problem.scenario
+    m = sc.safety_margin
+    blocking = sc.heights + m >= sc.z_max
+    prisms_blocking = np.array([q.height + m >= sc.z_max for q in sc.polygons], bool)
+    out, seen = [], set()
+    for poles, prisms in ((np.ones(len(sc.obstacles), bool), np.ones(len(sc.polygons), bool)), (blocking, prisms_blocking)):
+        try:
+            _, pieces = _shortest_among(sc, poles, prisms)
+        except ValueError:
+            continue
+        xy = np.array([sc.start[:2], *[p for piece in pieces if piece[0] == "arc" for p in _apexes(*piece[1:])], sc.goal[:2]])
+        keep = np.ones(len(xy), bool)
+        keep[1:] = np.hypot(*np.diff(xy, axis=0).T) > 1e-9
+        x = _waypoints(xy[keep], problem)
+        if x.tobytes() not in seen:
+            seen.add(x.tobytes())
+            out.append(x)
+    return out[:count]
+
+
+def _apexes(ctr, r, t0, dt) -> np.ndarray:
+    """The corners of the polygon round an arc whose sides are tangent to it, one per quarter turn or
+    less: the route's tangent segments run on into them, so the polyline through start, apexes and
+    goal goes round each circle instead of cutting its chord."""
+    n = max(1, int(np.ceil(abs(dt) / (np.pi / 2) - 1e-9)))
+    step = dt / n
+    t = t0 + step * (np.arange(n) + 0.5)
+    return np.asarray(ctr) + (r / np.cos(step / 2)) * np.stack([np.cos(t), np.sin(t)], axis=1)
 
 
 def _circles(sc):

@@ -108,3 +108,27 @@ def test_a_route_goes_round_the_end_of_a_tree_line():
     path = problem.paths(seeds[0][None])[0]
     assert check_path(sc, path).feasible
     assert problem.terms(seeds[0][None])["length"][0] <= opt.length * 1.02
+
+
+def test_map_routes_follow_the_exact_2d_optima():
+    """On maps the routes are the indexed visibility graph's exact 2D paths (round everything, and
+    round the obstacles that cannot be flown over); where a route has no more corners than the plan
+    has waypoints, its waypoints are those corners and the path through them is collision-free."""
+    from mstlbo.generate import random_mixed_scenario_dict
+    from mstlbo.optimum import _shortest_among
+    from mstlbo.problem import check_path
+    from mstlbo.routes import map_routes
+    from mstlbo.scenario import scenario_from_dict
+
+    sc = scenario_from_dict(random_mixed_scenario_dict(0, poles=8, buildings=3), "mixed")
+    problem = PathProblem(sc)
+    seeds = map_routes(problem, 3)
+    assert 1 <= len(seeds) <= 2 and all(x.shape == (problem.dim,) for x in seeds)
+    assert all(np.all((x >= problem.lower) & (x <= problem.upper)) for x in seeds)
+    length, pieces = _shortest_among(sc, np.ones(len(sc.obstacles), bool), np.ones(len(sc.polygons), bool))
+    arcs = [piece for piece in pieces if piece[0] == "arc"]
+    path = problem.paths(seeds[0])[0]
+    assert len(arcs) <= problem.n_waypoints  # so the route's corners are all waypoints:
+    assert check_path(sc, path).feasible  # round each circle by its apexes, never across a chord
+    # ... a little longer than the optimum (the apexes lie outside the arcs), never shorter.
+    assert length - 1e-9 <= np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1).sum() <= length * 1.02
