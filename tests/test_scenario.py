@@ -97,3 +97,17 @@ def test_goal_above_a_low_obstacle_is_refused(tmp_path):
     f.write_text(json.dumps(enu_dict(obstacles=[(20, 0.5, 1.0, 3.0)])))
     with pytest.raises(ScenarioError, match="goal: lies inside the safe range of obstacles\\[0\\]"):
         load_scenario(f)
+
+
+def test_street_grid_towns_are_valid_maps_of_about_the_size_asked():
+    """The scale benchmark's towns (scripts/scale_benchmark.py): about the obstacle count asked, every
+    building taller than the band (flown round), every kerbside tree below its top (may be flown over)."""
+    from mstlbo.generate import KERB_TREES_PER_BLOCK, street_grid_scenario
+
+    sc = street_grid_scenario(300, seed=2)
+    assert 150 <= sc.n_obstacles <= 450 and KERB_TREES_PER_BLOCK > 0
+    assert all(q.height + sc.safety_margin >= sc.z_max for q in sc.polygons)
+    assert (sc.heights + sc.safety_margin < sc.z_max).any() and (sc.heights <= 25).all()
+    # Start and goal at opposite street corners, clear of every safe range (scenario_from_dict checks).
+    assert sc.goal[0] > 0.9 * (sc.upper[0] - sc.lower[0]) - 20 and sc.goal[1] > 0.9 * (sc.upper[1] - sc.lower[1]) - 20
+    assert street_grid_scenario(300, seed=2).to_dict() == sc.to_dict()  # seeded
