@@ -6,6 +6,13 @@ The relay is a TCP client of SITL's SERIAL0 and sends every MAVLink 1 frame it r
 127.0.0.1:DEST from its own UDP port; frames that come back to that port go into SITL's TCP
 stream if they are MAVLink 1, and are counted and dropped if not. ``cut`` drops everything both ways
 (a link cut); ``inject`` writes a frame into SITL's stream as a second MAVLink client would.
+
+SITL runs with the firmware's OWN default parameters, as a user's vehicle has its own: ArduPilot's
+Tools/autotest/default_params/copter.parm of the tree the binary was built in (found from the binary's
+path, TREE/build/sitl/bin/arducopter), not the project's copter-mstlbo.parm, whose stream rates once hid
+that old firmware streams nothing until asked. A binary with no tree beside it (a downloaded one) gets
+the project's file, and ``relay.params`` says which. The faults a test injects are named as each
+generation names them (``gps_off``, ``low_battery``).
 """
 from __future__ import annotations
 
@@ -108,6 +115,34 @@ class SoloLinkRelay:
             s.close()
 
 
+def own_defaults(binary) -> Path | None:
+    """The copter.parm of the ArduPilot tree ``binary`` was built in (TREE/build/sitl/bin/arducopter)."""
+    path = Path(binary).resolve()
+    if len(path.parents) < 4:
+        return None
+    parm = path.parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm"
+    return parm if parm.is_file() else None
+
+
+def version_of(binary) -> tuple:
+    from sitl.generations import binary_version
+
+    return binary_version(binary) or (99, 0, 0)  # no banner found: take it as today's
+
+
+def gps_off(binary) -> tuple[str, float]:
+    """The parameter that cuts the simulated GPS: SIM_GPS1_ENABLE 0 from 4.7, SIM_GPS_DISABLE 1 before."""
+    return ("SIM_GPS1_ENABLE", 0) if version_of(binary) >= (4, 7) else ("SIM_GPS_DISABLE", 1)
+
+
+def low_battery(binary, volts: float = 13.5) -> list[tuple[str, float]]:
+    """A low-battery failsafe that returns home (RTL), at ``volts`` (above the simulated battery's):
+    BATT_FS_LOW_ACT / BATT_LOW_TIMER / BATT_LOW_VOLT from 3.6, FS_BATT_ENABLE / FS_BATT_VOLTAGE in 3.5."""
+    if version_of(binary) >= (3, 6):
+        return [("BATT_FS_LOW_ACT", 2), ("BATT_LOW_TIMER", 1), ("BATT_LOW_VOLT", volts)]
+    return [("FS_BATT_ENABLE", 2), ("FS_BATT_VOLTAGE", volts)]
+
+
 @contextlib.contextmanager
 def solo_stand_in(binary, workdir: Path, instance: int, home, dest_port: int = 14550, speedup: float = 5.0):
     """SITL (SERIAL0 MAVLink 1) at ``home`` behind a :class:`SoloLinkRelay`; both stopped on exit."""
@@ -117,8 +152,9 @@ def solo_stand_in(binary, workdir: Path, instance: int, home, dest_port: int = 1
     workdir.mkdir(parents=True, exist_ok=True)
     parm = workdir / "solo-link.parm"
     parm.write_text(SOLO_PARM)
+    defaults = own_defaults(binary) or default_params()
     proc = SitlProcess(binary, home=(home[0], home[1], 0.0, 0.0), instance=instance, speedup=speedup,
-                       workdir=workdir / "sitl", params=[default_params(), parm])
+                       workdir=workdir / "sitl", params=[defaults, parm])
     proc.start()
     relay = None
     try:
@@ -130,7 +166,7 @@ def solo_stand_in(binary, workdir: Path, instance: int, home, dest_port: int = 1
                 if time.monotonic() > deadline:
                     raise
                 time.sleep(0.2)
-        relay.sitl = proc
+        relay.sitl, relay.params = proc, defaults
         yield relay
     finally:
         if relay is not None:

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from mission.flown import COLUMNS, read_flown
+from sitl.generations import binary_version
 from sitl_support import cli_process, processes_in, wait_gone
 
-pytestmark = [pytest.mark.sitl, pytest.mark.slow]
+pytestmark = [pytest.mark.sitl, pytest.mark.slow, pytest.mark.sitl_matrix]
 CLI = [sys.executable, "-m", "mission.cli"]
 
 
@@ -41,13 +42,14 @@ def two_runs(sitl_binary, tmp_path_factory):
 
 
 @pytest.mark.parametrize("index", [0, 1])
-def test_flies_the_plan_and_lands_at_the_goal(two_runs, index):
+def test_flies_the_plan_and_lands_at_the_goal(two_runs, index, sitl_binary):
     out, code, output = two_runs[index]
     assert code == 0, output
     run = json.loads((out / "run.json").read_text())
     assert run["status"] == "ok" and run["sitl"]["instance"] == index
     assert run["verify"]["verified"] and run["verify"]["attempts"][-1]["differences"] == []
-    assert "4." in (run["autopilot"]["version"] or "")
+    version = binary_version(sitl_binary)  # the generation flown is the one the binary is
+    assert version is None or ".".join(map(str, version)) in (run["autopilot"]["version"] or ""), run["autopilot"]
     last_seq = run["mission_items"][-1]["seq"]
     f = read_flown(out / "flown.csv")
     assert (out / "flown.csv").read_text().splitlines()[0] == ",".join(COLUMNS)

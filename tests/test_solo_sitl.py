@@ -17,9 +17,9 @@ import pytest
 from mission.flown import COLUMNS, read_flown
 from mstlbo.scenario import load_scenario
 from sitl_support import cli_process, free_instance, free_udp_port, processes_in
-from sololink import solo_stand_in
+from sololink import gps_off, low_battery, solo_stand_in, version_of
 
-pytestmark = [pytest.mark.sitl, pytest.mark.slow]
+pytestmark = [pytest.mark.sitl, pytest.mark.slow, pytest.mark.sitl_matrix]
 CLI = [sys.executable, "-m", "mission.cli"]
 START = load_scenario(None).start_geo
 ALT_HOLD, LAND, RTL = 2, 9, 6
@@ -154,31 +154,31 @@ def watched_to_the_ground(code, output, run, tmp_path, modes):
 
 
 def test_gps_lost_mid_flight(sitl_binary, built_in_plan, tmp_path):
-    """SIM_GPS1_ENABLE 0: the vehicle's EKF failsafe takes over (FS_EKF_ACTION 1: LAND; ALT_HOLD on a
-    Solo); plan-and-fly must not fight it."""
+    """SIM_GPS1_ENABLE 0 (SIM_GPS_DISABLE 1 before 4.7): the vehicle's EKF failsafe takes over
+    (FS_EKF_ACTION 1: LAND; ALT_HOLD on a Solo); plan-and-fly must not fight it."""
     instance = free_instance((1, 0))
     port = free_udp_port()
     with solo_stand_in(sitl_binary, tmp_path / "solo", instance, START, dest_port=port) as relay:
         code, output, run = fly(relay, built_in_plan, tmp_path / "run", f"127.0.0.1:{port}", when=mid_mission,
-                                action=lambda r: r.set_param("SIM_GPS1_ENABLE", 0))
+                                action=lambda r: r.set_param(*gps_off(sitl_binary)))
     print(output)
     watched_to_the_ground(code, output, run, tmp_path, ("LAND", "ALT_HOLD"))
 
 
 def test_battery_failsafe_mid_flight(sitl_binary, built_in_plan, tmp_path):
-    """BATT_LOW_VOLT above the battery's voltage with BATT_FS_LOW_ACT 2 (RTL, a Solo's setting): the
-    vehicle returns by itself; plan-and-fly leaves it in RTL and records it home."""
+    """BATT_LOW_VOLT above the battery's voltage with BATT_FS_LOW_ACT 2 (RTL, a Solo's setting; 3.5's
+    FS_BATT_VOLTAGE and FS_BATT_ENABLE 2): the vehicle returns by itself; plan-and-fly leaves it in RTL and
+    records it home."""
     instance = free_instance((1, 0))
     port = free_udp_port()
 
-    def low_battery(relay):
-        relay.set_param("BATT_FS_LOW_ACT", 2)
-        relay.set_param("BATT_LOW_TIMER", 1)
-        relay.set_param("BATT_LOW_VOLT", 13.5)
+    def low_battery_now(relay):
+        for name, value in low_battery(sitl_binary):
+            relay.set_param(name, value)
 
     with solo_stand_in(sitl_binary, tmp_path / "solo", instance, START, dest_port=port) as relay:
         code, output, run = fly(relay, built_in_plan, tmp_path / "run", f"127.0.0.1:{port}", when=mid_mission,
-                                action=low_battery)
+                                action=low_battery_now)
     print(output)
     f = watched_to_the_ground(code, output, run, tmp_path, ("RTL", "LAND", "SMART_RTL"))
     if run["flight"]["taken_over"]["mode"] == "RTL":
@@ -204,7 +204,8 @@ def test_mode_change_from_a_second_client(sitl_binary, built_in_plan, tmp_path):
 
 def test_second_ctrl_c_returns_by_smart_rtl(sitl_binary, built_in_plan, tmp_path):
     """Ctrl-C mid-flight: LOITER (our own AUTO, so ours to change); Ctrl-C again a second later, while the
-    program finishes: real ArduCopter takes SMART_RTL, and the program has waited for it."""
+    program finishes: real ArduCopter takes SMART_RTL (LAND before 3.6, which has none), and the program
+    has waited for it."""
     instance = free_instance((1, 0))
     port = free_udp_port()
 
@@ -237,8 +238,9 @@ def test_second_ctrl_c_returns_by_smart_rtl(sitl_binary, built_in_plan, tmp_path
     print(output)
     run = json.loads((tmp_path / "run" / "run.json").read_text())
     assert proc.returncode == 130, output
-    assert "switched to LOITER" in output and "SMART_RTL (second interrupt)" in run["flight"]["safe_action"], output
-    assert run["flight"]["final_mode"] == "SMART_RTL" and (tmp_path / "run" / "report.json").exists()
+    back = "SMART_RTL" if version_of(sitl_binary) >= (3, 6) else "LAND"
+    assert "switched to LOITER" in output and f"{back} (second interrupt)" in run["flight"]["safe_action"], output
+    assert run["flight"]["final_mode"] == back and (tmp_path / "run" / "report.json").exists()
     if run["flight"]["left_flying"]:  # it says plainly that it leaves a vehicle returning on its own
         assert "still flying" in output and "no longer watched" in output
     assert not processes_in(tmp_path / "solo" / "sitl")
