@@ -14,8 +14,13 @@ line when its cell comes. (ArduPilot builds Lua with 32-bit integers and floats,
 process could not be run there as Python runs it; the values it sets are float32 parameters either
 way, exactly what a PARAM_SET of the same value sets.)
 
-Timing: the sample of cell k is set from 100 ms before the cell starts (the script runs every 50 ms),
-so the fix at the cell's start always reads it, never the one before. Once the mission reaches its
+Timing: the series is anchored to the mission's start, not to the boot: until the mission runs
+(armed, and the mission running) the error stays at its boot value, cell 0; from the first simulated
+GPS fix after the start (fixes come every 0.2 s from boot), cell k is the k-th fix's. Why: the mission
+starts when this process's commands arrive, at a simulated moment that depends on the machine's load;
+an error keyed to the boot would meet the flight at a different point of its series each time. Each
+cell's sample is set 100 ms before its fix (the script runs every 20 ms), so the fix always reads it,
+never the one before. Once the mission reaches its
 end action, or the vehicle is in LAND, RTL or SMART_RTL, the error is held (mission/cli/disturb.py
 says why). Every sample set is written to ``gps_error.csv`` in SITL's working directory (flushed each
 line), the record of what was flown.
@@ -37,8 +42,9 @@ SCRIPT_NAME = "plan_and_fly_gps_error.lua"
 SERIES_NAME = "gps_error_series.csv"
 RECORD_NAME = "gps_error.csv"
 CSV_HEADER = "t_boot_s,east_m,north_m,up_m"
+RUNNING_LINE = "# running"  # written once the script's first pass used every binding it needs
 LEAD_MS = 100  # set each cell's sample this long before the cell starts
-POLL_MS = 50
+POLL_MS = 20
 SERIES_S = 7200.0  # the series written: two hours of vehicle time (then the last value is held, and said)
 HOLD_MODES = (6, 9, 21)  # RTL, LAND, SMART_RTL
 BOOT_PARAMS = {"SCR_ENABLE": 1.0}
@@ -50,8 +56,9 @@ local out = io.open("{record}", "w")
 out:write("{header}\\n")
 out:flush()
 local DT_MS, LEAD_MS, POLL_MS, LAST_SEQ = {dt_ms}, {lead_ms}, {poll_ms}, {last_seq}
+local RUNNING = "{running}"
 local HOLD = {{{hold}}}
-local k, held, line = 0, false, nil
+local k, held, line, anchor, running = 0, false, nil, nil, false
 
 local function stamp(t_ms)  -- seconds with three decimals, from integers (this Lua's floats are 32-bit)
   return string.format("%d.%03d", t_ms // 1000, t_ms % 1000)
@@ -73,7 +80,20 @@ local function update()
   if held then
     return update, POLL_MS
   end
-  local want = (millis():toint() + LEAD_MS) // DT_MS
+  local now = millis():toint()
+  if not running and arming:is_armed() ~= nil and mission:state() ~= nil then  -- every binding used has answered
+    running = true
+    out:write(RUNNING .. "\\n")
+    out:flush()
+  end
+  if anchor == nil then  -- cell 0 until the mission runs; then cell k at the k-th GPS fix after its start
+    if not (arming:is_armed() and mission:state() == mission.MISSION_RUNNING) then
+      return update, POLL_MS
+    end
+    anchor = (now // DT_MS + 1) * DT_MS
+    out:write("# mission started: cells from t_boot_s " .. stamp(anchor) .. "\\n")
+  end
+  local want = (now - anchor + LEAD_MS) // DT_MS
   if want > k then
     while k < want do
       local next_line = series:read("l")
@@ -87,7 +107,7 @@ local function update()
     param:set("SIM_GPS1_GLTCH_X", tonumber(x))
     param:set("SIM_GPS1_GLTCH_Y", tonumber(y))
     param:set("SIM_GPS1_GLTCH_Z", tonumber(z))
-    out:write(stamp(k * DT_MS) .. "," .. enu .. "\\n")
+    out:write(stamp(anchor + k * DT_MS) .. "," .. enu .. "\\n")
     out:flush()
   end
   return update, POLL_MS
@@ -100,7 +120,7 @@ return update, POLL_MS
 
 def render(process: GaussMarkov, last_seq: int) -> str:
     """The script; ``last_seq`` is the mission's end action, from which the error is held."""
-    return SCRIPT.format(series=SERIES_NAME, record=RECORD_NAME, header=CSV_HEADER, dt_ms=int(round(process.dt * 1000)),
+    return SCRIPT.format(running=RUNNING_LINE, series=SERIES_NAME, record=RECORD_NAME, header=CSV_HEADER, dt_ms=int(round(process.dt * 1000)),
                          lead_ms=LEAD_MS, poll_ms=POLL_MS, last_seq=int(last_seq),
                          hold=", ".join(f"[{m}] = true" for m in HOLD_MODES))
 
@@ -130,6 +150,15 @@ def has_scripting(binary: Path | str) -> bool:
     """Whether the firmware has Lua scripting: its parameter group's prefix, "SCR_", is in the binary."""
     try:
         return b"SCR_\x00" in Path(binary).read_bytes()
+    except OSError:
+        return False
+
+
+def started(workdir: Path) -> bool:
+    """Whether the script runs: its record says so once its first pass has used every binding it needs."""
+    try:
+        with open(Path(workdir) / RECORD_NAME, encoding="utf-8") as f:
+            return any(line.rstrip("\n") == RUNNING_LINE for line in f)
     except OSError:
         return False
 

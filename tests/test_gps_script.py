@@ -17,7 +17,7 @@ needs_lua = pytest.mark.skipif(LUA is None, reason="no lua5.3 here (Debian: apt-
 # ArduPilot's bindings as the script uses them; the scheduler calls update() every POLL_MS of sim time.
 HARNESS = r"""
 local now_ms = 0
-local nav_index, mode = 1, 3
+local nav_index, mode, armed, state = 0, 3, false, 0
 local set_log = io.open(arg[2], "w")
 local ud = {}
 ud.__index = ud
@@ -25,14 +25,17 @@ function ud:toint() return self.v end
 function ud:tofloat() return self.v + 0.0 end
 function millis() return setmetatable({v = now_ms}, ud) end
 param = {set = function(self, name, value) set_log:write(string.format("%d,%s,%.17g\n", now_ms, name, value)) return true end}
-mission = {get_current_nav_index = function(self) return nav_index end}
+mission = {MISSION_STOPPED = 0, MISSION_RUNNING = 1, MISSION_COMPLETE = 2,
+           get_current_nav_index = function(self) return nav_index end, state = function(self) return state end}
+arming = {is_armed = function(self) return armed end}
 vehicle = {get_mode = function(self) return mode end}
 gcs = {send_text = function(self, sev, text) set_log:write(string.format("%d,TEXT,%s\n", now_ms, text)) end}
 local chunk = assert(loadfile(arg[1]))
 local fn, delay = chunk()
-local end_ms, hold_at = tonumber(arg[3]), tonumber(arg[4])
+local end_ms, start_at, hold_at = tonumber(arg[3]), tonumber(arg[4]), tonumber(arg[5])
 while now_ms < end_ms do
   now_ms = now_ms + delay
+  if now_ms >= start_at then armed, state, nav_index = true, 1, 1 end
   if now_ms >= hold_at then nav_index = 99 end
   fn, delay = fn()
 end
@@ -40,11 +43,12 @@ set_log:close()
 """
 
 
-def run_script(tmp_path, process, lat, last_seq, end_ms, hold_at_ms):
+def run_script(tmp_path, process, lat, last_seq, end_ms, hold_at_ms, start_at_ms=0):
     script = gps_script.install(tmp_path, process, lat, last_seq)
     assert (tmp_path / gps_script.SERIES_NAME).exists()
     (tmp_path / "harness.lua").write_text(HARNESS)
-    done = subprocess.run([LUA, str(tmp_path / "harness.lua"), str(script), str(tmp_path / "set.csv"), str(end_ms), str(hold_at_ms)],
+    done = subprocess.run([LUA, str(tmp_path / "harness.lua"), str(script), str(tmp_path / "set.csv"), str(end_ms), str(start_at_ms),
+                           str(hold_at_ms)],
                           cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     sets = [line.split(",", 2) for line in (tmp_path / "set.csv").read_text().splitlines()]
@@ -53,27 +57,32 @@ def run_script(tmp_path, process, lat, last_seq, end_ms, hold_at_ms):
 
 @needs_lua
 @pytest.mark.parametrize("name", ["rtk", "standard"])
-def test_the_script_sets_the_series_python_computed(tmp_path, name):
+def test_the_script_sets_the_series_python_computed_from_the_mission_start(tmp_path, name):
     process = GaussMarkov(GPS_MODELS[name], seed=424242)
-    (record, held), sets = run_script(tmp_path, process, lat=-35.36, last_seq=1 << 30, end_ms=60_000, hold_at_ms=10 ** 9)
-    assert held is None and len(record) == 300  # one sample per 0.2 s cell over 60 s
+    (record, held), sets = run_script(tmp_path, process, lat=-35.36, last_seq=1 << 30, end_ms=70_200, hold_at_ms=10 ** 9,
+                                      start_at_ms=10_030)
+    assert gps_script.started(tmp_path) and held is None
+    # nothing set before the mission ran; then cell k at the k-th fix after its start (fixes every 0.2 s from boot)
+    anchor = 10.2
+    assert len(record) == 300 and record[0][0] == pytest.approx(anchor + 0.2)
     series = process.series(302)
-    for t, e, n, u in record:
-        assert (e, n, u) == tuple(round(v, 4) for v in series[round(t / 0.2)])
+    for k, (t, e, n, u) in enumerate(record, start=1):
+        assert t == pytest.approx(anchor + 0.2 * k)
+        assert (e, n, u) == tuple(round(v, 4) for v in series[k])
     # the parameters set are the sample's, in degrees and metres, as the Python driver sends them
     xs = [(int(t), float(v)) for t, what, v in sets if what == "SIM_GPS1_GLTCH_X"]
-    assert len(xs) == 300
-    want = glitch_params(series[300], -35.36)["SIM_GPS1_GLTCH_X"]
-    assert math.isclose(xs[-1][1], want, rel_tol=1e-8)
+    assert len(xs) == 300 and xs[0][0] >= 10_030
+    assert math.isclose(xs[-1][1], glitch_params(series[300], -35.36)["SIM_GPS1_GLTCH_X"], rel_tol=1e-8)
 
 
 @needs_lua
-def test_each_sample_is_set_before_its_cell_starts_and_held_at_the_end(tmp_path):
+def test_each_sample_is_set_before_its_fix_and_held_at_the_end(tmp_path):
     process = GaussMarkov(GPS_MODELS["standard"], seed=7)
-    (record, held), sets = run_script(tmp_path, process, lat=12.18, last_seq=14, end_ms=20_000, hold_at_ms=12_000)
+    (record, held), sets = run_script(tmp_path, process, lat=12.18, last_seq=14, end_ms=20_000, hold_at_ms=12_000,
+                                      start_at_ms=3_000)
     set_times = [int(t) for t, what, _ in sets if what == "SIM_GPS1_GLTCH_X"]
     for (t_cell, *_), t_set in zip(record, set_times, strict=True):
-        assert t_cell * 1000 - gps_script.LEAD_MS <= t_set < t_cell * 1000  # before the fix at the cell's start
+        assert t_cell * 1000 - gps_script.LEAD_MS <= t_set < t_cell * 1000  # before the fix that reads it
     assert held == 12.0 and record[-1][0] <= 12.0 + gps_script.LEAD_MS / 1000  # nothing set after the end action
     assert any(what == "TEXT" and "held: the mission reached its end action" in text for _, what, text in sets)
 

@@ -149,16 +149,15 @@ SCRIPT_START_S = 20.0  # wall seconds for the script to start after the first he
 
 
 async def _script_or_drive(workdir: Path, drive, watch: dict) -> None:
-    """Wait for the simulator's script to show it runs (a first sample in its record); where it does not
+    """Wait for the simulator's script to show it runs (its record says so); where it does not
     within SCRIPT_START_S, drive the error from here (the same series: at worst both set the same values)."""
     import asyncio
 
-    from sitl.gps_script import read_record
+    from sitl.gps_script import started
 
     deadline = asyncio.get_running_loop().time() + SCRIPT_START_S
     while asyncio.get_running_loop().time() < deadline:
-        rows, held = read_record(workdir)
-        if rows or held is not None:
+        if started(workdir):
             watch["script_ran"] = True
             await asyncio.Event().wait()  # until cancelled: the script drives
         await asyncio.sleep(0.2)
