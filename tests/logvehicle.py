@@ -2,7 +2,8 @@
 (GCS_MAVLINK::handle_log_request_list / handle_log_request_data): LOG_ENTRY per log, LOG_DATA in 90-byte
 chunks at their offsets, nothing while armed.
 
-Faults: ``log_drop`` (probability a LOG_DATA is lost), ``log_pause`` ((after_bytes, seconds): the link
+Faults: ``still_writing`` (listings during which the newest log still grows, as ArduPilot's does for a moment
+after disarming), ``log_drop`` (probability a LOG_DATA is lost), ``log_pause`` ((after_bytes, seconds): the link
 carries no LOG_DATA for that long once that many bytes went out, and requests meanwhile go unanswered;
 seconds may be ``math.inf``: the link never comes back for the log), ``log_rate`` (chunks a second: the
 link's bandwidth).
@@ -26,8 +27,18 @@ class LogVehicle(FakeVehicle):
         self.log_requests: list[tuple[int, int, int]] = []  # (id, ofs, count) as asked
         self.log_ends = 0
         self._quiet_until = 0.0
+        self.still_writing = 0  # for this many listings more the newest log is still being written (its tail not there)
+        self.log_lists = 0
+        self._full_newest: bytes | None = None
 
     def _on_log_request_list(self, msg) -> None:
+        self.log_lists += 1
+        if self.logs:  # while still being written, the newest log is 500 bytes shorter per listing to come
+            newest = max(self.logs)
+            self._full_newest = self.logs[newest] if self._full_newest is None else self._full_newest
+            short = 500 * self.still_writing
+            self.logs[newest] = self._full_newest[:len(self._full_newest) - short]
+            self.still_writing = max(0, self.still_writing - 1)
         ids = sorted(self.logs)
         if not ids:
             self.send(self.mav.log_entry_encode(0, 0, 0, 0, 0))

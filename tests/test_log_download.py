@@ -56,7 +56,9 @@ def _downloaded(out, served: bytes, run: dict, vehicle) -> None:
 def test_the_flight_log_is_downloaded_after_landing_over_mavlink2(tmp_path, capsys):
     served = logs(tmp_path)
     with LogVehicle(home=HOME, time_scale=10.0, logs=served, log_drop=0.05, log_pause=(20_000, 2.5)) as v:
+        v.still_writing = 2  # the flight's log grows for two listings after landing: its final size is waited for
         code, out, run = fly(tmp_path, ["--connect", v.url])
+    assert v.log_lists >= 4  # two growing, two that agree
     assert code == 0, run.get("error")
     assert run["vehicle_lock"]["backend"] == "mavsdk"
     _downloaded(out, served[2], run, v)

@@ -25,7 +25,7 @@ async def vehicle_log(link, run_dir: Path, log_id: int | None = None) -> dict:
     """Download the newest log (or ``log_id``) of a disarmed vehicle into ``run_dir``; returns run.json's
     ``log_download`` (``complete`` False with ``error`` when it could not)."""
     from ..vehicle.link import LinkError
-    from ..vehicle.logdownload import download_log, list_logs
+    from ..vehicle.logdownload import download_log, settled_logs
 
     if link.fresh_mode() is None:  # a link just opened: its next heartbeat tells
         try:
@@ -35,7 +35,7 @@ async def vehicle_log(link, run_dir: Path, log_id: int | None = None) -> dict:
     if link.armed is not False or link.fresh_mode() is None:
         return _failed("the vehicle is not seen disarmed (ArduPilot serves its logs on the ground, disarmed)")
     try:
-        entries = await list_logs(link)
+        entries = await settled_logs(link)
         if not entries:
             return _failed("the vehicle offered no log (no LOG_ENTRY answered LOG_REQUEST_LIST)")
         chosen = [e for e in entries if log_id is None or e["id"] == log_id]

@@ -25,6 +25,7 @@ CHUNK = 90  # LOG_DATA's payload
 WINDOW = CHUNK * 512  # bytes asked for per LOG_REQUEST_DATA (a hole is asked for in windows of this)
 STALL_S = 0.5  # no LOG_DATA this long: the outstanding request is lost, ask for the holes again (a link round trip is far less)
 MAX_STALLS = 60  # in a row, without a byte between them: the link is gone, keep the partial file and stop
+SETTLE_S = 1.0  # between two listings that must agree on the newest log's size
 LIST_TIMEOUT_S = 3.0  # ArduPilot answers at once; a vehicle that never does costs this much per flight
 PROGRESS_EVERY_S = 2.0
 
@@ -81,6 +82,21 @@ async def list_logs(link: Link, timeout: float = LIST_TIMEOUT_S) -> list[dict]:
             if len(entries) >= int(m["num_logs"]):
                 break
     return [entries[k] for k in sorted(entries)]
+
+
+async def settled_logs(link: Link, settle_s: float = SETTLE_S, tries: int = 5) -> list[dict]:
+    """:func:`list_logs` until the newest log's size stops changing (ArduPilot writes out its buffer for a
+    moment after disarming, and a LOG_ENTRY's size is the size when it was sent)."""
+    entries = await list_logs(link)
+    for _ in range(tries):
+        if not entries:
+            return entries
+        await asyncio.sleep(settle_s)
+        again = await list_logs(link)
+        if again and again[-1] == entries[-1]:
+            return again
+        entries = again
+    return entries
 
 
 def _target(link: Link) -> dict:
