@@ -10,7 +10,9 @@ line of the copy: what each generation calls the same thing, read in the generat
 - MAVn_* (4.7's stream rates) were SRn-1_* before 4.7: dropped (the file sets SR0_* too);
 - GPS1_DELAY_MS was GPS_DELAY_MS before 4.6;
 - FENCE_ACTION 5 (SmartRTL or Land) exists from 4.1; before, 2 (always land) from 3.6, and before
-  3.6 only 1 (RTL or Land).
+  3.6 only 1 (RTL or Land);
+- 3.6's new LOITER: LOIT_SPEED and LOIT_ACC_MAX were WPNAV_LOIT_SPEED and WPNAV_LOIT_MAXA in 3.5;
+  LOIT_ANG_MAX, LOIT_BRK_* and LAND_ALT_LOW have no 3.5 counterpart: dropped (solo.parm's lines).
 
 The version comes from the binary itself: its banner ("ArduCopter V4.7.0-dev", "APM:Copter V3.5.4") is
 a string constant in it.
@@ -39,6 +41,10 @@ def binary_version(path) -> tuple[int, int, int] | None:
     return None
 
 
+RENAMED_BEFORE_3_6 = {"LOIT_SPEED": "WPNAV_LOIT_SPEED", "LOIT_ACC_MAX": "WPNAV_LOIT_MAXA"}
+NEW_IN_3_6 = {"LOIT_ANG_MAX", "LOIT_BRK_ACCEL", "LOIT_BRK_DELAY", "LOIT_BRK_JERK", "LAND_ALT_LOW"}
+
+
 def _fence_action(value: str, version) -> str | None:
     if value.strip() != "5" or version >= (4, 1):
         return None
@@ -55,6 +61,11 @@ def adapt_line(line: str, version: tuple) -> tuple[str | None, str | None]:
         return None, f"{name} dropped: named SR{int(name[3:name.index('_')]) - 1}_{name[name.index('_') + 1:]} before 4.7"
     if name == "GPS1_DELAY_MS" and version < (4, 6):
         return f"GPS_DELAY_MS {value}  # adapted: GPS1_DELAY_MS from 4.6", "GPS1_DELAY_MS written GPS_DELAY_MS (its name before 4.6)"
+    if version < (3, 6) and name in RENAMED_BEFORE_3_6:
+        old = RENAMED_BEFORE_3_6[name]
+        return f"{old} {value}  # adapted: {name} from 3.6", f"{name} written {old} (its name before 3.6)"
+    if version < (3, 6) and name in NEW_IN_3_6:
+        return None, f"{name} dropped: new in 3.6"
     if name == "FENCE_ACTION":
         new = _fence_action(value, version)
         if new is not None:

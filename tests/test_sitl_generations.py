@@ -49,6 +49,17 @@ def test_each_generation_gets_the_names_it_knows():
     assert set(names(v35)) == set(today) - {n for n in today if n.startswith("MAV1_")} - {"GPS1_DELAY_MS"} | {"GPS_DELAY_MS"}
 
 
+def test_the_solo_profile_for_35():
+    """--vehicle solo's solo.parm names 3.6's LOITER; 3.5.4 SITL did not know 7 of its lines (asked one by one)."""
+    from sitl.profiles import PROFILES
+
+    text = PROFILES["solo"].params[0].read_text()
+    v35, changes = adapt_text(text, (3, 5, 4))
+    got = names(v35)
+    assert got["WPNAV_LOIT_SPEED"] == names(text)["LOIT_SPEED"] and "LOIT_BRK_JERK" not in got and len(changes) == 7
+    assert adapt_text(text, (3, 6, 12))[1] == []
+
+
 def test_an_old_binary_is_started_with_its_own_names(tmp_path):
     fake = fake_with_banner(tmp_path, "APM:Copter V3.5.4")
     work = tmp_path / "w"
