@@ -107,6 +107,11 @@ def plain_frames(items: list[Item]) -> list[Item]:
     return [replace(i, frame=SAME_FRAME.get(i.frame, i.frame)) for i in items]
 
 
+def land_without_direction(items: list[Item]) -> list[Item]:
+    """NAV_LAND with param4 0: what firmware before 3.6 keeps (it stores no param4 and answers 0)."""
+    return [replace(i, param4=0.0) if i.command == NAV_LAND else i for i in items]
+
+
 def waypoint_seqs(items: list[Item]) -> tuple[int, int]:
     """(seq of the first waypoint after the start, seq of the goal) in a mission built by build_mission.
 

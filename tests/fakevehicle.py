@@ -52,6 +52,7 @@ FIRMWARE_LACKS = {
     "smart_rtl": (3, 6),          # SMART_RTL mode
     "mission_item_int": (3, 4),   # MISSION_ITEM_INT
     "int_frames": (4, 1),         # MAV_FRAME_*_INT in a mission item (before: MISSION_ACK UNSUPPORTED_FRAME)
+    "land_direction": (3, 6),     # NAV_LAND's param4 kept as a direction flag (before: read back as 0)
 }
 # FENCE_POINT: compiled out of current ArduPilot (AC_POLYFENCE_FENCE_POINT_PROTOCOL_SUPPORT 0 in the 4.7
 # source); when that began is not known here: this double assumes 4.5.
@@ -633,8 +634,8 @@ class FakeVehicle:
         if mtype == 0 and msg.seq == 0:  # ArduPilot: item 0 is always its home
             frame, x, y, z = mavlink.MAV_FRAME_GLOBAL, int(self.home[0] * 1e7), int(self.home[1] * 1e7), self.home[2]
         params = it.params
-        if it.command == mavlink.MAV_CMD_NAV_LAND:  # ArduPilot keeps param4 as a direction flag: +-1
-            params = (*params[:3], -1.0 if params[3] < 0 else 1.0)
+        if it.command == mavlink.MAV_CMD_NAV_LAND:  # ArduPilot keeps param4 as a direction flag: +-1 (3.5: none)
+            params = (*params[:3], 0.0 if self.lacks("land_direction") else (-1.0 if params[3] < 0 else 1.0))
         if mtype == 0 and msg.seq == self.corrupt_seq:
             x += 100  # 1e-5 degrees, about a metre
         self.send(self.mav.mission_item_int_encode(*self.gcs, msg.seq, frame, it.command, int(msg.seq == self.current), 1,

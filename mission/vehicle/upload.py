@@ -9,7 +9,7 @@ from __future__ import annotations
 import asyncio
 import time
 
-from ..items import MISSION_TYPE_FENCE, Item, compare, plain_frames
+from ..items import MISSION_TYPE_FENCE, Item, compare, land_without_direction, plain_frames
 from .link import Link, TransferError
 
 ATTEMPTS = 3
@@ -23,6 +23,7 @@ class UploadError(Exception):
 async def upload_verified(link: Link, items: list[Item], attempts: int = ATTEMPTS, timeout: float = TRANSFER_TIMEOUT_S,
                           say=print) -> dict:
     """Upload ``items`` and verify the read-back; returns the verify record for run.json."""
+    items = for_firmware(link, items)  # what this generation keeps; the read-back is compared with it
     fence = bool(items) and items[0].mission_type == MISSION_TYPE_FENCE
     kind = "fence" if fence else "mission"
     # The fence has no home placeholder: every item counts from seq 0.
@@ -55,9 +56,16 @@ async def _backoff(attempt: int, attempts: int) -> None:
         await asyncio.sleep(0.5 * attempt)
 
 
-async def _transfer(link: Link, items: list[Item], fence: bool, timeout: float) -> list[Item]:
+def for_firmware(link: Link, items: list[Item]) -> list[Item]:
+    """The items as the vehicle's generation takes and keeps them (the same mission to it)."""
     if link.lacks("int_frames"):
         items = plain_frames(items)  # before 4.1 an _INT frame is UNSUPPORTED_FRAME; compare() takes both as one
+    if link.lacks("land_direction"):
+        items = land_without_direction(items)  # 3.5 keeps no NAV_LAND param4: 1 would never read back
+    return items
+
+
+async def _transfer(link: Link, items: list[Item], fence: bool, timeout: float) -> list[Item]:
     try:
         await link.upload(items, fence, timeout)
     except TransferError as exc:
