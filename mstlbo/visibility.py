@@ -283,7 +283,7 @@ def _arc_free(c, t0, dt, ccx, ccy, ccr, dx, dy, dr, ex0, ey0, ex1, ey1, margin, 
 # ---------------------------------------------------------------- occlusion culling
 
 BINS = 1024  # angular bins of the horizon round an expanded circle
-HORIZON_REACH = 120.0  # occluders farther than this (m) are left out of it: the tangents there are tested
+HORIZON_REACH = 300.0  # occluders farther than this (m) are left out of it (the tangents there are tested): 120 m and 600 m were slower on the benchmark towns
 
 
 @_jit
@@ -397,8 +397,9 @@ def _grow_i(a, n):
 @_jit
 def _search(ccx, ccy, ccr, dx, dy, dr, ex0, ey0, ex1, ey1, margin, pe0, pe1, box, grid, tri, tri_in, tri_rho, ostart, oitems):
     """A* over the lazily built tangent graph. Circles 0..K-1, K = start (a point), K + 1 = goal.
-    Returns (length, pred node, pred edge kind, node x, y, circle, angle): kind 0 a segment, 1 a CCW
-    arc, -1 a CW arc; the goal is node 1, the start node 0. length inf: no path."""
+    Returns (length, pred node, pred edge kind, node x, y, circle, angle, counts): kind 0 a segment,
+    1 a CCW arc, -1 a CW arc; the goal is node 1, the start node 0; length inf: no path. counts:
+    (circles expanded, circle pairs past the culling, tangents tested, tangents free), for profiling."""
     n_circ = len(ccr)
     K = n_circ - 2
     gx, gy = ccx[K + 1], ccy[K + 1]
