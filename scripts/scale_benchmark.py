@@ -8,7 +8,7 @@ random rows, median of repeats); a markdown table and a log-log plot of the time
 obstacle count go to --out. Run:
 
     python scripts/scale_benchmark.py [--sizes 100 1000 10000] [--seed 1] [--plan-up-to 1000]
-        [--max-fes 150000] [--peer-python /tmp/ext-venv/bin/python] [--out DIR]
+        [--max-fes 150000] [--peer-python /tmp/ext-venv/bin/python] [--peer-up-to 1000] [--out DIR]
 
 The planner runs as `plan-and-fly --plan-only` plans (default budget, restarts and roadmap routes,
 the 0.5 m flight allowance; the optimum is that of the planning scenario, as plan.json's gap) on the
@@ -158,6 +158,7 @@ def main() -> int:
     p.add_argument("--plan-up-to", type=int, default=1000, help="plan the towns up to this many obstacles")
     p.add_argument("--max-fes", type=int, default=DEFAULT_MAX_FES)
     p.add_argument("--peer-python", help="a Python with extremitypathfinder installed")
+    p.add_argument("--peer-up-to", type=int, default=1000, help="run the peer on the towns up to this many obstacles")
     p.add_argument("--out", default="scale-benchmark", help="where scale.md and scale.png go")
     args = p.parse_args()
     out = Path(args.out)
@@ -178,7 +179,7 @@ def main() -> int:
               f"{row['size_m'][0]:.0f} x {row['size_m'][1]:.0f} m, load {load:.1f}): {optimum_label(opt.exact)} "
               f"{opt.length:.2f} m (feasible 3D path {fmt(opt.upper)} m) in {row['optimum_wall_s']:.2f} s wall, "
               f"{row['optimum_cpu_s']:.2f} s CPU; {row['ns_per_evaluation']:.0f} ns per evaluation", flush=True)
-        if args.peer_python:
+        if args.peer_python and n <= args.peer_up_to:
             mine, w, _ = timed(lambda: blocking_only(planning))
             peer = peer_optimum(args.peer_python, planning)
             if peer:
