@@ -14,11 +14,14 @@ line when its cell comes. (ArduPilot builds Lua with 32-bit integers and floats,
 process could not be run there as Python runs it; the values it sets are float32 parameters either
 way, exactly what a PARAM_SET of the same value sets.)
 
-Timing: the series is anchored to the mission's start, not to the boot: until the mission runs
-(armed, and the mission running) the error stays at its boot value, cell 0; from the first simulated
-GPS fix after the start (fixes come every 0.2 s from boot), cell k is the k-th fix's. Why: the mission
-starts when this process's commands arrive, at a simulated moment that depends on the machine's load;
-an error keyed to the boot would meet the flight at a different point of its series each time. Each
+Timing: the series is anchored to the mission's take-off, not to the boot: until the vehicle leaves
+the ground in its mission (armed, the mission running, ArduCopter's land detector saying it flies)
+the error stays at its boot value, cell 0; from the first simulated GPS fix after that (fixes come
+every 0.2 s from boot), cell k is the k-th fix's. Why: the mission starts when this process's
+commands arrive, at a simulated moment that depends on the machine's load, and the take-off follows
+the start after a spool-up that depends on how long before it the vehicle was armed (0.45 s apart in
+two SITL flights of one seed); an error keyed to the boot, or to the start, met each flight at a
+different point of its series. Each
 cell's sample is set 100 ms before its fix (the script runs every 20 ms), so the fix always reads it,
 never the one before. Once the mission reaches its
 end action, or the vehicle is in LAND, RTL or SMART_RTL, the error is held (mission/cli/disturb.py
@@ -81,17 +84,18 @@ local function update()
     return update, POLL_MS
   end
   local now = millis():toint()
-  if not running and arming:is_armed() ~= nil and mission:state() ~= nil then  -- every binding used has answered
+  if not running and arming:is_armed() ~= nil and mission:state() ~= nil and vehicle:get_likely_flying() ~= nil then
+    -- every binding used has answered
     running = true
     out:write(RUNNING .. "\\n")
     out:flush()
   end
-  if anchor == nil then  -- cell 0 until the mission runs; then cell k at the k-th GPS fix after its start
-    if not (arming:is_armed() and mission:state() == mission.MISSION_RUNNING) then
+  if anchor == nil then  -- cell 0 until the mission's take-off; then cell k at the k-th GPS fix after it
+    if not (arming:is_armed() and mission:state() == mission.MISSION_RUNNING and vehicle:get_likely_flying()) then
       return update, POLL_MS
     end
     anchor = (now // DT_MS + 1) * DT_MS
-    out:write("# mission started: cells from t_boot_s " .. stamp(anchor) .. "\\n")
+    out:write("# took off: cells from t_boot_s " .. stamp(anchor) .. "\\n")
   end
   local want = (now - anchor + LEAD_MS) // DT_MS
   if want > k then

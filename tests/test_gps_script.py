@@ -28,7 +28,7 @@ param = {set = function(self, name, value) set_log:write(string.format("%d,%s,%.
 mission = {MISSION_STOPPED = 0, MISSION_RUNNING = 1, MISSION_COMPLETE = 2,
            get_current_nav_index = function(self) return nav_index end, state = function(self) return state end}
 arming = {is_armed = function(self) return armed end}
-vehicle = {get_mode = function(self) return mode end}
+vehicle = {get_mode = function(self) return mode end, get_likely_flying = function(self) return armed end}
 gcs = {send_text = function(self, sev, text) set_log:write(string.format("%d,TEXT,%s\n", now_ms, text)) end}
 local chunk = assert(loadfile(arg[1]))
 local fn, delay = chunk()
@@ -57,12 +57,12 @@ def run_script(tmp_path, process, lat, last_seq, end_ms, hold_at_ms, start_at_ms
 
 @needs_lua
 @pytest.mark.parametrize("name", ["rtk", "standard"])
-def test_the_script_sets_the_series_python_computed_from_the_mission_start(tmp_path, name):
+def test_the_script_sets_the_series_python_computed_from_the_take_off(tmp_path, name):
     process = GaussMarkov(GPS_MODELS[name], seed=424242)
     (record, held), sets = run_script(tmp_path, process, lat=-35.36, last_seq=1 << 30, end_ms=70_200, hold_at_ms=10 ** 9,
                                       start_at_ms=10_030)
     assert gps_script.started(tmp_path) and held is None
-    # nothing set before the mission ran; then cell k at the k-th fix after its start (fixes every 0.2 s from boot)
+    # nothing set before the take-off; then cell k at the k-th fix after it (fixes every 0.2 s from boot)
     anchor = 10.2
     assert len(record) == 300 and record[0][0] == pytest.approx(anchor + 0.2)
     series = process.series(302)
