@@ -85,3 +85,42 @@ def refusal(fw: Firmware | None) -> str | None:
     instead = "; OpenSolo 3 (ArduCopter 3.5.4) or OpenSolo 4 (4.0.7) can be flown" if fw.stock else ""
     return (f"{fw} is older than the oldest supported {OLDEST[0]}.{OLDEST[1]}: it lacks " + " and ".join(lacking)
             + f"; refusing before anything is uploaded{instead}")
+
+
+@dataclass(frozen=True)
+class Flown:
+    """One generation as it was flown in SITL built from its own source (not as read in its history)."""
+
+    generation: str
+    banner: str  # what the binary says of itself
+    source: str  # the tree and commit it was built from
+    sitl: str  # plan-and-fly --sitl --sitl-binary (MAVSDK, MAVLink 2, the project's parameters for it)
+    solo: str  # --udp solo behind the SoloLink stand-in (pymavlink, MAVLink 1, the firmware's own copter.parm)
+    date: str
+
+
+# Flown on 2026-12-20 on this project's 2-core build machine: the built-in scenario and a 12-tree one
+# (the built-in plus two), --speedup 5; figures are the analysis's own. The commands are in the docs
+# (Flying: firmware generations); the fault flights are tests/test_solo_sitl.py under ARDUCOPTER_SITL_MATRIX.
+FLOWN = (
+    Flown("today", "ArduCopter V4.7.0-dev (2598e9d4)", "github:blitzy-public-samples/ardupilot-blitzy 99c7df4296",
+          "flies; tests/test_mission_sitl.py 3 passed", "flies; tests/test_solo_sitl.py 7 passed (its own copter.parm)",
+          "2026-12-20"),
+    Flown("OpenSolo 4", "ArduCopter V4.0.7 (0bb18a15)", "github:OpenSolo/ardupilot-solo solo-build-ardu4.0.7",
+          "flies, analysis passed: cross-track mean 0.09 m, min clearance 1.36 m (planned 1.51 m)",
+          "flies, analysis passed: cross-track mean 0.12 m, min clearance 1.02 m (WPNAV_ACCEL 100: wider corners)",
+          "2026-12-20"),
+    Flown("ArduCopter 3.6", "ArduCopter V3.6.12 (cb570c06)", "github:bnsgeyer/ardupilot Copter-3.6 cb570c06",
+          "flies, analysis passed: cross-track mean 0.10 m, min clearance 1.34 m",
+          "flies, cross-track mean 0.13 m; min clearance 1.02 m in one flight, 0.98 m (safe range entered by "
+          "0.02 m: analysis failed) in another (WPNAV_ACCEL 100; with 250: 1.35 m)", "2026-12-20"),
+    Flown("OpenSolo 3", "APM:Copter V3.5.4 (284349c3)", "github:Pedals2Paddles/ardupilot Copter-3.5.4",
+          "flies, analysis passed: cross-track mean 0.24 m, min clearance 1.18 m; positions recorded at 5 Hz "
+          "(its GLOBAL_POSITION_INT carries the last GPS fix's time)",
+          "flies to the goal and lands; analysis failed: min clearance 0.77 m (WPNAV_ACCEL 100), 5 Hz positions",
+          "2026-12-20"),
+    Flown("3DR stock", "APM:Copter solo-1.5.3 (3.2-based; AUTOPILOT_VERSION reports 0)",
+          "github:3drobotics/ardupilot-solo (a make-based 3.3-dev tree): not built",
+          "not flown: refused before consent in one line (against the loopback test vehicle speaking as it does)",
+          "not flown: refused likewise", "-"),
+)
