@@ -129,7 +129,7 @@ def plot(path: Path, rows: list[dict]) -> None:
     ax.loglog(n, [r["optimum_cpu_s"] for r in rows], "o--", label="reference optimum (CPU, both threads)")
     planned = [r for r in rows if r.get("plan_wall_s") is not None]
     if planned:
-        ax.loglog([r["obstacles"] for r in planned], [r["plan_wall_s"] for r in planned], "s-", label="plan (optimiser, wall)")
+        ax.loglog([r["obstacles"] for r in planned], [r["plan_wall_s"] for r in planned], "s-", label="plan (routes + optimiser, wall)")
     peers = [r for r in rows if r.get("peer_total_s") is not None]
     if peers:
         ax.loglog([r["obstacles"] for r in peers], [r["peer_total_s"] for r in peers], "^-", label="extremitypathfinder 2D (wall)")
