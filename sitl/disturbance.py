@@ -65,6 +65,10 @@ GPS_MODELS: dict[str, GpsErrorModel | None] = {
 }
 GPS_DT_S = 0.2  # the simulated GPS's own rate (SIM_GPS1_HZ 5): one error sample per fix
 GPS_SMOOTH_S = 5.0  # the lag that makes the error drift smoothly (see GaussMarkov)
+# Gusts, where they replace SITL's own turbulence (its filtered white noise comes from the simulator's
+# random generator, whose sequence depends on how long the simulation ran before take-off): a Dryden-like
+# time scale of seconds for a small multicopter near the ground.
+GUST_TAU_S = 2.0
 
 
 def derive_seed(seed: int, *names) -> int:
@@ -185,6 +189,21 @@ class Disturbance:
     @property
     def active(self) -> bool:
         return self.wind_speed > 0 or self.turbulence > 0 or self.gps_model is not None
+
+    def gust_process(self) -> GaussMarkov | None:
+        """The horizontal gusts (east, north) where SITL's own turbulence is replaced (sitl/disturbance_script.py):
+        a first-order Gauss-Markov per axis with sigma ``turbulence`` and a time constant of GUST_TAU_S."""
+        if self.turbulence <= 0:
+            return None
+        model = GpsErrorModel("gusts", self.turbulence, 0.0, GUST_TAU_S, "plan-and-fly's gusts (sitl/disturbance.py)")
+        return GaussMarkov(model, derive_seed(self.seed, "gusts"), smooth_s=0.0)
+
+    def wind_with(self, gust_east: float, gust_north: float) -> tuple[float, float]:
+        """(SIM_WIND_SPD, SIM_WIND_DIR) of the mean wind plus a gust (m/s east, north); DIR is where it comes from."""
+        frm = math.radians(self.wind_dir)
+        v_e = -self.wind_speed * math.sin(frm) + gust_east  # the air moves away from where it comes from
+        v_n = -self.wind_speed * math.cos(frm) + gust_north
+        return math.hypot(v_e, v_n), math.degrees(math.atan2(-v_e, -v_n)) % 360.0
 
     def gps_process(self) -> GaussMarkov | None:
         model = self.gps_model

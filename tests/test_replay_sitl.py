@@ -1,5 +1,5 @@
 """In real ArduCopter SITL (skipped without a binary): a disturbed campaign flies again the same, to the
-centimetre, because the GPS error runs inside the simulator on its own clock (sitl/gps_script.py); at
+centimetre, because the GPS error runs inside the simulator on its own clock (sitl/disturbance_script.py); at
 --speedup 5 twice and at 20, and on a local Ray instance. Uses SITL instances 16 and 17."""
 import json
 import subprocess
@@ -26,7 +26,7 @@ def campaign(binary, out, speedup, *extra):
 
 @pytest.fixture(scope="module")
 def first(sitl_binary, tmp_path_factory):
-    from sitl.gps_script import has_scripting
+    from sitl.disturbance_script import has_scripting
 
     if not has_scripting(sitl_binary):
         pytest.skip(f"{sitl_binary} has no Lua scripting: its GPS error is driven from outside, which replays only approximately")

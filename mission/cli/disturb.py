@@ -13,8 +13,8 @@ import contextlib
 import shutil
 from pathlib import Path
 
-from sitl.disturbance import GPS_MODELS, Disturbance, glitch_params
-from sitl.gps_script import HOLD_MODES
+from sitl.disturbance import GPS_MODELS, GUST_TAU_S, Disturbance, glitch_params
+from sitl.disturbance_script import HOLD_MODES
 from sitl.profiles import PROFILES, profile
 
 from .common import UsageError
@@ -67,10 +67,10 @@ def disturbance_from_args(args) -> Disturbance:
 
 def sitl_setup(args, disturbance: dict, run_dir: Path, lat: float, last_seq: int = 1 << 30) -> tuple[str, list[Path], dict]:
     """(--model, parameter files, record) for this run's SITL; writes RUN_DIR/sitl/disturbance.parm, and
-    the GPS error's script where the binary has Lua scripting (sitl/gps_script.py: the error then runs on
-    the simulator's own clock). ``disturbance`` is a Disturbance's to_dict(); ``last_seq`` the mission's
+    the disturbance's script where the binary has Lua scripting (sitl/disturbance_script.py: the GPS error and the
+    gusts are then set on the simulator's own clock). ``disturbance`` is a Disturbance's to_dict(); ``last_seq`` the mission's
     end action, from which the error is held."""
-    from sitl import default_params, gps_script
+    from sitl import default_params, disturbance_script
 
     disturbance = Disturbance.from_dict(disturbance)
     prof = profile(args.vehicle)
@@ -89,10 +89,14 @@ def sitl_setup(args, disturbance: dict, run_dir: Path, lat: float, last_seq: int
         path = run_dir / "sitl" / "disturbance.parm"
         path.parent.mkdir(parents=True, exist_ok=True)
         record["boot_params"] = disturbance.boot_params(lat)
-        process = disturbance.gps_process()
-        if process is not None and gps_script.has_scripting(getattr(args, "found_sitl_binary", None) or ""):
-            record["gps_script"] = str(gps_script.install(path.parent, process, lat, last_seq).relative_to(run_dir))
-            record["boot_params"].update(gps_script.BOOT_PARAMS)
+        if disturbance_script.needed(disturbance) and \
+                disturbance_script.has_scripting(getattr(args, "found_sitl_binary", None) or ""):
+            script = disturbance_script.install(path.parent, disturbance, lat, last_seq)
+            record["disturbance_script"] = str(script.relative_to(run_dir))
+            record["boot_params"].update(disturbance_script.boot_params(disturbance))
+            if disturbance.turbulence > 0:
+                record["turbulence"] = (f"gusts set by the script: {disturbance.turbulence:g} m/s per horizontal axis, "
+                                        f"time constant {GUST_TAU_S:g} s, seeded (SITL's own SIM_WIND_TURB off)")
         path.write_text(disturbance.parm_text(lat, record["boot_params"]), encoding="utf-8")
         params.append(path)
     return model, params, record
@@ -112,7 +116,7 @@ async def gps_error_running(link, disturbance: dict | None, lat: float, run_dir:
         return
     applied: list = []
     held: dict = {}
-    from sitl.gps_script import SCRIPT_NAME
+    from sitl.disturbance_script import SCRIPT_NAME
 
     script = (run_dir / "sitl" / "scripts" / SCRIPT_NAME).exists()  # installed by sitl_setup
     watch = {"script_ran": False}
@@ -129,7 +133,7 @@ async def gps_error_running(link, disturbance: dict | None, lat: float, run_dir:
         await asyncio.gather(task, return_exceptions=True)
         ran = watch["script_ran"]
         if ran:
-            from sitl.gps_script import read_record
+            from sitl.disturbance_script import read_record
 
             applied[:], held["t_boot_s"] = read_record(run_dir / "sitl")
         _write_applied(run_dir / "gps_error.csv", applied)
@@ -142,7 +146,7 @@ async def gps_error_running(link, disturbance: dict | None, lat: float, run_dir:
                                "held_when": "the mission reached its end action, or the vehicle is in LAND, RTL or SMART_RTL"}
 
 
-SCRIPT_NOTE = ("set inside the simulator by its Lua script (sitl/gps_script.py) from the series computed here, on the "
+SCRIPT_NOTE = ("set inside the simulator by its Lua script (sitl/disturbance_script.py) from the series computed here, on the "
                "simulated clock: the same seed gives the same error at the same simulated moments, whatever the load")
 PARAM_SET_NOTE = "set by PARAM_SET from this process every period_wall_s of wall time, stamped with the vehicle's clock"
 SCRIPT_START_S = 20.0  # wall seconds for the script to start after the first heartbeat (it starts at boot)
@@ -153,7 +157,7 @@ async def _script_or_drive(workdir: Path, drive, watch: dict) -> None:
     within SCRIPT_START_S, drive the error from here (the same series: at worst both set the same values)."""
     import asyncio
 
-    from sitl.gps_script import started
+    from sitl.disturbance_script import started
 
     deadline = asyncio.get_running_loop().time() + SCRIPT_START_S
     while asyncio.get_running_loop().time() < deadline:

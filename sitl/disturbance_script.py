@@ -1,11 +1,14 @@
-"""The GPS error set inside the simulator, on its own clock: a Lua script for ArduPilot's scripting.
+"""The disturbance set inside the simulator, on its own clock: a Lua script for ArduPilot's scripting.
 
-Why: driven from outside by PARAM_SET every 0.1 s of wall time (mission/vehicle/gps_error.py), the
-error's steps land at moments of simulated time that depend on the machine's load and the speed-up,
-so the same seeds gave different flights. ArduPilot's Lua scripting runs in the simulator's own
-scheduler, whose clock (``millis()``) is simulated time; a script there sets SIM_GPS1_GLTCH_X/Y/Z at
-the same simulated moments whatever the load, so the same seed gives the same disturbance, sample by
-sample.
+Why: driven from outside by PARAM_SET every 0.1 s of wall time (mission/vehicle/gps_error.py), the GPS
+error's steps landed at moments of simulated time that depend on the machine's load and the speed-up,
+and SITL's own turbulence (SIM_WIND_TURB) draws from the simulator's random generator, whose sequence
+depends on how long the simulation ran before take-off: the same seeds gave different flights.
+ArduPilot's Lua scripting runs in the simulator's own scheduler, whose clock (``millis()``) is simulated
+time; a script there sets SIM_GPS1_GLTCH_X/Y/Z and SIM_WIND_SPD/DIR at the same simulated moments
+whatever the load, so the same seed gives the same disturbance, sample by sample. The gusts are then
+plan-and-fly's own (sitl.disturbance: a Gauss-Markov per horizontal axis, sigma ``--turbulence``,
+time constant GUST_TAU_S), and SITL's turbulence is switched off.
 
 The series itself is computed here, by :class:`sitl.disturbance.GaussMarkov` as before, and written
 to a file in SITL's working directory, one line per 0.2 s cell (one per simulated 5 Hz fix): the
@@ -39,9 +42,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from .disturbance import GaussMarkov, glitch_params
+from .disturbance import GPS_DT_S, Disturbance, glitch_params
 
-SCRIPT_NAME = "plan_and_fly_gps_error.lua"
+SCRIPT_NAME = "plan_and_fly_disturbance.lua"
 SERIES_NAME = "gps_error_series.csv"
 RECORD_NAME = "gps_error.csv"
 CSV_HEADER = "t_boot_s,east_m,north_m,up_m"
@@ -52,8 +55,9 @@ SERIES_S = 7200.0  # the series written: two hours of vehicle time (then the las
 HOLD_MODES = (6, 9, 21)  # RTL, LAND, SMART_RTL
 BOOT_PARAMS = {"SCR_ENABLE": 1.0}
 
-SCRIPT = """-- plan-and-fly: this run's GPS error, set inside the simulator on its own clock (sitl/gps_script.py).
--- Cell k's line of SERIES: SIM_GPS1_GLTCH_X, _Y, _Z, then east, north, up (m); cell 0 is in the boot parameters.
+SCRIPT = """-- plan-and-fly: this run's GPS error and wind, set inside the simulator on its own clock (sitl/disturbance_script.py).
+-- Cell k's line of SERIES: SIM_GPS1_GLTCH_X, _Y, _Z, SIM_WIND_SPD, _DIR, then the GPS error's east, north, up (m);
+-- cell 0 is in the boot parameters.
 local series = io.open("{series}", "r")
 local out = io.open("{record}", "w")
 out:write("{header}\\n")
@@ -71,7 +75,7 @@ local function hold(why)
   held = true
   out:write("# held from t_boot_s " .. stamp(millis():toint()) .. ": " .. why .. "\\n")
   out:flush()
-  gcs:send_text(6, "plan-and-fly: GPS error held: " .. why)
+  gcs:send_text(6, "plan-and-fly: disturbance held: " .. why)
 end
 
 local function update()
@@ -107,47 +111,65 @@ local function update()
       end
       line, k = next_line, k + 1
     end
-    local x, y, z, enu = string.match(line, "^([^,]+),([^,]+),([^,]+),(.*)$")
+    local x, y, z, spd, dir, enu = string.match(line, "^([^,]+),([^,]+),([^,]+),([^,]+),([^,]+),(.*)$")
     param:set("SIM_GPS1_GLTCH_X", tonumber(x))
     param:set("SIM_GPS1_GLTCH_Y", tonumber(y))
     param:set("SIM_GPS1_GLTCH_Z", tonumber(z))
+    param:set("SIM_WIND_SPD", tonumber(spd))
+    param:set("SIM_WIND_DIR", tonumber(dir))
     out:write(stamp(anchor + k * DT_MS) .. "," .. enu .. "\\n")
     out:flush()
   end
   return update, POLL_MS
 end
 
-gcs:send_text(6, "plan-and-fly: GPS error script running")
+gcs:send_text(6, "plan-and-fly: disturbance script running")
 return update, POLL_MS
 """
 
 
-def render(process: GaussMarkov, last_seq: int) -> str:
-    """The script; ``last_seq`` is the mission's end action, from which the error is held."""
-    return SCRIPT.format(running=RUNNING_LINE, series=SERIES_NAME, record=RECORD_NAME, header=CSV_HEADER, dt_ms=int(round(process.dt * 1000)),
+def render(last_seq: int) -> str:
+    """The script; ``last_seq`` is the mission's end action, from which the disturbance is held."""
+    return SCRIPT.format(running=RUNNING_LINE, series=SERIES_NAME, record=RECORD_NAME, header=CSV_HEADER, dt_ms=int(round(GPS_DT_S * 1000)),
                          lead_ms=LEAD_MS, poll_ms=POLL_MS, last_seq=int(last_seq),
                          hold=", ".join(f"[{m}] = true" for m in HOLD_MODES))
 
 
-def series_lines(process: GaussMarkov, lat_deg: float, seconds: float = SERIES_S) -> list[str]:
-    """Cells 1.. of the process: the three SIM_GPS1_GLTCH_* values, then east, north, up (m)."""
-    n = int(math.ceil(seconds / process.dt))
+def series_lines(disturbance: Disturbance, lat_deg: float, seconds: float = SERIES_S) -> list[str]:
+    """Cells 1.. of the disturbance: SIM_GPS1_GLTCH_X/Y/Z, SIM_WIND_SPD, SIM_WIND_DIR, then the GPS error's
+    east, north, up (m). Without a GPS error its columns are 0; without turbulence the wind is the mean wind."""
+    n = int(math.ceil(seconds / GPS_DT_S))
+    gps, gusts = disturbance.gps_process(), disturbance.gust_process()
+    errors = gps.series(n + 1)[1:] if gps is not None else [(0.0, 0.0, 0.0)] * n
+    gust = gusts.series(n + 1)[1:] if gusts is not None else [(0.0, 0.0, 0.0)] * n
     rows = []
-    for e, nn, u in process.series(n + 1)[1:]:
+    for (e, nn, u), (ge, gn, _) in zip(errors, gust):
         p = glitch_params((e, nn, u), lat_deg)
+        spd, frm = disturbance.wind_with(ge, gn)
         rows.append(f"{p['SIM_GPS1_GLTCH_X']:.9g},{p['SIM_GPS1_GLTCH_Y']:.9g},{p['SIM_GPS1_GLTCH_Z']:.9g},"
-                    f"{e:.4f},{nn:.4f},{u:.4f}")
+                    f"{spd:.6g},{frm:.6g},{e:.4f},{nn:.4f},{u:.4f}")
     return rows
 
 
-def install(workdir: Path, process: GaussMarkov, lat_deg: float, last_seq: int) -> Path:
+def needed(disturbance: Disturbance) -> bool:
+    """Whether this disturbance changes during the flight (a GPS error, or gusts), which the script sets."""
+    return disturbance.gps_model is not None or disturbance.turbulence > 0
+
+
+def install(workdir: Path, disturbance: Disturbance, lat_deg: float, last_seq: int) -> Path:
     """Write the series into SITL's working directory and the script where SITL looks for scripts."""
     workdir = Path(workdir)
     path = workdir / "scripts" / SCRIPT_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
-    (workdir / SERIES_NAME).write_text("\n".join(series_lines(process, lat_deg)) + "\n", encoding="utf-8")
-    path.write_text(render(process, last_seq), encoding="utf-8")
+    (workdir / SERIES_NAME).write_text("\n".join(series_lines(disturbance, lat_deg)) + "\n", encoding="utf-8")
+    path.write_text(render(last_seq), encoding="utf-8")
     return path
+
+
+def boot_params(disturbance: Disturbance) -> dict[str, float]:
+    """What the boot parameters change where the script runs: scripting on, and SITL's own turbulence off
+    (the script's gusts replace it)."""
+    return {**BOOT_PARAMS, **({"SIM_WIND_TURB": 0.0} if disturbance.turbulence > 0 else {})}
 
 
 def has_scripting(binary: Path | str) -> bool:
