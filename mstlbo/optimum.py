@@ -61,6 +61,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,6 +83,8 @@ TWO_PI = 2.0 * math.pi
 # over a spatial index (mstlbo.visibility): compiled, it loads in a second, which a small scene would
 # not win back.
 INDEXED_FROM = 150
+# The branch and bound's 2D searches run this many at once (threads; the compiled search releases the GIL).
+SEARCH_THREADS = min(2, os.cpu_count() or 1)
 # Segment-circle pairs checked at once: a few tens of MB of temporaries, whatever the scene.
 CHUNK = 2_000_000
 
@@ -128,16 +131,28 @@ def optimum(scenario: Scenario, method: str = "auto") -> Optimum:
                 plan_lengths[k] = (math.inf, None)
         return plan_lengths[k][0]
 
+    def prefetch(ks):  # the 2D optima of several candidates at once: the compiled search releases the GIL
+        todo = [k for k in dict.fromkeys(ks) if k not in plan_lengths]
+        if len(todo) > 1 and SEARCH_THREADS > 1:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(min(len(todo), SEARCH_THREADS)) as pool:
+                list(pool.map(plan_length, todo))
+
     def climb(k):
         t = ts[k]
         return abs(dz) if t == -math.inf else max(abs(dz), max(t - start[2], 0.0) + max(t - goal[2], 0.0))
 
     # The least of hypot(L2(t_k), V(t_k)) over k, by branch and bound: L2 never grows with k and V
     # never shrinks, so no k strictly between i and j beats hypot(L2(t_j), V(t_{i+1})).
+    prefetch([0, (len(ts) - 1) // 2])  # the round-everything candidate and the first midpoint
     best_k = min((0, len(ts) - 1), key=lambda k: math.hypot(plan_length(k), climb(k)))
     best = math.hypot(plan_length(best_k), climb(best_k))
     stack = [(0, len(ts) - 1)]
     while stack:
+        # The midpoints of the next intervals that survive the bound, computed together.
+        prefetch([(i + j) // 2 for i, j in stack[-SEARCH_THREADS:]
+                  if j - i > 1 and math.hypot(plan_length(j), climb(i + 1)) < best])
         i, j = stack.pop()
         if j - i <= 1 or math.hypot(plan_length(j), climb(i + 1)) >= best:
             continue
