@@ -97,6 +97,19 @@ def map_routes(problem: PathProblem, count: int) -> list[np.ndarray]:
     return out[:count]
 
 
+def auto_waypoints(scenario, limit: int = 100) -> int | None:
+    """``--waypoints auto``: one waypoint per turn of the exact 2D path round every obstacle (an
+    apex per quarter turn of each arc, _apexes), so that the plan can follow the way the optimum goes
+    (10 waypoints cannot follow a 1.2 km route through a town: +28 % against +0.4 % with its 84
+    turns, docs). At least 1, at most ``limit``; None where no way round exists."""
+    try:
+        _, pieces = _shortest_among(scenario, np.ones(len(scenario.obstacles), bool), np.ones(len(scenario.polygons), bool))
+    except ValueError:
+        return None
+    turns = sum(len(_apexes(*piece[1:])) for piece in pieces if piece[0] == "arc")
+    return int(min(max(turns, 1), limit))
+
+
 def _apexes(ctr, r, t0, dt) -> np.ndarray:
     """The corners of the polygon round an arc whose sides are tangent to it, one per quarter turn or
     less: the route's tangent segments run on into them, so the polyline through start, apexes and

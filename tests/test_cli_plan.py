@@ -212,3 +212,35 @@ def test_a_lower_bound_is_called_a_bound_in_the_summary_and_on_plan_png(tmp_path
     ax = Figure().subplots()
     draw_top_view(ax, load_scenario(None), {"plan": np.asarray(doc["path_enu"])}, ref.path, True)
     assert "exact optimum" in ax.get_legend_handles_labels()[1]
+
+
+def test_waypoints_auto_takes_one_per_turn_of_the_way_round(tmp_path):
+    """--waypoints auto: as many interior waypoints as the exact 2D path round every obstacle has
+    turns (an apex per quarter turn of each arc), written to plan.json's scenario; --waypoints N as
+    given; anything else refused in one line."""
+    import math
+
+    from mstlbo.optimum import _shortest_among
+    from mstlbo.planning import with_allowance
+    from mstlbo.scenario import scenario_from_dict
+
+    data = enu_dict(goal=(40, 0, 5), box=((-10, -15), (50, 15)), obstacles=[(10, 0.5, 2.0), (22, -0.5, 2.0), (32, 1.0, 1.5)],
+                    waypoints=10)
+    f = tmp_path / "three.json"
+    f.write_text(json.dumps(data))
+    grown = with_allowance(scenario_from_dict(data, "three"), 0.5)
+    _, pieces = _shortest_among(grown, np.ones(3, bool), np.zeros(0, bool))
+    turns = sum(max(1, math.ceil(abs(p[4]) / (math.pi / 2) - 1e-9)) for p in pieces if p[0] == "arc")
+    assert 1 <= turns < 10
+    r = run("--plan-only", "--scenario", str(f), "--waypoints", "auto", "--max-fes", "20000", "--no-progress",
+            "--out", str(tmp_path / "auto"))
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "auto" / "plan.json").read_text())
+    assert doc["scenario"]["waypoints"] == turns and len(doc["waypoints"]) == turns + 2 and doc["feasible"]
+    assert doc["gap_percent"] < 2
+    r = run("--plan-only", "--scenario", str(f), "--waypoints", "3", "--max-fes", "5000", "--no-progress",
+            "--out", str(tmp_path / "three"))
+    assert r.returncode == 0 and len(json.loads((tmp_path / "three" / "plan.json").read_text())["waypoints"]) == 5
+    for bad in ("0", "many"):
+        r = run("--plan-only", "--scenario", str(f), "--waypoints", bad, "--no-progress", "--out", str(tmp_path / bad))
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--waypoints" in r.stderr and not (tmp_path / bad).exists()

@@ -61,7 +61,7 @@ def plan_from_args(args):
     reference Optimum the plan was measured against, for write_plan_files)."""
     from mstlbo.planning import plan_with_reference
 
-    scenario = load_scenario(args.scenario)
+    scenario = with_waypoints(load_scenario(args.scenario), getattr(args, "waypoints", None), getattr(args, "flight_allowance", 0.0))
     if args.max_fes < 1:
         raise UsageError(f"--max-fes must be >= 1, got {args.max_fes}")
     if args.flight_allowance < 0:
@@ -72,6 +72,31 @@ def plan_from_args(args):
         scenario, args.algorithm, args.seed, args.max_fes, args.collision, progress=not args.no_progress,
         allowance=args.flight_allowance, restarts=args.restarts, routes=False if getattr(args, "no_routes", False) else None)
     return scenario, doc, result, reference
+
+
+def with_waypoints(scenario, value: str | None, allowance: float = 0.0):
+    """The scenario with ``--waypoints N|auto`` interior waypoints (None: as it is)."""
+    if value is None:
+        return scenario
+    from mstlbo.scenario import scenario_from_dict
+
+    if value == "auto":
+        from mstlbo.planning import with_allowance
+        from mstlbo.routes import auto_waypoints
+
+        try:
+            n = auto_waypoints(with_allowance(scenario, allowance))
+        except ValueError:  # the allowance itself is refused later, in one line
+            n = None
+        n = scenario.n_waypoints if n is None else n  # no way round: the plan will say so
+    else:
+        try:
+            n = int(value)
+        except ValueError:
+            raise UsageError(f"--waypoints: expected a number of waypoints or 'auto', got {value!r}") from None
+        if not 1 <= n <= 100:
+            raise UsageError(f"--waypoints: must be between 1 and 100, got {n}")
+    return scenario_from_dict({**scenario.to_dict(), "waypoints": n}, scenario.source)
 
 
 def run_dir_for(args, name: str) -> Path:

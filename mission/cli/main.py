@@ -78,6 +78,9 @@ def main_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-routes", action="store_true",
                    help="with --restarts > 1, start every run from random paths only (default: half of them start "
                         "from a route of a roadmap round the obstacles; docs: Planning, 'The default plan')")
+    p.add_argument("--waypoints", metavar="N|auto",
+                   help="interior waypoints to plan with instead of the scenario's: N (1-100), or 'auto': one per turn "
+                        "of the shortest way round every obstacle (for maps; written to plan.json's scenario)")
     p.add_argument("--out", metavar="DIR", help="output/run directory (default: runs/TIMESTAMP-SCENARIO)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     fly = p.add_argument_group("flight")
