@@ -8,9 +8,9 @@ random rows, median of repeats); a markdown table and a log-log plot of the time
 obstacle count go to --out. Run:
 
     python scripts/scale_benchmark.py [--sizes 100 1000 10000] [--seed 1] [--plan-up-to 1000]
-        [--max-fes 150000] [--peer-python /tmp/ext-venv/bin/python] [--peer-up-to 1000] [--out DIR]
+        [--max-fes 150000] [--waypoints 10|auto] [--peer-python /tmp/ext-venv/bin/python] [--peer-up-to 1000] [--out DIR]
 
-The planner runs as `plan-and-fly --plan-only` plans (default budget, restarts and roadmap routes,
+The planner runs as `plan-and-fly --plan-only [--waypoints N|auto]` plans (default budget, restarts and routes,
 the 0.5 m flight allowance; the optimum is that of the planning scenario, as plan.json's gap) on the
 towns up to --plan-up-to obstacles. --peer-python: a Python with extremitypathfinder (it pins
 numpy < 2, so never the project's environment) that computes the 2D optimum among the blocking
@@ -157,6 +157,7 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=1, help="the town's seed (and the planner's)")
     p.add_argument("--plan-up-to", type=int, default=1000, help="plan the towns up to this many obstacles")
     p.add_argument("--max-fes", type=int, default=DEFAULT_MAX_FES)
+    p.add_argument("--waypoints", default="10", help="interior waypoints of the plans: N or 'auto' (plan-and-fly --waypoints)")
     p.add_argument("--peer-python", help="a Python with extremitypathfinder installed")
     p.add_argument("--peer-up-to", type=int, default=1000, help="run the peer on the towns up to this many obstacles")
     p.add_argument("--out", default="scale-benchmark", help="where scale.md and scale.png go")
@@ -188,27 +189,31 @@ def main() -> int:
                 print(f"  2D among the blocking obstacles: ours {mine:.2f} m in {w:.2f} s; extremitypathfinder "
                       f"{peer['length']:.2f} m in {peer['total_s']:.2f} s ({peer['prepare_s']:.2f} s preparing)", flush=True)
         if n <= args.plan_up_to:
-            (problem, result), row["plan_wall_s"], row["plan_cpu_s"] = timed(
-                lambda: optimise(planning, seed=args.seed, max_fes=args.max_fes, restarts=DEFAULT_RESTARTS))
+            from mission.cli.common import with_waypoints
+
+            (plan_sc, (problem, result)), row["plan_wall_s"], row["plan_cpu_s"] = timed(lambda: (
+                s := with_waypoints(planning, args.waypoints), optimise(s, seed=args.seed, max_fes=args.max_fes, restarts=DEFAULT_RESTARTS)))
+            row["waypoints"] = plan_sc.n_waypoints
             length = float(result.terms["length"])
             row.update(plan_m=length, feasible=bool(result.feasible), optimiser_s=result.wall_time,
                        gap_percent=100 * (length - opt.length) / opt.length,
                        gap_upper_percent=None if opt.upper is None else 100 * (length - opt.upper) / opt.upper)
-            print(f"  plan: {length:.2f} m, {'feasible' if result.feasible else 'NOT FEASIBLE'}, "
+            print(f"  plan ({plan_sc.n_waypoints} waypoints): {length:.2f} m, {'feasible' if result.feasible else 'NOT FEASIBLE'}, "
                   f"{row['gap_percent']:+.2f}% vs the {optimum_label(opt.exact)}, {fmt(row['gap_upper_percent'], '+.2f', '%')} "
                   f"vs the 3D path; {row['plan_wall_s']:.1f} s wall (the optimiser's own clock {result.wall_time:.1f} s)",
                   flush=True)
         rows.append(row)
     head = ("| obstacles (trees + buildings) | town | optimum (m) | 3D path (m) | optimum time wall / CPU (s) | "
-            "plan (m) | gap vs optimum / 3D path | plan time (s) | ns per evaluation |")
-    lines = [f"Street-grid towns (scripts/scale_benchmark.py --sizes {' '.join(map(str, args.sizes))} --seed {args.seed}), "
+            "plan (m, waypoints) | gap vs optimum / 3D path | plan time (s) | ns per evaluation |")
+    lines = [f"Street-grid towns (scripts/scale_benchmark.py --sizes {' '.join(map(str, args.sizes))} --seed {args.seed} "
+             f"--waypoints {args.waypoints}), "
              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {platform.processor() or platform.machine()}, "
              f"{os.cpu_count()} cores, load averages at each row's start: "
              + ", ".join(f"{r['load']:.1f}" for r in rows) + ".", "", head, "|" + "---|" * 9]
     for r in rows:
         lines.append(f"| {r['obstacles']} ({r['poles']} + {r['buildings']}) | {r['size_m'][0]:.0f} x {r['size_m'][1]:.0f} m | "
                      f"{r['optimum_m']:.2f} ({'exact' if r['exact'] else 'lower bound'}) | {fmt(r['upper_m'])} | "
-                     f"{r['optimum_wall_s']:.2f} / {r['optimum_cpu_s']:.2f} | {fmt(r.get('plan_m'))} | "
+                     f"{r['optimum_wall_s']:.2f} / {r['optimum_cpu_s']:.2f} | {fmt(r.get('plan_m'))}{', %d' % r['waypoints'] if 'waypoints' in r else ''} | "
                      f"{fmt(r.get('gap_percent'), '+.2f', '%')} / {fmt(r.get('gap_upper_percent'), '+.2f', '%')} | "
                      f"{fmt(r.get('plan_wall_s'), '.1f')} | {r['ns_per_evaluation']:.0f} |")
     if any("peer_m" in r for r in rows):
