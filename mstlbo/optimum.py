@@ -66,7 +66,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import visibility
 from .polygons import _point_segment, convex_corners, polygon_arrays, prism_gaps, segment_prism_sd
 from .problem import segment_axis_distance
 from .scenario import Scenario
@@ -275,11 +274,20 @@ def _shortest_among(scenario: Scenario, poles: np.ndarray, prisms_kept: np.ndarr
         centers = np.concatenate([centers, corners])
         radii = np.concatenate([radii, np.full(len(corners), scenario.safety_margin)])
     box = (scenario.lower[:2], scenario.upper[:2])
-    if method == "indexed" or (method == "auto" and len(radii) >= INDEXED_FROM and visibility.AVAILABLE):
+    if method == "indexed" or (method == "auto" and len(radii) >= INDEXED_FROM and indexed_available()):
+        from . import visibility  # numba is imported here, never for the small scenes
+
         return visibility.shortest_indexed(scenario.start[:2], scenario.goal[:2], centers, radii, n_poles, box,
                                            [np.asarray(q.xy, float) for q in walls], scenario.safety_margin)
     prisms = polygon_arrays(scenario, polygons=walls) if walls else None
     return shortest_2d(scenario.start[:2], scenario.goal[:2], centers, radii, box, prisms)
+
+
+def indexed_available() -> bool:
+    """Whether the indexed search can run (numba installed), without importing numba."""
+    import importlib.util
+
+    return importlib.util.find_spec("numba") is not None
 
 
 def _clears(path: np.ndarray, scenario: Scenario, which: np.ndarray, which_prisms=None) -> bool:

@@ -20,8 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import visibility
-from .optimum import _segments_free, _shortest_among
+from .optimum import _segments_free, _shortest_among, indexed_available
 from .polygons import convex_corners_outward, polygon_arrays
 from .problem import PathProblem
 
@@ -42,7 +41,7 @@ def route_seeds(problem: PathProblem, count: int) -> list[np.ndarray]:
     circles or more) the dense roadmap's sight tests would take minutes (11 min for a town of 913
     obstacles): the routes are then the exact 2D optima of the indexed visibility graph (map_routes)."""
     sc = problem.scenario
-    if _circle_count(sc) >= MAP_ROUTES_FROM and visibility.AVAILABLE:
+    if _circle_count(sc) >= MAP_ROUTES_FROM and indexed_available():
         return map_routes(problem, count)
     centers, radii, prisms, corner_nodes = _circles(sc)
     box = (sc.lower[:2], sc.upper[:2])

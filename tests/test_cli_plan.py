@@ -130,11 +130,12 @@ def test_plan_only_as_a_command_freezes_the_heap_at_its_end(tmp_path):
 
 def test_plan_only_loads_no_vehicle_layer_and_none_of_the_heavy_modules_it_does_not_use(tmp_path):
     """Start-up time: --plan-only flies nothing and draws with matplotlib's Figure, so MAVSDK,
-    pymavlink, rerun and pyplot stay unimported, and loading the kernels does not import scipy.linalg."""
+    pymavlink, rerun and pyplot stay unimported, and loading the kernels does not import scipy.linalg;
+    the built-in scenario's optimum is too small for the indexed search, which loads only for maps."""
     code = ("import sys; from mission.cli import main; "
             f"main(['--plan-only', '--no-progress', '--max-fes', '600', '--restarts', '2', '--out', {str(tmp_path)!r}]); "
-            "print(sorted(m for m in ('mavsdk', 'pymavlink', 'rerun', 'matplotlib.pyplot', 'scipy.linalg', 'mission.vehicle') "
-            "if m in sys.modules))")
+            "print(sorted(m for m in ('mavsdk', 'pymavlink', 'rerun', 'matplotlib.pyplot', 'scipy.linalg', 'mission.vehicle', "
+            "'mstlbo.visibility') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert out.stdout.strip().splitlines()[-1] == "[]"
     assert (tmp_path / "plan.png").stat().st_size > 0
