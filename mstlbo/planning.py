@@ -127,7 +127,12 @@ def plan_with_reference(scenario: Scenario, algorithm: str = "mstlbo", seed: int
                         collision: str = "segment", progress: bool = False, allowance: float = 0.0, restarts: int = 1,
                         polish: float | None = None, routes: bool | None = None):
     """As :func:`plan`, and the reference Optimum it measured the plan against (None: no collision-free
-    path exists), for plan.png (write_outputs) without computing it again."""
+    path exists), for plan.png (write_outputs) without computing it again. A scenario whose
+    "waypoints" is "auto" is planned with one waypoint per turn of the way round (routes.with_waypoints)."""
+    if scenario.auto_waypoints:
+        from .routes import with_waypoints
+
+        scenario = with_waypoints(scenario, None, allowance)
     planning = with_allowance(scenario, allowance)
     problem, result = optimise(planning, algorithm, seed, max_fes, collision, progress=progress, restarts=restarts,
                                polish=polish, routes=routes)

@@ -109,6 +109,34 @@ def auto_waypoints(scenario, limit: int = 100) -> int | None:
     return int(min(max(turns, 1), limit))
 
 
+def with_waypoints(scenario, value=None, allowance: float = 0.0):
+    """The scenario with ``value`` interior waypoints: N (1-100), "auto" (auto_waypoints, on the
+    scenario grown by the flight ``allowance``, as it is planned), or None: as the scenario says (its
+    "waypoints": "auto" resolved). Raises ValueError for anything else."""
+    from .scenario import ScenarioError, scenario_from_dict
+
+    if value is None:
+        if not scenario.auto_waypoints:
+            return scenario
+        value = "auto"
+    if value == "auto":
+        from .planning import with_allowance
+
+        try:
+            n = auto_waypoints(with_allowance(scenario, allowance))
+        except ScenarioError:  # the allowance itself is refused where the plan is made, in one line
+            n = None
+        n = scenario.n_waypoints if n is None else n  # no way round: the plan will say so
+    else:
+        try:
+            n = int(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"expected a number of waypoints or 'auto', got {value!r}") from None
+        if not 1 <= n <= 100:
+            raise ValueError(f"must be between 1 and 100, got {n}")
+    return scenario_from_dict({**scenario.to_dict(), "waypoints": n}, scenario.source)
+
+
 def _apexes(ctr, r, t0, dt) -> np.ndarray:
     """The corners of the polygon round an arc whose sides are tangent to it, one per quarter turn or
     less: the route's tangent segments run on into them, so the polyline through start, apexes and

@@ -18,6 +18,7 @@ from .errors import ScenarioError
 from .frame import LocalFrame
 
 BUILTIN = "nha-trang"
+DEFAULT_WAYPOINTS = 10
 # A start or goal this close to a safe range's edge lies on it, not inside (m): converting lat/lon to
 # the local frame and back moves a point by ~1e-10 m, and the safe range is open (its edge may be flown).
 EDGE_TOLERANCE = 1.0e-6
@@ -77,6 +78,9 @@ class Scenario:
     safety_margin: float
     n_waypoints: int
     polygons: tuple[Prism, ...] = ()
+    # "waypoints": "auto" in the file: plan with one waypoint per turn of the way round the obstacles
+    # (mission.cli.common.with_waypoints resolves it; until then n_waypoints is DEFAULT_WAYPOINTS).
+    auto_waypoints: bool = False
 
     @property
     def n_obstacles(self) -> int:
@@ -126,7 +130,7 @@ class Scenario:
             "obstacles": obstacles,
             **({"polygons": polygons} if polygons else {}),
             "safety_margin": self.safety_margin,
-            "waypoints": self.n_waypoints,
+            "waypoints": "auto" if self.auto_waypoints else self.n_waypoints,
         }
 
 
@@ -228,7 +232,8 @@ def scenario_from_dict(data, source: str = "<scenario>", base_dir: str | Path | 
     margin = _get(data, "safety_margin", "safety_margin", source, required=False, default=1.0)
     if margin < 0:
         raise ScenarioError(source, "safety_margin", f"must be >= 0, got {margin}")
-    n_wp = _get(data, "waypoints", "waypoints", source, int, required=False, default=10)
+    auto = data.get("waypoints") == "auto"
+    n_wp = DEFAULT_WAYPOINTS if auto else _get(data, "waypoints", "waypoints", source, int, required=False, default=DEFAULT_WAYPOINTS)
     if not 1 <= n_wp <= 100:
         raise ScenarioError(source, "waypoints", f"must be between 1 and 100, got {n_wp}")
 
@@ -303,7 +308,7 @@ def scenario_from_dict(data, source: str = "<scenario>", base_dir: str | Path | 
     return Scenario(
         name=name, description=description, source=source, frame=frame, corner_a=a, corner_b=b,
         start_geo=start, goal_geo=goal, start=s, goal=g, lower=lower, upper=upper, z_min=z_min, z_max=z_max,
-        obstacles=tuple(obstacles), safety_margin=margin, n_waypoints=n_wp, polygons=tuple(polygons),
+        obstacles=tuple(obstacles), safety_margin=margin, n_waypoints=n_wp, polygons=tuple(polygons), auto_waypoints=auto,
     )
 
 

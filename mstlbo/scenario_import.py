@@ -62,8 +62,9 @@ def scenario_dict_from_files(files, start, goal, area=None, name=None, start_alt
                     "corner_b": {"lat": area[2], "lon": area[3], "alt": band[1]}}
     scenario = scenario_from_dict(data, "<import>")
     out = scenario.to_dict()
-    lines.append(f"altitude band [{band[0]:g}, {band[1]:g}] m, safety margin {safety_margin:g} m, {waypoints} waypoints; "
-                 f"trees without a crown diameter: radius {options.tree_radius:g} m; {options.level_height:g} m per building level"
+    lines.append(f"altitude band [{band[0]:g}, {band[1]:g}] m, safety margin {safety_margin:g} m, "
+                 + ("waypoints: auto (one per turn of the way round, chosen when planning); " if waypoints == "auto" else f"{waypoints} waypoints; ")
+                 + f"trees without a crown diameter: radius {options.tree_radius:g} m; {options.level_height:g} m per building level"
                  + ("" if options.building_height is None else f"; buildings without height or levels: {options.building_height:g} m"))
     out["description"] = "Imported by plan-and-fly scenario import. " + "; ".join(lines)
     return out, lines

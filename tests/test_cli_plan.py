@@ -245,3 +245,11 @@ def test_waypoints_auto_takes_one_per_turn_of_the_way_round(tmp_path):
     for bad in ("0", "many"):
         r = run("--plan-only", "--scenario", str(f), "--waypoints", bad, "--no-progress", "--out", str(tmp_path / bad))
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--waypoints" in r.stderr and not (tmp_path / bad).exists()
+    # "waypoints": "auto" in the scenario file (scenario import's default) plans the same way, no option needed.
+    f.write_text(json.dumps({**data, "waypoints": "auto"}))
+    r = run("--plan-only", "--scenario", str(f), "--max-fes", "5000", "--no-progress", "--out", str(tmp_path / "file-auto"))
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "file-auto" / "plan.json").read_text())["scenario"]["waypoints"] == turns
+    f.write_text(json.dumps({**data, "waypoints": "seven"}))
+    r = run("--plan-only", "--scenario", str(f), "--no-progress", "--out", str(tmp_path / "seven"))
+    assert r.returncode == 2 and "three.json: waypoints: must be an integer" in r.stderr and r.stderr.count("\n") == 1

@@ -270,6 +270,11 @@ def test_scenario_import_command(tmp_path, capsys):
     assert "1 pole(s), 0 polygon(s)" in printed and "area: the bounding box" in printed and "2.5 m per building level" in printed
     sc = load_scenario(out)
     assert len(sc.obstacles) == 1 and sc.polygons[0].height == 7.5
+    # The waypoints are chosen when planning (one per turn of the way round), unless a number is given.
+    assert sc.auto_waypoints and json.loads(out.read_text())["waypoints"] == "auto"
+    assert main([*argv, "--force", "--waypoints", "12"]) == 0 and json.loads(out.read_text())["waypoints"] == 12
+    assert main([*argv, "--force", "--waypoints", "twelve"]) == 2 and "--waypoints: expected a number" in capsys.readouterr().err
+    assert main([*argv, "--force"]) == 0
     # The area holds start, goal and every safe range with 10 m to spare.
     assert sc.lower[0] <= -10 + 1e-3 and sc.upper[0] >= 50 - 1e-3 and sc.lower[1] <= -10 + 1e-3
     assert "2.5 m per building level" in sc.description

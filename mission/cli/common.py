@@ -75,28 +75,13 @@ def plan_from_args(args):
 
 
 def with_waypoints(scenario, value: str | None, allowance: float = 0.0):
-    """The scenario with ``--waypoints N|auto`` interior waypoints (None: as it is)."""
-    if value is None:
-        return scenario
-    from mstlbo.scenario import scenario_from_dict
+    """The scenario with ``--waypoints N|auto`` interior waypoints (mstlbo.routes.with_waypoints)."""
+    from mstlbo.routes import with_waypoints as resolve
 
-    if value == "auto":
-        from mstlbo.planning import with_allowance
-        from mstlbo.routes import auto_waypoints
-
-        try:
-            n = auto_waypoints(with_allowance(scenario, allowance))
-        except ValueError:  # the allowance itself is refused later, in one line
-            n = None
-        n = scenario.n_waypoints if n is None else n  # no way round: the plan will say so
-    else:
-        try:
-            n = int(value)
-        except ValueError:
-            raise UsageError(f"--waypoints: expected a number of waypoints or 'auto', got {value!r}") from None
-        if not 1 <= n <= 100:
-            raise UsageError(f"--waypoints: must be between 1 and 100, got {n}")
-    return scenario_from_dict({**scenario.to_dict(), "waypoints": n}, scenario.source)
+    try:
+        return resolve(scenario, value, allowance)
+    except ValueError as exc:
+        raise UsageError(f"--waypoints: {exc}") from None
 
 
 def run_dir_for(args, name: str) -> Path:

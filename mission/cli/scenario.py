@@ -59,7 +59,8 @@ def import_parser() -> argparse.ArgumentParser:
     p.add_argument("--start-alt", type=float, default=5.0, help="start altitude, m (default 5)")
     p.add_argument("--goal-alt", type=float, default=5.0, help="goal altitude, m (default 5)")
     p.add_argument("--safety-margin", type=float, default=1.0, help="m (default 1)")
-    p.add_argument("--waypoints", type=int, default=10, help="interior waypoints (default 10)")
+    p.add_argument("--waypoints", default="auto", metavar="N|auto",
+                   help="interior waypoints, or 'auto': one per turn of the way round the obstacles, chosen when planning (default auto)")
     p.add_argument("--name", help="scenario name (default: the first file's name)")
     p.add_argument("--tree-radius", type=float, default=d.tree_radius, help=f"radius of a tree without diameter_crown, m (default {d.tree_radius:g})")
     p.add_argument("--level-height", type=float, default=d.level_height, help=f"metres per building:level (default {d.level_height:g})")
@@ -93,6 +94,11 @@ def scenario_command(argv: list[str]) -> int:
             v = getattr(args, flag)
             if v is not None and not v > 0:
                 raise UsageError(f"--{flag.replace('_', '-')}: must be > 0, got {v}")
+        if args.waypoints != "auto":
+            try:
+                args.waypoints = int(args.waypoints)
+            except ValueError:
+                raise UsageError(f"--waypoints: expected a number of waypoints or 'auto', got {args.waypoints!r}") from None
         out = Path(args.out)
         if out.exists() and not args.force:
             raise UsageError(f"--out: {out} exists (use --force to overwrite it)")
