@@ -26,9 +26,11 @@ the start after a spool-up that depends on how long before it the vehicle was ar
 two SITL flights of one seed); an error keyed to the boot, or to the start, met each flight at a
 different point of its series. Each
 cell's sample is set 100 ms before its fix (the script runs every 20 ms), so the fix always reads it,
-never the one before. Once the mission reaches its
-end action, or the vehicle is in LAND, RTL or SMART_RTL, the error is held (mission/cli/disturb.py
-says why). Every sample set is written to ``gps_error.csv`` in SITL's working directory (flushed each
+never the one before. Once the mission reaches its end action, or the vehicle is in LAND, RTL or
+SMART_RTL, the GPS error is held (mission/cli/disturb.py says why) and the gusts end, the mean wind
+staying: a landed copter in a strong held gust was never seen to land by ArduCopter's land detector
+(SITL 4.7, --wind 5 --turbulence 2: 3 of 3 flights still armed at the 180 s limit), and SITL's own
+turbulence stops on the ground too. Every sample set is written to ``gps_error.csv`` in SITL's working directory (flushed each
 line), the record of what was flown.
 
 Where it runs: the binary must have scripting (:func:`has_scripting` looks for its parameter group
@@ -64,6 +66,7 @@ out:write("{header}\\n")
 out:flush()
 local DT_MS, LEAD_MS, POLL_MS, LAST_SEQ = {dt_ms}, {lead_ms}, {poll_ms}, {last_seq}
 local RUNNING = "{running}"
+local MEAN_WIND_SPD, MEAN_WIND_DIR = {mean_spd}, {mean_dir}
 local HOLD = {{{hold}}}
 local k, held, line, anchor, running = 0, false, nil, nil, false
 
@@ -71,8 +74,10 @@ local function stamp(t_ms)  -- seconds with three decimals, from integers (this 
   return string.format("%d.%03d", t_ms // 1000, t_ms % 1000)
 end
 
-local function hold(why)
+local function hold(why)  -- the GPS error stays as it is; the gusts end (the mean wind), as SITL's own do on the ground
   held = true
+  param:set("SIM_WIND_SPD", MEAN_WIND_SPD)
+  param:set("SIM_WIND_DIR", MEAN_WIND_DIR)
   out:write("# held from t_boot_s " .. stamp(millis():toint()) .. ": " .. why .. "\\n")
   out:flush()
   gcs:send_text(6, "plan-and-fly: disturbance held: " .. why)
@@ -128,9 +133,10 @@ return update, POLL_MS
 """
 
 
-def render(last_seq: int) -> str:
+def render(disturbance: Disturbance, last_seq: int) -> str:
     """The script; ``last_seq`` is the mission's end action, from which the disturbance is held."""
-    return SCRIPT.format(running=RUNNING_LINE, series=SERIES_NAME, record=RECORD_NAME, header=CSV_HEADER, dt_ms=int(round(GPS_DT_S * 1000)),
+    return SCRIPT.format(mean_spd=repr(float(disturbance.wind_speed)), mean_dir=repr(float(disturbance.wind_dir)),
+                         running=RUNNING_LINE, series=SERIES_NAME, record=RECORD_NAME, header=CSV_HEADER, dt_ms=int(round(GPS_DT_S * 1000)),
                          lead_ms=LEAD_MS, poll_ms=POLL_MS, last_seq=int(last_seq),
                          hold=", ".join(f"[{m}] = true" for m in HOLD_MODES))
 
@@ -162,7 +168,7 @@ def install(workdir: Path, disturbance: Disturbance, lat_deg: float, last_seq: i
     path = workdir / "scripts" / SCRIPT_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
     (workdir / SERIES_NAME).write_text("\n".join(series_lines(disturbance, lat_deg)) + "\n", encoding="utf-8")
-    path.write_text(render(last_seq), encoding="utf-8")
+    path.write_text(render(disturbance, last_seq), encoding="utf-8")
     return path
 
 

@@ -113,5 +113,9 @@ def test_the_gusts_are_set_from_the_take_off_and_their_statistics_are_the_turbul
         assert abs(mean) < 0.6 and 1.5 < sd < 2.5  # 2950 samples of a process with a 2 s time constant
     lag1 = sum(a * b for a, b in zip(gust_n, gust_n[1:])) / sum(a * a for a in gust_n)
     assert lag1 == pytest.approx(math.exp(-0.2 / GUST_TAU_S), abs=0.03)
+    (record, held), sets = run_script(tmp_path, d, lat=12.18, last_seq=14, end_ms=40_000, hold_at_ms=30_000,
+                                      start_at_ms=10_000)
+    last = [(what, float(v)) for t, what, v in sets if what in ("SIM_WIND_SPD", "SIM_WIND_DIR") and int(t) >= 30_000]
+    assert last == [("SIM_WIND_SPD", 5.0), ("SIM_WIND_DIR", 90.0)]  # held: the gusts end, the mean wind stays
     calm = Disturbance(seed=3, wind_speed=5.0, wind_dir=90.0)
     assert not disturbance_script.needed(calm) and disturbance_script.needed(d)
