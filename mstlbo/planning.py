@@ -132,7 +132,7 @@ def plan_with_reference(scenario: Scenario, algorithm: str = "mstlbo", seed: int
     if scenario.auto_waypoints:
         from .routes import with_waypoints
 
-        scenario = with_waypoints(scenario, None, allowance)
+        scenario = with_waypoints(scenario, None, with_allowance(scenario, allowance))
     planning = with_allowance(scenario, allowance)
     problem, result = optimise(planning, algorithm, seed, max_fes, collision, progress=progress, restarts=restarts,
                                polish=polish, routes=routes)

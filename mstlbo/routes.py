@@ -109,23 +109,19 @@ def auto_waypoints(scenario, limit: int = 100) -> int | None:
     return int(min(max(turns, 1), limit))
 
 
-def with_waypoints(scenario, value=None, allowance: float = 0.0):
-    """The scenario with ``value`` interior waypoints: N (1-100), "auto" (auto_waypoints, on the
-    scenario grown by the flight ``allowance``, as it is planned), or None: as the scenario says (its
-    "waypoints": "auto" resolved). Raises ValueError for anything else."""
-    from .scenario import ScenarioError, scenario_from_dict
+def with_waypoints(scenario, value=None, grown=None):
+    """The scenario with ``value`` interior waypoints: N (1-100), "auto" (auto_waypoints, counted on
+    ``grown``, the scenario as it is planned, safe ranges grown by the flight allowance; default the
+    scenario itself), or None: as the scenario says (its "waypoints": "auto" resolved). Raises
+    ValueError for anything else."""
+    from .scenario import scenario_from_dict
 
     if value is None:
         if not scenario.auto_waypoints:
             return scenario
         value = "auto"
     if value == "auto":
-        from .planning import with_allowance
-
-        try:
-            n = auto_waypoints(with_allowance(scenario, allowance))
-        except ScenarioError:  # the allowance itself is refused where the plan is made, in one line
-            n = None
+        n = auto_waypoints(scenario if grown is None else grown)
         n = scenario.n_waypoints if n is None else n  # no way round: the plan will say so
     else:
         try:

@@ -76,10 +76,16 @@ def plan_from_args(args):
 
 def with_waypoints(scenario, value: str | None, allowance: float = 0.0):
     """The scenario with ``--waypoints N|auto`` interior waypoints (mstlbo.routes.with_waypoints)."""
+    from mstlbo.planning import with_allowance
     from mstlbo.routes import with_waypoints as resolve
+    from mstlbo.scenario import ScenarioError
 
     try:
-        return resolve(scenario, value, allowance)
+        grown = with_allowance(scenario, allowance) if allowance and (value == "auto" or scenario.auto_waypoints) else None
+    except (ScenarioError, ValueError):  # the allowance itself is refused where the plan is made, in one line
+        grown = None
+    try:
+        return resolve(scenario, value, grown)
     except ValueError as exc:
         raise UsageError(f"--waypoints: {exc}") from None
 
