@@ -369,8 +369,8 @@ def flight_argv(camp: Campaign, i: int, seed: int, target: str) -> list[str]:
     argv = ["--plan", str(camp.plan_path), "--out", str(run_dir(camp, i)), "--no-progress", "--no-viewer",
             "--speed", repr(a.speed), "--end", a.end, "--max-home-distance", repr(a.max_home_distance),
             "--seed", str(a.seed), "--disturbance-seed", str(seed)]
-    if camp.vargs.connect:
-        return ["--connect", target, "--yes", *argv]
+    if camp.vargs.connect:  # simulators: the campaign judges each from its telemetry, its log stays where it is
+        return ["--connect", target, "--yes", "--no-log-download", *argv]
     argv += ["--sitl", "--instance", target, "--speedup", repr(a.speedup), "--sitl-binary", str(a.found_sitl_binary),
              "--vehicle", a.vehicle, "--wind", repr(a.wind), "--turbulence", repr(a.turbulence), "--gps", a.gps]
     if a.wind_dir is not None:
