@@ -23,7 +23,7 @@ from .link import (AUTO, LOITER, MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_ACCEPT
                    MSG_GLOBAL_POSITION_INT, MSG_MISSION_CURRENT, RTL, Link, LinkError, TransferError)
 
 POSITION_RATE_HZ = 20.0  # asked of the vehicle; flown.csv needs >= 10 Hz
-MISSION_CURRENT_RATE_HZ = 10.0  # flown.csv's seq column: when an item began is known to 0.1 s (the analysis window ends there)
+MISSION_CURRENT_RATE_HZ = POSITION_RATE_HZ  # flown.csv's seq column: each sample knows the item it flew (the analysis window ends where the goal item began)
 ARM_TIMEOUT_S = 60.0
 AIRBORNE_M = 1.0  # above home: the vehicle has taken off
 TELEMETRY_SILENCE_S = 5.0  # wall seconds without the autopilot's HEARTBEAT or a position: the link is lost
