@@ -454,8 +454,12 @@ def _search(ccx, ccy, ccr, dx, dy, dr, ex0, ey0, ex1, ey1, margin, pe0, pe1, box
                 if d == c or expanded[d]:
                     continue
                 bx0, by0 = ccx[d] - ccx[c], ccy[d] - ccy[c]
-                k = int((math.atan2(by0, bx0) % TWO_PI) / (TWO_PI / BINS)) % BINS
-                if (far_small[k] if ccr[d] <= small else far_big[k]) < math.hypot(bx0, by0):
+                bearing = math.atan2(by0, bx0)
+                if bearing < 0.0:
+                    bearing += TWO_PI
+                k = min(int(bearing * (BINS / TWO_PI)), BINS - 1)
+                f = far_small[k] if ccr[d] <= small else far_big[k]
+                if f * f < bx0 * bx0 + by0 * by0:  # hidden for every tangent (far is inf where open)
                     continue
                 n_pairs += 1
                 r1, r2 = ccr[c], ccr[d]
