@@ -25,11 +25,8 @@ commands arrive, at a simulated moment that depends on the machine's load, and t
 the start after a spool-up that depends on how long before it the vehicle was armed (0.45 s apart in
 two SITL flights of one seed); an error keyed to the boot, or to the start, met each flight at a
 different point of its series. Each
-cell's sample (a cell a second: the processes are sampled every fifth step of their 0.2 s grid) is set
-500 ms of simulated time before its fix, and the script runs every 20 ms. Why a second and half of it
-ahead: the script runs in its own thread, which at --speedup 20 on two loaded cores was seen to run
-late by more than the 100 ms of simulated time (5 ms of wall time) that 0.2 s cells left it, and the
-flights then differed by 0.08 m. Once the mission reaches its end action, or the vehicle is in LAND, RTL or
+cell's sample is set 100 ms before its fix (the script runs every 20 ms), so the fix always reads it,
+never the one before. Once the mission reaches its end action, or the vehicle is in LAND, RTL or
 SMART_RTL, the GPS error is held (mission/cli/disturb.py says why) and the gusts end, the mean wind
 staying: a landed copter in a strong held gust was never seen to land by ArduCopter's land detector
 (SITL 4.7, --wind 5 --turbulence 2: 3 of 3 flights still armed at the 180 s limit), and SITL's own
@@ -54,8 +51,7 @@ SERIES_NAME = "gps_error_series.csv"
 RECORD_NAME = "gps_error.csv"
 CSV_HEADER = "t_boot_s,east_m,north_m,up_m"
 RUNNING_LINE = "# running"  # written once the script's first pass used every binding it needs
-CELL_S = 1.0  # a sample a second: the simulator's scripting thread may run late at high speed-ups (see below)
-LEAD_MS = 500  # set each cell's sample this long (simulated) before the fix at its start
+LEAD_MS = 100  # set each cell's sample this long before the cell starts
 POLL_MS = 20
 SERIES_S = 7200.0  # the series written: two hours of vehicle time (then the last value is held, and said)
 HOLD_MODES = (6, 9, 21)  # RTL, LAND, SMART_RTL
@@ -140,7 +136,7 @@ return update, POLL_MS
 def render(disturbance: Disturbance, last_seq: int) -> str:
     """The script; ``last_seq`` is the mission's end action, from which the disturbance is held."""
     return SCRIPT.format(mean_spd=repr(float(disturbance.wind_speed)), mean_dir=repr(float(disturbance.wind_dir)),
-                         running=RUNNING_LINE, series=SERIES_NAME, record=RECORD_NAME, header=CSV_HEADER, dt_ms=int(round(CELL_S * 1000)),
+                         running=RUNNING_LINE, series=SERIES_NAME, record=RECORD_NAME, header=CSV_HEADER, dt_ms=int(round(GPS_DT_S * 1000)),
                          lead_ms=LEAD_MS, poll_ms=POLL_MS, last_seq=int(last_seq),
                          hold=", ".join(f"[{m}] = true" for m in HOLD_MODES))
 
@@ -148,10 +144,10 @@ def render(disturbance: Disturbance, last_seq: int) -> str:
 def series_lines(disturbance: Disturbance, lat_deg: float, seconds: float = SERIES_S) -> list[str]:
     """Cells 1.. of the disturbance: SIM_GPS1_GLTCH_X/Y/Z, SIM_WIND_SPD, SIM_WIND_DIR, then the GPS error's
     east, north, up (m). Without a GPS error its columns are 0; without turbulence the wind is the mean wind."""
-    n, step = int(math.ceil(seconds / CELL_S)), int(round(CELL_S / GPS_DT_S))
+    n = int(math.ceil(seconds / GPS_DT_S))
     gps, gusts = disturbance.gps_process(), disturbance.gust_process()
-    errors = gps.series(n * step + 1)[step::step] if gps is not None else [(0.0, 0.0, 0.0)] * n
-    gust = gusts.series(n * step + 1)[step::step] if gusts is not None else [(0.0, 0.0, 0.0)] * n
+    errors = gps.series(n + 1)[1:] if gps is not None else [(0.0, 0.0, 0.0)] * n
+    gust = gusts.series(n + 1)[1:] if gusts is not None else [(0.0, 0.0, 0.0)] * n
     rows = []
     for (e, nn, u), (ge, gn, _) in zip(errors, gust):
         p = glitch_params((e, nn, u), lat_deg)

@@ -60,19 +60,19 @@ def run_script(tmp_path, disturbance, lat, last_seq, end_ms, hold_at_ms, start_a
 def test_the_script_sets_the_series_python_computed_from_the_take_off(tmp_path, name):
     d = Disturbance(seed=424242, gps=name)
     process = d.gps_process()
-    (record, held), sets = run_script(tmp_path, d, lat=-35.36, last_seq=1 << 30, end_ms=71_000, hold_at_ms=10 ** 9,
+    (record, held), sets = run_script(tmp_path, d, lat=-35.36, last_seq=1 << 30, end_ms=70_200, hold_at_ms=10 ** 9,
                                       start_at_ms=10_030)
     assert disturbance_script.started(tmp_path) and held is None
-    # nothing set before the take-off; then cell k at the k-th whole second after it (on the 0.2 s fix grid)
-    anchor = 11.0
-    assert len(record) == 60 and record[0][0] == pytest.approx(anchor + 1.0)
-    series = process.series(310)
+    # nothing set before the take-off; then cell k at the k-th fix after it (fixes every 0.2 s from boot)
+    anchor = 10.2
+    assert len(record) == 300 and record[0][0] == pytest.approx(anchor + 0.2)
+    series = process.series(302)
     for k, (t, e, n, u) in enumerate(record, start=1):
-        assert t == pytest.approx(anchor + 1.0 * k)
-        assert (e, n, u) == tuple(round(v, 4) for v in series[5 * k])  # every fifth step of the 0.2 s grid
+        assert t == pytest.approx(anchor + 0.2 * k)
+        assert (e, n, u) == tuple(round(v, 4) for v in series[k])
     # the parameters set are the sample's, in degrees and metres, as the Python driver sends them
     xs = [(int(t), float(v)) for t, what, v in sets if what == "SIM_GPS1_GLTCH_X"]
-    assert len(xs) == 60 and xs[0][0] >= 10_030
+    assert len(xs) == 300 and xs[0][0] >= 10_030
     assert math.isclose(xs[-1][1], glitch_params(series[300], -35.36)["SIM_GPS1_GLTCH_X"], rel_tol=1e-8)
 
 
@@ -110,9 +110,9 @@ def test_the_gusts_are_set_from_the_take_off_and_their_statistics_are_the_turbul
     for g in (gust_e, gust_n):
         mean = sum(g) / len(g)
         sd = (sum((x - mean) ** 2 for x in g) / len(g)) ** 0.5
-        assert abs(mean) < 0.6 and 1.5 < sd < 2.5  # 590 samples a second apart, time constant 2 s
+        assert abs(mean) < 0.6 and 1.5 < sd < 2.5  # 2950 samples of a process with a 2 s time constant
     lag1 = sum(a * b for a, b in zip(gust_n, gust_n[1:])) / sum(a * a for a in gust_n)
-    assert lag1 == pytest.approx(math.exp(-1.0 / GUST_TAU_S), abs=0.08)
+    assert lag1 == pytest.approx(math.exp(-0.2 / GUST_TAU_S), abs=0.03)
     (record, held), sets = run_script(tmp_path, d, lat=12.18, last_seq=14, end_ms=40_000, hold_at_ms=30_000,
                                       start_at_ms=10_000)
     last = [(what, float(v)) for t, what, v in sets if what in ("SIM_WIND_SPD", "SIM_WIND_DIR") and int(t) >= 30_000]
