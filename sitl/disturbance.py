@@ -69,6 +69,10 @@ GPS_SMOOTH_S = 5.0  # the lag that makes the error drift smoothly (see GaussMark
 # random generator, whose sequence depends on how long the simulation ran before take-off): a Dryden-like
 # time scale of seconds for a small multicopter near the ground.
 GUST_TAU_S = 2.0
+# ... through a first-order lag, so that the wind changes little from one 0.2 s sample to the next: the script
+# that sets it runs in the simulator's own thread, a few milliseconds late now and then, and a step of the
+# wind is felt the moment it is set (unsmoothed, 0.9 m/s a step at 2 m/s: replays then differed by 0.05 m).
+GUST_SMOOTH_S = 1.0
 
 
 def derive_seed(seed: int, *names) -> int:
@@ -192,11 +196,12 @@ class Disturbance:
 
     def gust_process(self) -> GaussMarkov | None:
         """The horizontal gusts (east, north) where SITL's own turbulence is replaced (sitl/disturbance_script.py):
-        a first-order Gauss-Markov per axis with sigma ``turbulence`` and a time constant of GUST_TAU_S."""
+        a first-order Gauss-Markov per axis with sigma ``turbulence`` and a time constant of GUST_TAU_S, through
+        a GUST_SMOOTH_S lag (scaled back to sigma)."""
         if self.turbulence <= 0:
             return None
         model = GpsErrorModel("gusts", self.turbulence, 0.0, GUST_TAU_S, "plan-and-fly's gusts (sitl/disturbance.py)")
-        return GaussMarkov(model, derive_seed(self.seed, "gusts"), smooth_s=0.0)
+        return GaussMarkov(model, derive_seed(self.seed, "gusts"), smooth_s=GUST_SMOOTH_S)
 
     def wind_with(self, gust_east: float, gust_north: float) -> tuple[float, float]:
         """(SIM_WIND_SPD, SIM_WIND_DIR) of the mean wind plus a gust (m/s east, north); DIR is where it comes from."""

@@ -9,7 +9,7 @@ import subprocess
 import pytest
 
 from sitl import disturbance_script
-from sitl.disturbance import GUST_TAU_S, Disturbance, glitch_params
+from sitl.disturbance import Disturbance, glitch_params
 
 LUA = shutil.which("lua5.3")
 needs_lua = pytest.mark.skipif(LUA is None, reason="no lua5.3 here (Debian: apt-get install lua5.3)")
@@ -112,7 +112,7 @@ def test_the_gusts_are_set_from_the_take_off_and_their_statistics_are_the_turbul
         sd = (sum((x - mean) ** 2 for x in g) / len(g)) ** 0.5
         assert abs(mean) < 0.6 and 1.5 < sd < 2.5  # 2950 samples of a process with a 2 s time constant
     lag1 = sum(a * b for a, b in zip(gust_n, gust_n[1:])) / sum(a * a for a in gust_n)
-    assert lag1 == pytest.approx(math.exp(-0.2 / GUST_TAU_S), abs=0.03)
+    assert lag1 == pytest.approx(d.gust_process().autocorrelation(1), abs=0.03)
     (record, held), sets = run_script(tmp_path, d, lat=12.18, last_seq=14, end_ms=40_000, hold_at_ms=30_000,
                                       start_at_ms=10_000)
     last = [(what, float(v)) for t, what, v in sets if what in ("SIM_WIND_SPD", "SIM_WIND_DIR") and int(t) >= 30_000]
