@@ -106,6 +106,10 @@ class SoloLinkRelay:
         self.inject(self._second.param_set_encode(1, 1, name.encode(), float(value), mavlink.MAV_PARAM_TYPE_REAL32))
 
     def set_mode(self, custom_mode: int) -> None:
+        """MAV_CMD_DO_SET_MODE; the SET_MODE message before 3.6, which has no such command."""
+        if version_of(self.sitl.binary) < (3, 6):
+            self.inject(self._second.set_mode_encode(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode))
+            return
         self.inject(self._second.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, custom_mode, 0, 0, 0, 0, 0))
 
     def close(self) -> None:

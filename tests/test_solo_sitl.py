@@ -148,7 +148,9 @@ def watched_to_the_ground(code, output, run, tmp_path, modes):
     assert "not chosen by plan-and-fly" in output and run["flight"]["left_flying"] is False
     assert "switched to LOITER" not in output
     f = flown_matches_run(tmp_path / "run", run)
-    assert f["alt"][-1] < 0.5  # recorded down to the ground
+    # recorded down to the ground: seen disarmed, the estimate near 0 (without GPS it drifts: 0.57 m and
+    # 0.58 m on the ground in 3.6.12 and 3.5.4 after SIM_GPS_DISABLE)
+    assert run["flight"]["last_seen"]["armed"] is False and f["alt"][-1] < 1.0
     assert not processes_in(tmp_path / "solo" / "sitl")
     return f
 
