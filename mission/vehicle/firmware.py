@@ -104,20 +104,24 @@ class Flown:
 # (Flying: firmware generations); the fault flights are tests/test_solo_sitl.py under ARDUCOPTER_SITL_MATRIX.
 FLOWN = (
     Flown("today", "ArduCopter V4.7.0-dev (2598e9d4)", "github:blitzy-public-samples/ardupilot-blitzy 99c7df4296",
-          "flies; tests/test_mission_sitl.py 3 passed", "flies; tests/test_solo_sitl.py 7 passed (its own copter.parm)",
-          "2026-12-20"),
+          "flies; tests/test_mission_sitl.py 3 passed",
+          "flies; tests/test_solo_sitl.py 7 passed (its own copter.parm): link cut, second client, Ctrl-C twice "
+          "(SMART_RTL), GPS loss, battery failsafe", "2026-12-20"),
     Flown("OpenSolo 4", "ArduCopter V4.0.7 (0bb18a15)", "github:OpenSolo/ardupilot-solo solo-build-ardu4.0.7",
-          "flies, analysis passed: cross-track mean 0.09 m, min clearance 1.36 m (planned 1.51 m)",
-          "flies, analysis passed: cross-track mean 0.12 m, min clearance 1.02 m (WPNAV_ACCEL 100: wider corners)",
-          "2026-12-20"),
+          "flies, analysis passed: cross-track mean 0.09 m, min clearance 1.36 m (planned 1.51 m); "
+          "tests/test_mission_sitl.py 3 passed",
+          "flies, analysis passed: cross-track mean 0.12 m, min clearance 1.02 m (WPNAV_ACCEL 100: wider corners); "
+          "tests/test_solo_sitl.py 7 passed, every fault flight", "2026-12-20"),
     Flown("ArduCopter 3.6", "ArduCopter V3.6.12 (cb570c06)", "github:bnsgeyer/ardupilot Copter-3.6 cb570c06",
-          "flies, analysis passed: cross-track mean 0.10 m, min clearance 1.34 m",
+          "flies, analysis passed: cross-track mean 0.10 m, min clearance 1.35 m; tests/test_mission_sitl.py 3 passed",
           "flies, cross-track mean 0.13 m; min clearance 1.02 m in one flight, 0.98 m (safe range entered by "
-          "0.02 m: analysis failed) in another (WPNAV_ACCEL 100; with 250: 1.35 m)", "2026-12-20"),
+          "0.02 m: analysis failed) in two others (WPNAV_ACCEL 100; with 250: 1.35 m); every fault flight "
+          "passed (link cut, second client, Ctrl-C twice: SMART_RTL, GPS loss, battery failsafe)", "2026-12-20"),
     Flown("OpenSolo 3", "APM:Copter V3.5.4 (284349c3)", "github:Pedals2Paddles/ardupilot Copter-3.5.4",
-          "flies, analysis passed: cross-track mean 0.24 m, min clearance 1.18 m; positions recorded at 5 Hz "
-          "(its GLOBAL_POSITION_INT carries the last GPS fix's time)",
-          "flies to the goal and lands; analysis failed: min clearance 0.77 m (WPNAV_ACCEL 100), 5 Hz positions",
+          "flies, analysis passed: cross-track mean 0.24 m, min clearance 1.18 m; positions recorded at 5 Hz (its "
+          "GLOBAL_POSITION_INT carries the last GPS fix's time), so the >= 10 Hz test fails; Ctrl-C test passed",
+          "flies to the goal and lands; analysis failed: min clearance 0.77 m (WPNAV_ACCEL 100), 5 Hz positions; "
+          "every fault flight passed (link cut, second client, Ctrl-C twice: LAND, GPS loss, battery failsafe)",
           "2026-12-20"),
     Flown("3DR stock", "APM:Copter solo-1.5.3 (3.2-based; AUTOPILOT_VERSION reports 0)",
           "github:3drobotics/ardupilot-solo (a make-based 3.3-dev tree): not built",
