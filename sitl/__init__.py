@@ -13,7 +13,10 @@ API (what the MAVLink layer in ``mission/`` uses):
 *, start_timeout=30.0, extra_args=())``
     ``home`` = (lat, lon, alt AMSL m, heading deg); ``workdir`` is required (eeprom.bin, logs/ and
     sitl.log go there; SITL runs with it as cwd); ``params`` = list of .parm files passed as
-    ``--defaults`` (default ``[default_params()]``); ``wipe`` passes ``--wipe`` (start from defaults).
+    ``--defaults`` (default ``[default_params()]``), each first written for the binary's generation where
+    it names parameters that generation calls otherwise or lacks (:mod:`sitl.generations`: a copy in
+    ``workdir``; ``firmware_version`` and ``param_changes`` say what); ``wipe`` passes ``--wipe`` (start
+    from defaults).
     ``start()`` / ``await start_async()`` return once TCP ``port`` listens (SITL's "SERIAL0 on TCP
     port N" line; nothing connects to it), raising :class:`SitlError` with the output tail if SITL
     exits early, the port is taken or ``start_timeout`` passes. The vehicle boots only when a
