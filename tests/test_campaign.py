@@ -327,3 +327,12 @@ def test_a_campaign_says_whether_it_was_flown_faithfully(tmp_path):
     summary = telemetry_summary([good, bad], 50)
     assert not summary["faithful"] and summary["longest_gap_s_max"] == 0.55
     assert "NOT flown faithfully" in telemetry_text(summary) and "--speedup 50" in telemetry_text(summary)
+
+
+def test_a_campaign_flies_at_its_own_speedup_unless_told():
+    from mission.cli.verify import CAMPAIGN_SPEEDUP, with_campaign_speedup
+
+    assert with_campaign_speedup(["--wind", "5"]) == ["--wind", "5", "--speedup", repr(CAMPAIGN_SPEEDUP)]
+    assert with_campaign_speedup(["--speedup", "5"]) == ["--speedup", "5"]
+    assert with_campaign_speedup(["--speedup=7"]) == ["--speedup=7"]
+    assert CAMPAIGN_SPEEDUP > 5  # a single flight's default

@@ -61,6 +61,11 @@ from .sweep import split_sweep
 
 POLL_S = 0.2
 MAX_JOBS = 16
+# A campaign's default speed-up (a single flight's is 5): the fastest at which this project's 2-core machine flew
+# 20 disturbed flights two at once with telemetry at the asked rate in vehicle time and the figures of a
+# --speedup 5 campaign within their intervals (docs/verification.md, "Speed"). Every campaign checks it again
+# from its own flights (campaign.json 'telemetry') and says so where it was not faithful.
+CAMPAIGN_SPEEDUP = 20.0
 MAX_RAY_JOBS = 1000  # flights at once on a Ray cluster
 KILL_AFTER_S = 120.0  # after a run's timeout and SIGINT, SIGTERM if it still has not exited
 LOOPBACK = {"127.0.0.1", "localhost", "::1"}
@@ -68,7 +73,7 @@ LOOPBACK = {"127.0.0.1", "localhost", "::1"}
 
 def verify_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="plan-and-fly verify", description="Fly one plan N times under seeded disturbances "
-                                "(SITL, J at once) and judge the campaign. Every other option is plan-and-fly's own "
+                                f"(SITL, J at once) and judge the campaign; --speedup defaults to {CAMPAIGN_SPEEDUP:g} here. Every other option is plan-and-fly's own "
                                 "(planning, --speedup, --wind, --gps, --vehicle, ...). A disturbance option (--wind, "
                                 "--wind-dir, --turbulence, --gps) given a comma-separated list, --wind 0,3,6,9, is a "
                                 "sweep: one campaign per value "
@@ -116,6 +121,7 @@ def verify_command(argv: list[str], main_parser) -> int:
     sweep = split_sweep(argv)  # a disturbance option given a list: one campaign per value
     vargs, rest = verify_parser().parse_known_args(sweep.rest if sweep else argv)
     rest, auto = _pop_auto(rest)
+    rest = with_campaign_speedup(rest)
     for flag in ("--sitl", "--udp", "--plan-only"):
         if flag in rest:
             raise UsageError(f"verify: {flag} is not an option of verify (it always flies SITL, or --connect simulators)")
@@ -156,6 +162,13 @@ def _check_sweep(sweep, vargs, args) -> None:
                          "--connect vehicles fly as they are)")
     if sweep.dest == "wind_dir" and args.wind == 0:
         raise UsageError(f"{sweep.option}: with --wind 0 the wind direction changes nothing; give --wind")
+
+
+def with_campaign_speedup(rest: list[str]) -> list[str]:
+    """The flights' options with --speedup CAMPAIGN_SPEEDUP where the user gave none."""
+    if any(a == "--speedup" or a.startswith("--speedup=") for a in rest):
+        return rest
+    return [*rest, "--speedup", repr(CAMPAIGN_SPEEDUP)]
 
 
 def _pop_auto(rest: list[str]) -> tuple[list[str], bool]:
