@@ -65,7 +65,7 @@ MAX_JOBS = 16
 # 20 disturbed flights two at once with telemetry at the asked rate in vehicle time and the figures of a
 # --speedup 5 campaign within their intervals (docs/verification.md, "Speed"). Every campaign checks it again
 # from its own flights (campaign.json 'telemetry') and says so where it was not faithful.
-CAMPAIGN_SPEEDUP = 20.0
+CAMPAIGN_SPEEDUP = 40.0
 MAX_RAY_JOBS = 1000  # flights at once on a Ray cluster
 KILL_AFTER_S = 120.0  # after a run's timeout and SIGINT, SIGTERM if it still has not exited
 LOOPBACK = {"127.0.0.1", "localhost", "::1"}
