@@ -6,23 +6,12 @@ from pathlib import Path
 
 import pytest
 
-from test_campaign import HOME, run_verify, verify_argv, write_plan, AROUND  # noqa: F401 - the campaign tests' set-up
-from fakevehicle import FakeVehicle
+from test_campaign import AROUND, run_verify, vehicles, verify_argv, write_plan  # noqa: F401 - the campaign tests' set-up
 from mission.cli.ray_flights import _set
 
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[cluster]')")
 
 SAME = ("index", "seed", "entered_safe_range", "measured_on")  # the status may differ: a telemetry-gap check under load
-
-
-@pytest.fixture
-def vehicles():
-    vs = [FakeVehicle(home=HOME, time_scale=10.0).start() for _ in range(2)]
-    yield vs
-    for v in vs:
-        v.stop()
-    for v in vs:
-        assert not v.errors, v.errors
 
 
 @pytest.mark.slow
