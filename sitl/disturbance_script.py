@@ -12,7 +12,7 @@ time constant GUST_TAU_S), and SITL's turbulence is switched off.
 
 The series itself is computed here, by :class:`sitl.disturbance.GaussMarkov` as before, and written
 to a file in SITL's working directory, one line per 0.2 s cell (one per simulated 5 Hz fix): the
-three parameter values, then the (east, north, up) error in metres. The script only reads the next
+five parameter values, then the GPS error's (east, north, up) in metres. The script only reads the next
 line when its cell comes. (ArduPilot builds Lua with 32-bit integers and floats, LUA_32BITS, so the
 process could not be run there as Python runs it; the values it sets are float32 parameters either
 way, exactly what a PARAM_SET of the same value sets.)
@@ -24,14 +24,15 @@ every 0.2 s from boot), cell k is the k-th fix's. Why: the mission starts when t
 commands arrive, at a simulated moment that depends on the machine's load, and the take-off follows
 the start after a spool-up that depends on how long before it the vehicle was armed (0.45 s apart in
 two SITL flights of one seed); an error keyed to the boot, or to the start, met each flight at a
-different point of its series. Each
-cell's sample is set 100 ms before its fix (the script runs every 20 ms), so the fix always reads it,
-never the one before. Once the mission reaches its end action, or the vehicle is in LAND, RTL or
+different point of its series. Each cell's sample is set 100 ms before its fix (the script runs every
+20 ms), so the fix always reads it, never the one before. (The script runs in the simulator's own
+thread, which on busy cores is now and then a few milliseconds late: more simulated time the higher
+the speed-up, which is why replays agree less closely at 20 or 40 than at 5; docs/verification.md.) Once the mission reaches its end action, or the vehicle is in LAND, RTL or
 SMART_RTL, the GPS error is held (mission/cli/disturb.py says why) and the gusts end, the mean wind
 staying: a landed copter in a strong held gust was never seen to land by ArduCopter's land detector
 (SITL 4.7, --wind 5 --turbulence 2: 3 of 3 flights still armed at the 180 s limit), and SITL's own
-turbulence stops on the ground too. Every sample set is written to ``gps_error.csv`` in SITL's working directory (flushed each
-line), the record of what was flown.
+turbulence stops on the ground too. Every sample set is written to ``gps_error.csv`` in SITL's
+working directory (flushed each line), the record of what was flown.
 
 Where it runs: the binary must have scripting (:func:`has_scripting` looks for its parameter group
 in the binary: a parameter the firmware does not know in a defaults file stops old SITL from booting)
