@@ -4,8 +4,10 @@
 sitl.disturbance.Disturbance (``verify`` alone takes a list of the first four: a sweep,
 mission.cli.sweep); ``--vehicle`` picks a sitl.profiles.Profile. The SITL gets the profile's
 frame model and parameter files plus a per-run disturbance.parm (the wind, and the GPS error at
-boot); while connected, mission.vehicle.gps_error drives the GPS error process into it, and
-gps_error.csv keeps what was sent. Everything, seeds included, goes into run.json.
+boot). Where the binary has Lua scripting, sitl.disturbance_script sets the GPS error and the gusts
+inside the simulator on its own clock; elsewhere mission.vehicle.gps_error drives the GPS error by
+PARAM_SET while connected. gps_error.csv keeps what was set. Everything, seeds included, goes into
+run.json.
 """
 from __future__ import annotations
 
