@@ -73,8 +73,10 @@ def e7(deg: float) -> int:
     return int(round(deg * 1e7))
 
 
-def build_mission(waypoints: list[dict], speed: float = DEFAULT_SPEED_M_S, end: str = DEFAULT_END) -> list[Item]:
-    """Items for a path given as [{'lat', 'lon', 'alt'}] from the start to the goal (alt above home)."""
+def build_mission(waypoints: list[dict], speed: float | None = None, end: str = DEFAULT_END) -> list[Item]:
+    """Items for a path given as [{'lat', 'lon', 'alt'}] from the start to the goal (alt above home), at
+    ``speed`` m/s (None: DEFAULT_SPEED_M_S)."""
+    speed = DEFAULT_SPEED_M_S if speed is None else speed
     if len(waypoints) < 2:
         raise ValueError("a mission needs at least the start and the goal")
     if end not in END_ACTIONS:

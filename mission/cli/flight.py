@@ -16,7 +16,7 @@ from pathlib import Path
 
 from mstlbo.scenario import ScenarioError
 
-from ..items import build_mission, waypoint_seqs
+from ..items import DEFAULT_SPEED_M_S, area_corners, build_mission, to_wpl, waypoint_seqs
 from ..vehicle.fence import describe_fence, flight_fence_action, install_fence, restore_fence
 from ..vehicle.connect import open_link
 from ..vehicle.firmware import refusal
@@ -26,7 +26,7 @@ from ..vehicle.mavsdk_link import mavsdk_log_lines
 from ..vehicle.readiness import ReadinessError, wait_ready
 from ..vehicle.recorder import Recorder
 from ..vehicle.safety import (SafetyError, check_home, check_plan, check_rtl, check_takeoff, confirm_async,
-                              cornering_warning, failsafe_returns, flight_summary, path_length, rtl_altitude)
+                              cornering, failsafe_returns, flight_summary, path_length, rtl_altitude)
 from ..vehicle.upload import UploadError, upload_verified
 from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError, die, plan_from_args, run_dir_for, say,
                      write_plan_files)
@@ -60,6 +60,7 @@ class Job:
     tasks: list = field(default_factory=list)  # started by the signal handler; all awaited before exit
     live: object = None  # the --live stream (mission.analysis.live.LiveStream) and the task feeding it
     live_task: asyncio.Task | None = None
+    speed: float = DEFAULT_SPEED_M_S  # the mission's (m/s): --speed, else chosen for the vehicle (safety.cornering)
 
 
 def fly_command(args) -> int:
@@ -76,7 +77,7 @@ def fly_command(args) -> int:
 
 
 def _check_args(args) -> None:
-    for name, ok in (("speed", 0 < args.speed <= 20), ("speedup", 0 < args.speedup <= 100),
+    for name, ok in (("speed", args.speed is None or 0 < args.speed <= 20), ("speedup", 0 < args.speedup <= 100),
                      ("max_home_distance", args.max_home_distance > 0), ("instance", 0 <= args.instance <= 100),
                      ("link_loss_wait", 0 < args.link_loss_wait <= 3600)):
         if not ok:
@@ -120,7 +121,8 @@ def _prepare(args) -> Job:
         scenario, doc, result, reference = plan_from_args(args)
         path_enu = result.path
     run_dir = run_dir_for(args, scenario.name)
-    items = build_mission(doc["waypoints"], args.speed, args.end)
+    speed = DEFAULT_SPEED_M_S if args.speed is None else args.speed  # until the vehicle's WPNAV_ACCEL is read
+    items = build_mission(doc["waypoints"], speed, args.end)
     write_plan_files(run_dir, doc, scenario, items, result, reference)
     first, goal = waypoint_seqs(items)
     record = RunRecord(run_dir, getattr(args, "argv", None), args)
@@ -128,10 +130,10 @@ def _prepare(args) -> Job:
     record.data.update(plan={"source": args.plan or "planned", "algorithm": doc.get("algorithm"), "feasible": doc.get("feasible"),
                              "length_m": path_length(path_enu), "waypoints": len(doc["waypoints"])},
                        mission_items=[i.to_dict() for i in items], first_waypoint_seq=first, goal_seq=goal,
-                       end_action=args.end, speed_m_s=args.speed, vehicle="sitl" if args.sitl else None)
+                       end_action=args.end, speed_m_s=speed, vehicle="sitl" if args.sitl else None)
     if args.sitl:
         record.data.update(disturbance=dict(args.disturbance), vehicle_profile=args.vehicle)
-    return Job(args, run_dir, scenario, doc, path_enu, items, record, bool(args.sitl))
+    return Job(args, run_dir, scenario, doc, path_enu, items, record, bool(args.sitl), speed=speed)
 
 
 def _end(job: Job, status: str, code: int, error: str | None = None) -> int:
@@ -316,13 +318,16 @@ async def _mission(job: Job, link: Link):
     returns = failsafe_returns(scenario, ready.home, job.path_enu,
                                {**params, "FENCE_ACTION": flight_fence_action(params.get("FENCE_ACTION"))}, rtl)
     rec["failsafe_returns"] = returns
-    corners = cornering_warning(params.get("WPNAV_ACCEL"))
-    rec["cornering"] = {"WPNAV_ACCEL": params.get("WPNAV_ACCEL"), "warning": corners}
-    warnings = returns["warnings"] + ([corners] if corners else [])
+    corners = cornering(args.speed, params.get("WPNAV_ACCEL"))
+    rec["cornering"] = corners.to_dict(params.get("WPNAV_ACCEL"))
+    if corners.chosen:
+        _fly_at(job, corners.speed)
+        say(corners.note)
+    warnings = returns["warnings"] + ([corners.warning] if corners.warning else [])
     for w in warnings:
         say(f"WARNING: {w}")
     if not job.sitl:
-        summary = flight_summary(rec["vehicle"], ready.home, dist, job.items, job.path_enu, args.end, args.speed,
+        summary = flight_summary(rec["vehicle"], ready.home, dist, job.items, job.path_enu, args.end, job.speed,
                                  describe_fence(scenario, link), warnings)
         await confirm_async(summary, args.yes)
         rec["confirmed"] = "--yes" if args.yes else "typed yes"
@@ -350,6 +355,20 @@ async def _mission(job: Job, link: Link):
             rec["fence"]["restore"] = await restore_fence(link, rec["fence"], say=say)
 
 
+def _fly_at(job: Job, speed: float) -> None:
+    """The mission rebuilt at the speed the vehicle's WPNAV_ACCEL calls for (before consent and upload):
+    its items, the run's mission.waypoints and mission.plan, and run.json say what is flown."""
+    from mstlbo.export import atomic_write, write_plan
+
+    from ..qgc import to_qgc_plan
+
+    job.speed = speed
+    job.items = build_mission(job.doc["waypoints"], speed, job.args.end)
+    job.record.data.update(mission_items=[i.to_dict() for i in job.items], speed_m_s=speed)
+    atomic_write(job.run_dir / "mission.waypoints", to_wpl(job.items))
+    write_plan(job.run_dir / "mission.plan", to_qgc_plan(job.items, area_corners(job.scenario)))
+
+
 async def _failsafe_params(link: Link) -> dict:
     """The parameters that decide the vehicle's own returns, and WPNAV_ACCEL (how wide it rounds corners);
     a missing one is left out (unknown)."""
@@ -365,7 +384,7 @@ async def _failsafe_params(link: Link) -> dict:
 async def _flight(job: Job, link: Link):
     rec = job.record
     pts = job.path_enu
-    limit = flight_limit_s(path_length(pts), job.args.speed, float(max(p[2] for p in pts)))
+    limit = flight_limit_s(path_length(pts), job.speed, float(max(p[2] for p in pts)))
     from ..vehicle.truth import TruthPairing
 
     job.recorder = Recorder(job.run_dir / "flown.csv", job.scenario.frame, truth=TruthPairing())

@@ -87,7 +87,9 @@ def main_parser() -> argparse.ArgumentParser:
     fly.add_argument("--speedup", type=float, default=5.0, help="SITL speed-up factor (default: 5)")
     fly.add_argument("--instance", type=int, default=0, help="SITL instance I: MAVLink on TCP 5760+10*I (default: 0)")
     fly.add_argument("--sitl-binary", metavar="PATH", help="ArduCopter SITL binary (else $ARDUCOPTER_SITL, PATH, the cache)")
-    fly.add_argument("--speed", type=float, default=DEFAULT_SPEED_M_S, help=f"horizontal speed in m/s (default: {DEFAULT_SPEED_M_S:g})")
+    fly.add_argument("--speed", type=float, default=None,
+                     help=f"horizontal speed in m/s (default: {DEFAULT_SPEED_M_S:g}, lowered to 5*sqrt(WPNAV_ACCEL/250) where the "
+                     "vehicle's WPNAV_ACCEL is below 250 cm/s/s, so that it rounds corners no wider: 3.1 m/s at 100)")
     fly.add_argument("--end", choices=END_ACTIONS, default=DEFAULT_END, help=f"end action at the goal (default: {DEFAULT_END})")
     fly.add_argument("--yes", action="store_true", help="skip the confirmation before arming a real vehicle")
     fly.add_argument("--max-home-distance", type=float, default=10.0,

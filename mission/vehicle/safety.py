@@ -22,6 +22,8 @@ import numpy as np
 
 from mstlbo.problem import check_path, clearance_check
 
+from ..items import DEFAULT_SPEED_M_S
+
 
 class SafetyError(Exception):
     """A check refused the flight; nothing was sent to the vehicle because of it."""
@@ -151,17 +153,51 @@ def failsafe_returns(scenario, home, path_enu, params: dict, rtl: ReturnAltitude
 # accelerates that gently rounds each corner wider. Measured in SITL behind the SoloLink stand-in on the
 # built-in plan at 5 m/s (its planned corner clearance 1.51 m = 1 m margin + 0.5 m flight allowance):
 # ArduCopter 3.6.12 with its own WPNAV_ACCEL 100 came within 0.98 m and 1.02 m of a tree (two flights),
-# with WPNAV_ACCEL 250 within 1.35 m; 4.0.7 with its own 100 within 1.02 m.
+# with WPNAV_ACCEL 250 within 1.35 m; 4.0.7 with its own 100 within 1.02 m. The flight allowance was sized
+# on 4.x's 250 at the default 5 m/s.
 WPNAV_ACCEL_TODAY = 250.0
+# The slowest speed the tool chooses by itself (m/s); WPNAV_ACCEL's own minimum, 50, gives 2.2.
+SLOWEST_CHOSEN_M_S = 1.0
 
 
-def cornering_warning(wpnav_accel: float | None) -> str | None:
-    """One line where WPNAV_ACCEL (cm/s/s) makes corners wider than the flight allowance was sized for."""
-    if wpnav_accel is None or wpnav_accel >= WPNAV_ACCEL_TODAY:
-        return None
-    return (f"WPNAV_ACCEL is {wpnav_accel:g} cm/s/s, below ArduCopter 4.x's {WPNAV_ACCEL_TODAY:g}: the vehicle rounds "
-            "corners wider (in SITL, 3.6.12 with 100 flew 0.5 m inside a corner at 5 m/s, into the safety margin); "
-            "plan with a larger --flight-allowance (1 m), fly a lower --speed, or raise WPNAV_ACCEL")
+@dataclass(frozen=True)
+class Cornering:
+    """The mission's speed for this vehicle's WPNAV_ACCEL: ``speed`` (m/s), ``chosen`` (True where the tool
+    lowered its default), ``note`` (why, a line) and ``warning`` (a line where the corners will be wider than
+    the flight allowance was sized for, else None)."""
+    speed: float
+    chosen: bool
+    note: str | None
+    warning: str | None
+
+    def to_dict(self, wpnav_accel) -> dict:
+        return {"WPNAV_ACCEL": wpnav_accel, "speed_m_s": self.speed, "speed_chosen": self.chosen,
+                "note": self.note, "warning": self.warning}
+
+
+def cornering(asked: float | None, wpnav_accel: float | None) -> Cornering:
+    """The mission's speed. A corner is rounded on an arc whose size goes as speed^2 / acceleration, so at
+    ``WPNAV_ACCEL_TODAY * (v / 5)^2`` cm/s/s a vehicle at v m/s rounds corners as 4.x's default does at 5.
+    ``asked`` None (no --speed): the default 5 m/s, lowered to ``5 * sqrt(WPNAV_ACCEL / 250)`` where the
+    vehicle accelerates more gently (3.1 m/s for 3.5-4.0's 100). The owner's WPNAV_ACCEL is never changed.
+    An asked speed is flown as asked, with a warning where its corners are wider than that."""
+    unknown = wpnav_accel is None or not wpnav_accel > 0
+    if asked is None:
+        if unknown or wpnav_accel >= WPNAV_ACCEL_TODAY:
+            return Cornering(DEFAULT_SPEED_M_S, False, None, None)
+        v = max(SLOWEST_CHOSEN_M_S, math.floor(DEFAULT_SPEED_M_S * math.sqrt(wpnav_accel / WPNAV_ACCEL_TODAY) * 10) / 10)
+        return Cornering(v, True, f"speed {v:g} m/s, not {DEFAULT_SPEED_M_S:g}: this vehicle's WPNAV_ACCEL is "
+                         f"{wpnav_accel:g} cm/s/s, below ArduCopter 4.x's {WPNAV_ACCEL_TODAY:g}, and at {v:g} m/s it "
+                         f"rounds corners no wider than 4.x does at {DEFAULT_SPEED_M_S:g} (--speed to choose)", None)
+    if unknown or asked ** 2 / wpnav_accel <= DEFAULT_SPEED_M_S ** 2 / WPNAV_ACCEL_TODAY * (1 + 1e-9):
+        return Cornering(asked, False, None, None)
+    v = math.floor(DEFAULT_SPEED_M_S * math.sqrt(wpnav_accel / WPNAV_ACCEL_TODAY) * 10) / 10
+    return Cornering(asked, False, None,
+                     f"WPNAV_ACCEL is {wpnav_accel:g} cm/s/s: at --speed {asked:g} the vehicle rounds corners wider "
+                     f"than ArduCopter 4.x's {WPNAV_ACCEL_TODAY:g} does at {DEFAULT_SPEED_M_S:g} m/s, which the "
+                     f"flight allowance was sized for (in SITL, 3.6.12 with 100 flew 0.5 m inside a corner at 5 m/s, "
+                     f"into the safety margin); fly --speed {v:g} or less, plan with a larger --flight-allowance, "
+                     "or raise WPNAV_ACCEL")
 
 
 def path_length(path_enu) -> float:
