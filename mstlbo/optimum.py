@@ -54,14 +54,18 @@ the least bound belongs to an overflight and is returned with ``exact=False``: a
 shortest overflight also stays above the ceiling all the way across the safe range, which the
 bound does not charge). ``V(t)`` never decreases with ``t`` and ``L2(t)`` never increases, so a
 branch and bound over the sorted candidates finds the least without a 2D search for each: no
-candidate strictly between ``t_i`` and ``t_j`` beats ``sqrt(L2(t_j)^2 + V(t_i+1)^2)``. As a fast path, if the 2D optimum among the blocking obstacles alone clears the
+candidate strictly between ``t_i`` and ``t_j`` beats ``sqrt(L2(t_j)^2 + V(t_i+1)^2)``. And a 2D path
+found at ``t_k`` whose highest crossed ceiling is ``t_p`` is a way round at every candidate in
+``[t_p, t_k]``, so ``L2`` is the same over that plateau (and ``t_p`` its best candidate) without
+searching it. Where the scene is large, the searches at every candidate share one lazily built graph
+(mstlbo.visibility.Levels). As a fast path, if the 2D optimum among the blocking obstacles alone clears the
 overflyable ones too (passes beside or above them), it is the optimum.
 """
 from __future__ import annotations
 
+import bisect
 import heapq
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,8 +86,6 @@ TWO_PI = 2.0 * math.pi
 # over a spatial index (mstlbo.visibility): compiled, it loads in a second, which a small scene would
 # not win back.
 INDEXED_FROM = 150
-# The branch and bound's 2D searches run this many at once (threads; the compiled search releases the GIL).
-SEARCH_THREADS = min(2, os.cpu_count() or 1)
 # Segment-circle pairs checked at once: a few tens of MB of temporaries, whatever the scene.
 CHUNK = 2_000_000
 
@@ -106,83 +108,123 @@ def optimum_label(exact: bool) -> str:
 
 def optimum(scenario: Scenario, method: str = "auto") -> Optimum:
     """The shortest collision-free start-goal path of ``scenario`` (see the module docstring);
-    ``method``: how the 2D optima are searched (_shortest_among)."""
+    ``method``: how the 2D optima are searched (_searcher)."""
     m = scenario.safety_margin
     pole_ceil = scenario.heights + m
     prism_ceil = np.array([q.height + m for q in scenario.polygons], float)
     blocking, prisms_blocking = pole_ceil >= scenario.z_max, prism_ceil >= scenario.z_max
     start, goal = scenario.start, scenario.goal
     dz = float(goal[2] - start[2])
+    ts = [-math.inf, *sorted(set(pole_ceil[~blocking]) | set(prism_ceil[~prisms_blocking]))]
+    search = _searcher(scenario, pole_ceil, prism_ceil, blocking, prisms_blocking, ts[-1], method)
     # The lower bound: the blocking obstacles alone. Where its path clears the others, it is the optimum.
-    length2d, pieces = _shortest_among(scenario, blocking, prisms_blocking, method)
+    length2d, pieces = search(ts[-1])
     path = _polyline(pieces, start, goal)
     if (blocking.all() and prisms_blocking.all()) or _clears(path, scenario, ~blocking, ~prisms_blocking):
         return Optimum(math.hypot(length2d, dz), True, path, math.hypot(length2d, dz), path)
-    ts = [-math.inf, *sorted(set(pole_ceil[~blocking]) | set(prism_ceil[~prisms_blocking]))]
-    plan_lengths = {len(ts) - 1: (length2d, pieces)}  # the highest candidate keeps the blocking ones alone
-
-    def plan_length(k):  # L2(t_k) and its pieces; inf where no way round those obstacles exists
-        if k not in plan_lengths:
-            try:
-                plan_lengths[k] = _shortest_among(scenario, blocking | (pole_ceil > ts[k]), prisms_blocking | (prism_ceil > ts[k]),
-                                                  method)
-            except ValueError:  # round these obstacles there is no way (or the start is inside one)
-                plan_lengths[k] = (math.inf, None)
-        return plan_lengths[k][0]
-
-    def prefetch(ks):  # the 2D optima of several candidates at once: the compiled search releases the GIL
-        todo = [k for k in dict.fromkeys(ks) if k not in plan_lengths]
-        if len(todo) > 1 and SEARCH_THREADS > 1:
-            from concurrent.futures import ThreadPoolExecutor
-
-            with ThreadPoolExecutor(min(len(todo), SEARCH_THREADS)) as pool:
-                list(pool.map(plan_length, todo))
 
     def climb(k):
         t = ts[k]
         return abs(dz) if t == -math.inf else max(abs(dz), max(t - start[2], 0.0) + max(t - goal[2], 0.0))
 
-    # The least of hypot(L2(t_k), V(t_k)) over k, by branch and bound: L2 never grows with k and V
-    # never shrinks, so no k strictly between i and j beats hypot(L2(t_j), V(t_{i+1})).
-    prefetch([0, (len(ts) - 1) // 2])  # the round-everything candidate and the first midpoint
-    best_k = min((0, len(ts) - 1), key=lambda k: math.hypot(plan_length(k), climb(k)))
-    best = math.hypot(plan_length(best_k), climb(best_k))
-    stack = [(0, len(ts) - 1)]
-    while stack:
-        # The midpoints of the next intervals that survive the bound, computed together.
-        prefetch([(i + j) // 2 for i, j in stack[-SEARCH_THREADS:]
-                  if j - i > 1 and math.hypot(plan_length(j), climb(i + 1)) < best])
-        i, j = stack.pop()
-        if j - i <= 1 or math.hypot(plan_length(j), climb(i + 1)) >= best:
-            continue
-        mid = (i + j) // 2
-        if math.hypot(plan_length(mid), climb(mid)) < best:
-            best_k, best = mid, math.hypot(plan_length(mid), climb(mid))
-        stack += [(i, mid), (mid, j)]
+    # The least of hypot(L2(t_k), V(t_k)) over k, by branch and bound. L2 never grows with k and V never
+    # shrinks. A 2D path found at t_k that enters no safe range of a ceiling in (t_p, t_k] (its highest
+    # crossed ceiling is t_p, _crossings) is a way round at every t_j in [t_p, t_k] too: L2 is the same
+    # there (a plateau), and of those candidates t_p climbs least. A run of candidates i..j whose L2 is
+    # not known yet is bounded below by hypot(L2(t_{j+1}), V(t_i)); the highest run that the bound does
+    # not rule out is searched at its top, which settles the plateau under it.
+    found = {}  # k -> (L2(t_k), its pieces, the densified polyline, segments crossing, highest ceiling crossed)
+    known = [None] * len(ts)  # known[j] = k: L2(t_j) is found[k]'s
+
+    def visit(k, result=None):
+        try:
+            length, pcs = result or search(ts[k])
+        except ValueError:  # round these obstacles there is no way (or the start is inside one): nor with more
+            found[k] = (math.inf, None, None, None, None)
+            low = 0
+        else:
+            dense = _densified(_polyline(pcs, start, goal))
+            enter, top = _crossings(dense, scenario, ts[k])
+            found[k] = (length, pcs, dense, enter, top)
+            low = 0 if top == -math.inf else bisect.bisect_left(ts, top)
+        for j in range(low, k + 1):
+            if known[j] is None:
+                known[j] = k
+
+    def value(j):
+        return math.hypot(found[known[j]][0], climb(j))
+
+    visit(len(ts) - 1, (length2d, pieces))
+    while True:
+        best = min(value(j) for j in range(len(ts)) if known[j] is not None)
+        runs, j = [], len(ts) - 1
+        while j >= 0:  # the unknown runs, highest first (the top candidate is known)
+            if known[j] is not None:
+                j -= 1
+                continue
+            b = j
+            while j >= 0 and known[j] is None:
+                j -= 1
+            a, above = j + 1, found[known[b + 1]][0]  # L2 there is at least L2(t_{b+1})
+            if a == 0 and b > 0:  # -inf climbs |dz| alone: bounded apart from the others
+                runs += [(b, 1, above), (0, 0, above)]
+            else:
+                runs.append((b, a, above))
+        live = [b for b, a, above in runs if math.hypot(above, climb(a)) < best]
+        if not live:
+            break
+        visit(live[0])
+    # The least found (the candidates never settled are bounded at or above it); ties to -inf, the exact one.
+    best_j = min((j for j in range(len(ts)) if known[j] is not None), key=lambda j: (value(j), j))
+    best = value(best_j)
     upper, upper_path = None, None  # the shortest feasible 3D path over the 2D paths found
-    for k, (length_k, pieces_k) in plan_lengths.items():
-        if pieces_k is not None:
-            u = _upper_bound(scenario, pieces_k, ts[k])
-            if u is not None and (upper is None or u[0] < upper):
+    for length_k, _, dense, enter, top in found.values():
+        if dense is not None:
+            u = _upper_bound(scenario, dense, enter, top)
+            if upper is None or u[0] < upper:
                 upper, upper_path = u
     if not math.isfinite(best):  # no candidate has a way round: the lower bound's own answer
         return Optimum(math.hypot(length2d, dz), False, path, upper, upper_path)
-    if best_k == 0:
-        upper, upper_path = best, _polyline(plan_lengths[0][1], start, goal)
-    return Optimum(best, best_k == 0, _polyline(plan_lengths[best_k][1], start, goal), upper, upper_path)
+    best_path = _polyline(found[known[best_j]][1], start, goal)
+    if best_j == 0:
+        upper, upper_path = best, best_path
+    return Optimum(best, best_j == 0, best_path, upper, upper_path)
 
 
-def _upper_bound(scenario: Scenario, pieces, t: float):
-    """A feasible 3D path over the 2D path ``pieces`` (round every obstacle whose ceiling is above
-    ``t``), and its length, or None. Its altitude is the larger of the line from start to goal and a
+def _searcher(scenario: Scenario, pole_ceil, prism_ceil, blocking, prisms_blocking, top: float, method: str = "auto"):
+    """search(t) -> (L2(t), pieces): the 2D optimum round the blocking obstacles and those whose
+    ceiling is above t (t <= top), or ValueError where there is none. Where there are INDEXED_FROM
+    circles or more (``method`` 'auto'), or asked ('indexed'), one lazily built graph over a spatial
+    index serves every t (mstlbo.visibility.Levels); else, or asked ('dense'), the whole graph in
+    numpy is built for each t (_shortest_among)."""
+    n_circles = len(scenario.obstacles) + sum(len(convex_corners(q)) for q in scenario.polygons)
+    if not (method == "indexed" or (method == "auto" and n_circles >= INDEXED_FROM and indexed_available())):
+        return lambda t: _shortest_among(scenario, blocking | (pole_ceil > t), prisms_blocking | (prism_ceil > t),
+                                         "dense" if method == "auto" else method)
+    from . import visibility  # numba is imported here, never for the small scenes
+
+    m = scenario.safety_margin
+    corners = [convex_corners(q) for q in scenario.polygons]
+    wall_ceil = np.where(prisms_blocking, np.inf, prism_ceil)
+    centers = np.concatenate([scenario.centers.reshape(-1, 2), *corners]).reshape(-1, 2)
+    radii = np.concatenate([scenario.safe_radii, np.full(sum(len(c) for c in corners), m)])
+    circle_ceil = np.concatenate([np.where(blocking, np.inf, pole_ceil), np.repeat(wall_ceil, [len(c) for c in corners])])
+    graph = visibility.Levels(scenario.start[:2], scenario.goal[:2], centers, radii, circle_ceil, len(scenario.obstacles),
+                              (scenario.lower[:2], scenario.upper[:2]), [np.asarray(q.xy, float) for q in scenario.polygons],
+                              wall_ceil, m, top=top)
+    return graph.search
+
+
+def _upper_bound(scenario: Scenario, path: np.ndarray, enter: np.ndarray, top: float):
+    """A feasible 3D path over the densified 2D polyline ``path`` (round every obstacle whose
+    ceiling is above the level it was searched at; ``enter``, ``top``: its _crossings at that level),
+    and its length. Its altitude is the larger of the line from start to goal and a
     trapezoid: up to ``h`` (the highest ceiling among the obstacles the path crosses, plus
     OVERFLY_CLEARANCE, at most the band's top) before the first segment that enters one of their safe
     ranges, level to the end of the last, down to the goal (vertical at start or goal where the
     crossing begins or ends there). Every crossed safe range is passed above its ceiling, every other
     one is missed in plan, and the band holds both altitudes."""
     start, goal = scenario.start, scenario.goal
-    path = _densified(_polyline(pieces, start, goal))
-    enter, top = _crossings(path, scenario, t)
     if not enter.any():
         return _length3(path), path
     h = min(top + OVERFLY_CLEARANCE, scenario.z_max)

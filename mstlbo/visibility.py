@@ -25,7 +25,15 @@ takes K^2 tangents each tested against K obstacles. Here:
   obstacle's safe range. Round each expanded circle, the discs and the footprints' triangles
   (shrunk by those depths) within HORIZON_REACH are projected onto BINS bearings: the nearest
   distance beyond which a bearing is closed (_horizon).
-* *Compiled*: all of it is one numba function (cached on disk after the first compile).
+* *Every level at once*: the overflight branch and bound of mstlbo.optimum searches the same map at
+  several levels t (the blockers kept: those whose ceiling is above t). Each edge and tangent point
+  is made once with its *level*, the highest ceiling among the blockers it enters (inf for one that
+  cannot be overflown, or the box left; -inf for none), and a search at t uses the edges of level
+  <= t between circles whose ceiling is above t (:class:`Levels`). That is the graph of the blockers
+  kept at t but for tangent points of other levels on its circles, which only cut its arcs into
+  pieces, so each search is exact, and what a circle's expansion made serves every later search. Only
+  blockers that cannot be overflown occlude in the culling.
+* *Compiled*: all of it is numba functions (cached on disk after the first compile).
 
 The tests hold it to :func:`mstlbo.optimum.shortest_2d` (the whole graph, numpy) on random maps of
 poles and buildings (tests/test_optimum.py).
@@ -133,28 +141,39 @@ def _csr(lo, hi, g0, cs, nx, ny):
 
 
 # ---------------------------------------------------------------- tests against the grid
+#
+# Every test returns a *level*: the highest ceiling among the blockers the point, segment or arc
+# enters (-inf: none; inf: a blocker that cannot be overflown, or the box left). At level t, where
+# only the blockers with a ceiling above t are kept, it is free iff its level is <= t. A test stops
+# as soon as its level reaches ``cap`` (from there on its answer is not needed), and skips blockers
+# that cannot raise it.
 
 @_jit
-def _point_free(px, py, dx, dy, dr, ex0, ey0, ex1, ey1, margin, pe0, pe1, box, grid):
-    """Whether a point lies outside every open disc, every grown footprint and inside the box."""
+def _point_level(px, py, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid, cap):
+    """The level of a point: the highest ceiling among the open discs, grown footprints it lies in."""
     if px < box[0] - TOLERANCE or px > box[2] + TOLERANCE or py < box[1] - TOLERANCE or py > box[3] + TOLERANCE:
-        return False
+        return np.inf
     g0x, g0y, cs, nx, ny, start, items, pstart, pitems = grid
     ix, _ = _cell_range(px, px, g0x, cs, nx)
     iy, _ = _cell_range(py, py, g0y, cs, ny)
     cell = ix * ny + iy
     n_disk = len(dr)
+    level = -np.inf
     for q in range(start[cell], start[cell + 1]):
         k = items[q]
         if k < n_disk:
-            if math.hypot(px - dx[k], py - dy[k]) < dr[k] - TOLERANCE:
-                return False
+            if dceil[k] > level and math.hypot(px - dx[k], py - dy[k]) < dr[k] - TOLERANCE:
+                level = dceil[k]
         else:
             e = k - n_disk
-            if _pt_seg(px, py, ex0[e], ey0[e], ex1[e], ey1[e]) < margin - TOLERANCE:
-                return False
+            if eceil[e] > level and _pt_seg(px, py, ex0[e], ey0[e], ex1[e], ey1[e]) < margin - TOLERANCE:
+                level = eceil[e]
+        if level >= cap:
+            return level
     for q in range(pstart[cell], pstart[cell + 1]):
         p = pitems[q]
+        if pceil[p] <= level:
+            continue
         inside = False
         for e in range(pe0[p], pe1[p]):  # crossing number
             y0, y1 = ey0[e], ey1[e]
@@ -162,20 +181,23 @@ def _point_free(px, py, dx, dy, dr, ex0, ey0, ex1, ey1, margin, pe0, pe1, box, g
                 if px < ex0[e] + (py - y0) * (ex1[e] - ex0[e]) / (y1 - y0):
                     inside = not inside
         if inside:
-            return False
-    return True
+            level = pceil[p]
+            if level >= cap:
+                return level
+    return level
 
 
 @_jit
-def _segment_free(ax, ay, bx, by, dx, dy, dr, ex0, ey0, ex1, ey1, margin, box, grid, stamp, cur):
-    """Whether the segment stays out of every open disc and grown footprint edge and in the box
-    (its ends checked apart, by _point_free). Walks the grid's columns the segment spans and in each
-    the rows of its y-range there."""
+def _segment_level(ax, ay, bx, by, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, box, grid, stamp, cur, cap):
+    """The level of a segment against the open discs, grown footprint edges and the box (its ends
+    are tested apart, by _point_level). Walks the grid's columns the segment spans and in each the
+    rows of its y-range there."""
     if (min(ax, bx) < box[0] - TOLERANCE or max(ax, bx) > box[2] + TOLERANCE
             or min(ay, by) < box[1] - TOLERANCE or max(ay, by) > box[3] + TOLERANCE):
-        return False
+        return np.inf
     g0x, g0y, cs, nx, ny, start, items, pstart, pitems = grid
     n_disk = len(dr)
+    level = -np.inf
     x0, x1 = min(ax, bx), max(ax, bx)
     i0, i1 = _cell_range(x0, x1, g0x, cs, nx)
     slope_ok = bx != ax
@@ -197,13 +219,16 @@ def _segment_free(ax, ay, bx, by, dx, dy, dr, ex0, ey0, ex1, ey1, margin, box, g
                     continue
                 stamp[k] = cur
                 if k < n_disk:
-                    if _pt_seg(dx[k], dy[k], ax, ay, bx, by) < dr[k] - TOLERANCE:
-                        return False
+                    if dceil[k] > level and _pt_seg(dx[k], dy[k], ax, ay, bx, by) < dr[k] - TOLERANCE:
+                        level = dceil[k]
                 else:
                     e = k - n_disk
-                    if _seg_seg(ax, ay, bx, by, ex0[e], ey0[e], ex1[e], ey1[e]) < margin - TOLERANCE:
-                        return False
-    return True
+                    if eceil[e] > level and _seg_seg(ax, ay, bx, by, ex0[e], ey0[e], ex1[e], ey1[e]) < margin - TOLERANCE:
+                        level = eceil[e]
+                if level >= cap:
+                    return level
+    return level
+
 
 
 @_jit
@@ -237,28 +262,33 @@ def _arc_edge_distance(cx, cy, r, t0, dt, ax, ay, bx, by):
     return best
 
 
+
+
+
 @_jit
-def _arc_free(c, t0, dt, ccx, ccy, ccr, dx, dy, dr, ex0, ey0, ex1, ey1, margin, box, grid):
-    """Whether the CCW arc of circle c from t0 through dt stays out of the other open discs (their
-    blocked angular intervals, as mstlbo.optimum._blocked_intervals), inside the box and farther
-    than the margin from every footprint edge."""
+def _arc_hit(mid, cosw, t0, dt):
+    """Whether the CCW arc from t0 through dt meets the open angular interval cos(t - mid) > cosw."""
+    if cosw >= 1.0:
+        return False
+    if cosw <= -1.0:
+        return True
+    half = math.acos(cosw)
+    begin = (mid - half - t0) % TWO_PI
+    return begin < dt or begin + 2.0 * half > TWO_PI
+
+
+@_jit
+def _arc_level(c, t0, dt, ccx, ccy, ccr, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, box, grid, cap):
+    """The level of the CCW arc of circle c from t0 through dt: against the other open discs (their
+    blocked angular intervals, as mstlbo.optimum._blocked_intervals), the box, and the footprint
+    edges (closer than the margin)."""
     x, y, r = ccx[c], ccy[c], ccr[c]
     g0x, g0y, cs, nx, ny, start, items, pstart, pitems = grid
     n_disk = len(dr)
-
-    def hit(mid, cosw):
-        if cosw >= 1.0:
-            return False
-        if cosw <= -1.0:
-            return True
-        half = math.acos(cosw)
-        begin = (mid - half - t0) % TWO_PI
-        return begin < dt or begin + 2.0 * half > TWO_PI
-
-    sides = ((math.pi, x - box[0]), (0.0, box[2] - x), (-math.pi / 2, y - box[1]), (math.pi / 2, box[3] - y))
-    for s in range(4):
-        if hit(sides[s][0], (sides[s][1] + TOLERANCE) / r):
-            return False
+    if (_arc_hit(math.pi, (x - box[0] + TOLERANCE) / r, t0, dt) or _arc_hit(0.0, (box[2] - x + TOLERANCE) / r, t0, dt)
+            or _arc_hit(-math.pi / 2, (y - box[1] + TOLERANCE) / r, t0, dt) or _arc_hit(math.pi / 2, (box[3] - y + TOLERANCE) / r, t0, dt)):
+        return np.inf
+    level = -np.inf
     i0, i1 = _cell_range(x - r, x + r, g0x, cs, nx)
     j0, j1 = _cell_range(y - r, y + r, g0y, cs, ny)
     for ix in range(i0, i1 + 1):
@@ -267,17 +297,22 @@ def _arc_free(c, t0, dt, ccx, ccy, ccr, dx, dy, dr, ex0, ey0, ex1, ey1, margin, 
             for q in range(start[cell], start[cell + 1]):
                 k = items[q]
                 if k < n_disk:
+                    if dceil[k] <= level:
+                        continue
                     d = math.hypot(dx[k] - x, dy[k] - y)
                     if d == 0.0:
                         continue
                     cosw = (r * r + d * d - (dr[k] - TOLERANCE) ** 2) / (2.0 * r * d)
-                    if hit(math.atan2(dy[k] - y, dx[k] - x), cosw):
-                        return False
+                    if _arc_hit(math.atan2(dy[k] - y, dx[k] - x), cosw, t0, dt):
+                        level = dceil[k]
                 else:
                     e = k - n_disk
-                    if _arc_edge_distance(x, y, r, t0, dt, ex0[e], ey0[e], ex1[e], ey1[e]) < margin - TOLERANCE:
-                        return False
-    return True
+                    if eceil[e] > level and _arc_edge_distance(x, y, r, t0, dt, ex0[e], ey0[e], ex1[e], ey1[e]) < margin - TOLERANCE:
+                        level = eceil[e]
+                if level >= cap:
+                    return level
+    return level
+
 
 
 # ---------------------------------------------------------------- occlusion culling
@@ -374,13 +409,14 @@ def _horizon(ox, oy, shrink, dx, dy, dr, tri, tri_in, tri_rho, margin, far, grid
             break
 
 
+
 # ---------------------------------------------------------------- the search
 
 @_jit
-def _grow_f(a, n):
+def _grow_f(a, n, fill):
     if n < len(a):
         return a
-    b = np.empty(2 * len(a), a.dtype)
+    b = np.full(2 * len(a), fill)
     b[:len(a)] = a
     return b
 
@@ -395,44 +431,188 @@ def _grow_i(a, n):
 
 
 @_jit
-def _search(ccx, ccy, ccr, dx, dy, dr, ex0, ey0, ex1, ey1, margin, pe0, pe1, box, grid, tri, tri_in, tri_rho, ostart, oitems):
-    """A* over the lazily built tangent graph. Circles 0..K-1, K = start (a point), K + 1 = goal.
-    Returns (length, pred node, pred edge kind, node x, y, circle, angle, counts): kind 0 a segment,
-    1 a CCW arc, -1 a CW arc; the goal is node 1, the start node 0; length inf: no path. counts:
-    (circles expanded, circle pairs past the culling, tangents tested, tangents free), for profiling."""
+def _new_state(ccx, ccy, start_level, goal_level):
+    """The graph, empty but for start (node 0, circle K) and goal (node 1, circle K + 1)."""
+    n_circ = len(ccx)
+    cap, ecap = 1024, 4096
+    px, py, pang, plevel = np.empty(cap), np.empty(cap), np.zeros(cap), np.full(cap, -np.inf)
+    pcirc, head, circ_next = np.full(cap, -1, np.int64), np.full(cap, -1, np.int64), np.full(cap, -1, np.int64)
+    circ_head = np.full(n_circ, -1, np.int64)
+    expanded = np.zeros(n_circ, np.bool_)
+    e_to, e_kind, e_next = np.full(ecap, -1, np.int64), np.full(ecap, -1, np.int64), np.full(ecap, -1, np.int64)
+    e_w, e_level = np.zeros(ecap), np.zeros(ecap)
+    counts = np.zeros(8, np.int64)  # nodes, edges, circles expanded, pairs past the culling, tangents tested, kept
+    counts[0] = 2
+    pcirc[0], pcirc[1] = n_circ - 2, n_circ - 1
+    px[0], py[0], px[1], py[1] = ccx[n_circ - 2], ccy[n_circ - 2], ccx[n_circ - 1], ccy[n_circ - 1]
+    plevel[0], plevel[1] = start_level, goal_level
+    return (px, py, pang, plevel, pcirc, head, circ_next, circ_head, expanded, e_to, e_kind, e_next, e_w, e_level, counts)
+
+
+@_jit
+def _add_edge(state, a, b, w, kind, level):
+    px, py, pang, plevel, pcirc, head, circ_next, circ_head, expanded, e_to, e_kind, e_next, e_w, e_level, counts = state
+    n = counts[1]
+    if n >= len(e_to):
+        e_to, e_kind, e_next = _grow_i(e_to, n), _grow_i(e_kind, n), _grow_i(e_next, n)
+        e_w, e_level = _grow_f(e_w, n, 0.0), _grow_f(e_level, n, 0.0)
+    e_to[n], e_w[n], e_kind[n], e_level[n] = b, w, kind, level
+    e_next[n] = head[a]
+    head[a] = n
+    counts[1] = n + 1
+    return (px, py, pang, plevel, pcirc, head, circ_next, circ_head, expanded, e_to, e_kind, e_next, e_w, e_level, counts)
+
+
+@_jit
+def _add_node(state, x, y, ang, level, circ):
+    px, py, pang, plevel, pcirc, head, circ_next, circ_head, expanded, e_to, e_kind, e_next, e_w, e_level, counts = state
+    v = counts[0]
+    if v >= len(px):
+        px, py, pang, plevel = _grow_f(px, v, 0.0), _grow_f(py, v, 0.0), _grow_f(pang, v, 0.0), _grow_f(plevel, v, 0.0)
+        pcirc, head, circ_next = _grow_i(pcirc, v), _grow_i(head, v), _grow_i(circ_next, v)
+    px[v], py[v], pang[v], plevel[v], pcirc[v] = x, y, ang, level, circ
+    head[v] = -1
+    circ_next[v] = circ_head[circ]
+    circ_head[circ] = v
+    counts[0] = v + 1
+    return (px, py, pang, plevel, pcirc, head, circ_next, circ_head, expanded, e_to, e_kind, e_next, e_w, e_level, counts), v
+
+
+@_jit
+def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid,
+            tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, far_small, far_big):
+    """Every edge of circle c, for every level: its tangents to each circle not expanded yet (the
+    others made theirs with c) and the arcs between angularly consecutive tangent points of c, each
+    with its level; those whose level is at or above ``top_cap`` or the ceiling of one of their
+    circles (never part of a graph searched) are left out."""
     n_circ = len(ccr)
     K = n_circ - 2
-    gx, gy = ccx[K + 1], ccy[K + 1]
-    cap = 1024
-    px = np.empty(cap)
-    py = np.empty(cap)
-    pcirc = np.full(cap, -1, np.int64)
-    pang = np.zeros(cap)
-    head = np.full(cap, -1, np.int64)
-    circ_next = np.full(cap, -1, np.int64)  # the next node on the same circle
-    circ_head = np.full(n_circ, -1, np.int64)
-    ecap = 4096
-    e_to = np.empty(ecap, np.int64)
-    e_w = np.empty(ecap)
-    e_kind = np.empty(ecap, np.int64)
-    e_next = np.empty(ecap, np.int64)
-    n_nodes, n_edges = 2, 0
-    px[0], py[0], pcirc[0] = ccx[K], ccy[K], K
-    px[1], py[1], pcirc[1] = gx, gy, K + 1
-    expanded = np.zeros(n_circ, np.bool_)
-    stamp = np.zeros(len(dr) + len(ex0), np.int64)
-    cur = 0
+    counts = state[14]
+    state[8][c] = True
+    counts[2] += 1
     small = max(margin, 0.0)  # corner circles, start and goal
     r_max = ccr.max()
+    # Tangents from c to every circle not expanded yet, but for those hidden behind an obstacle that
+    # cannot be overflown, for every tangent (two horizons: circles as small as the margin's, and the rest).
+    _horizon(ccx[c], ccy[c], max(ccr[c], small) + TOLERANCE, dx, dy, dr, tri, tri_in, tri_rho, margin, far_small, grid,
+             ostart, oitems, HORIZON_REACH)
+    _horizon(ccx[c], ccy[c], max(ccr[c], r_max) + TOLERANCE, dx, dy, dr, tri, tri_in, tri_rho, margin, far_big, grid,
+             ostart, oitems, HORIZON_REACH)
+    for d in range(n_circ):
+        if d == c or state[8][d]:
+            continue
+        bx0, by0 = ccx[d] - ccx[c], ccy[d] - ccy[c]
+        bearing = math.atan2(by0, bx0)
+        if bearing < 0.0:
+            bearing += TWO_PI
+        k = min(int(bearing * (BINS / TWO_PI)), BINS - 1)
+        f = far_small[k] if ccr[d] <= small else far_big[k]
+        if f * f < bx0 * bx0 + by0 * by0:  # hidden for every tangent (far is inf where open)
+            continue
+        counts[3] += 1
+        cap = min(min(cact[c], cact[d]), top_cap)
+        r1, r2 = ccr[c], ccr[d]
+        dd = math.hypot(bx0, by0)
+        if dd <= 0.0:
+            continue
+        ux, uy = bx0 / dd, by0 / dd
+        for inner in (False, True):
+            if inner and (r1 == 0.0 or r2 == 0.0):
+                continue  # a point's inner and outer tangents are the same lines
+            ratio = (r1 + r2 if inner else r1 - r2) / dd
+            if abs(ratio) > 1.0 and abs(ratio) < 1.0 + 1e-9:
+                ratio = 1.0 if ratio > 0 else -1.0
+            if abs(ratio) > 1.0:
+                continue
+            h = math.sqrt(max(1.0 - ratio * ratio, 0.0))
+            for s in (1.0, -1.0):
+                if s < 0 and h == 0.0 and (r1 == 0.0 or r2 == 0.0):
+                    continue  # the one tangent twice
+                nx_ = ratio * ux - s * h * uy
+                ny_ = ratio * uy + s * h * ux
+                n2x, n2y = (-nx_, -ny_) if inner else (nx_, ny_)
+                ax_, ay_ = ccx[c] + r1 * nx_, ccy[c] + r1 * ny_
+                bx_, by_ = ccx[d] + r2 * n2x, ccy[d] + r2 * n2y
+                counts[6] += 1
+                counts[4] += 1
+                level = _segment_level(ax_, ay_, bx_, by_, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, box, grid,
+                                       stamp, counts[6], cap)
+                if level >= cap:
+                    continue
+                la = _point_level(ax_, ay_, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid, cap)
+                if la >= cap:
+                    continue
+                lb = _point_level(bx_, by_, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid, cap)
+                if lb >= cap:
+                    continue
+                level = max(level, max(la, lb))
+                counts[5] += 1
+                if c >= K:
+                    a_ = c - K  # start (0) or goal (1)
+                else:
+                    state, a_ = _add_node(state, ax_, ay_, math.atan2(ny_, nx_) % TWO_PI, la, c)
+                if d >= K:
+                    b_ = d - K
+                else:
+                    state, b_ = _add_node(state, bx_, by_, math.atan2(n2y, n2x) % TWO_PI, lb, d)
+                w = math.hypot(bx_ - ax_, by_ - ay_)
+                state = _add_edge(state, a_, b_, w, 0, level)
+                state = _add_edge(state, b_, a_, w, 0, level)
+    # Arcs between angularly consecutive tangent points of c (of every level), with their levels.
+    if c < K:
+        circ_head, circ_next, pang, plevel = state[7], state[6], state[2], state[3]
+        m = 0
+        v = circ_head[c]
+        while v >= 0:
+            m += 1
+            v = circ_next[v]
+        if m >= 2:
+            on = np.empty(m, np.int64)
+            v, k = circ_head[c], 0
+            while v >= 0:
+                on[k] = v
+                k += 1
+                v = circ_next[v]
+            ang = np.empty(m)
+            for k in range(m):
+                ang[k] = pang[on[k]]
+            on = on[np.argsort(ang, kind="mergesort")]
+            cap = min(cact[c], top_cap)
+            for k in range(m):
+                a_, b_ = on[k], on[(k + 1) % m]
+                t0 = pang[a_]
+                dt = (pang[b_] - t0) % TWO_PI
+                level = max(plevel[a_], plevel[b_])
+                if level >= cap:
+                    continue
+                level = max(level, _arc_level(c, t0, dt, ccx, ccy, ccr, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, box,
+                                              grid, cap))
+                if level >= cap:
+                    continue
+                w = ccr[c] * dt
+                state = _add_edge(state, a_, b_, w, 1, level)
+                state = _add_edge(state, b_, a_, w, -1, level)
+    return state
+
+
+@_jit
+def _search(t, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid,
+            tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp):
+    """A* at level t (the blockers with a ceiling above t kept: the edges of level <= t among the
+    circles whose ceiling is above t) over the lazily built graph ``state``, which it extends and
+    returns. Circles 0..K-1, K = start (a point), K + 1 = goal. Returns (state, length, pred node,
+    pred edge): the goal is node 1, the start node 0; length inf: no path."""
+    n_circ = len(ccr)
+    gx, gy = ccx[n_circ - 1], ccy[n_circ - 1]
     far_small = np.empty(BINS)
     far_big = np.empty(BINS)
-    n_pairs = n_tests = n_free = 0
-    dist = np.full(cap, np.inf)
-    pred = np.full(cap, -1, np.int64)
-    pkind = np.zeros(cap, np.int64)
-    done = np.zeros(cap, np.bool_)
+    n = len(state[0])
+    dist = np.full(n, np.inf)
+    pred = np.full(n, -1, np.int64)
+    pedge = np.full(n, -1, np.int64)
+    done = np.zeros(n, np.bool_)
     dist[0] = 0.0
-    heap = [(math.hypot(px[0] - gx, py[0] - gy), np.int64(0))]
+    heap = [(math.hypot(state[0][0] - gx, state[1][0] - gy), np.int64(0))]
     while heap:
         _, u = heapq.heappop(heap)
         if done[u]:
@@ -440,137 +620,33 @@ def _search(ccx, ccy, ccr, dx, dy, dr, ex0, ey0, ex1, ey1, margin, pe0, pe1, box
         done[u] = True
         if u == 1:
             break
-        c = pcirc[u]
-        if not expanded[c]:
-            expanded[c] = True
-            # Tangents from c to every circle not expanded yet (the others made theirs with c), but for
-            # those hidden behind an obstacle for every tangent (two horizons: circles as small as the
-            # margin's, and the rest).
-            _horizon(ccx[c], ccy[c], max(ccr[c], small) + TOLERANCE, dx, dy, dr, tri, tri_in, tri_rho, margin, far_small, grid,
-                     ostart, oitems, HORIZON_REACH)
-            _horizon(ccx[c], ccy[c], max(ccr[c], r_max) + TOLERANCE, dx, dy, dr, tri, tri_in, tri_rho, margin, far_big, grid,
-                     ostart, oitems, HORIZON_REACH)
-            for d in range(n_circ):
-                if d == c or expanded[d]:
-                    continue
-                bx0, by0 = ccx[d] - ccx[c], ccy[d] - ccy[c]
-                bearing = math.atan2(by0, bx0)
-                if bearing < 0.0:
-                    bearing += TWO_PI
-                k = min(int(bearing * (BINS / TWO_PI)), BINS - 1)
-                f = far_small[k] if ccr[d] <= small else far_big[k]
-                if f * f < bx0 * bx0 + by0 * by0:  # hidden for every tangent (far is inf where open)
-                    continue
-                n_pairs += 1
-                r1, r2 = ccr[c], ccr[d]
-                vx, vy = ccx[d] - ccx[c], ccy[d] - ccy[c]
-                dd = math.hypot(vx, vy)
-                if dd <= 0.0:
-                    continue
-                ux, uy = vx / dd, vy / dd
-                for inner in (False, True):
-                    if inner and (r1 == 0.0 or r2 == 0.0):
-                        continue  # a point's inner and outer tangents are the same lines
-                    ratio = (r1 + r2 if inner else r1 - r2) / dd
-                    if abs(ratio) > 1.0 and abs(ratio) < 1.0 + 1e-9:
-                        ratio = 1.0 if ratio > 0 else -1.0
-                    if abs(ratio) > 1.0:
-                        continue
-                    h = math.sqrt(max(1.0 - ratio * ratio, 0.0))
-                    for s in (1.0, -1.0):
-                        if s < 0 and h == 0.0 and (r1 == 0.0 or r2 == 0.0):
-                            continue  # the one tangent twice
-                        nx_ = ratio * ux - s * h * uy
-                        ny_ = ratio * uy + s * h * ux
-                        n2x, n2y = (-nx_, -ny_) if inner else (nx_, ny_)
-                        ax_, ay_ = ccx[c] + r1 * nx_, ccy[c] + r1 * ny_
-                        bx_, by_ = ccx[d] + r2 * n2x, ccy[d] + r2 * n2y
-                        cur += 1
-                        n_tests += 1
-                        if not _segment_free(ax_, ay_, bx_, by_, dx, dy, dr, ex0, ey0, ex1, ey1, margin, box, grid, stamp, cur):
-                            continue
-                        if not _point_free(ax_, ay_, dx, dy, dr, ex0, ey0, ex1, ey1, margin, pe0, pe1, box, grid):
-                            continue
-                        if not _point_free(bx_, by_, dx, dy, dr, ex0, ey0, ex1, ey1, margin, pe0, pe1, box, grid):
-                            continue
-                        n_free += 1
-                        ends = np.empty(2, np.int64)
-                        for side in range(2):
-                            circ = c if side == 0 else d
-                            if circ >= K:
-                                ends[side] = circ - K  # start (0) or goal (1)
-                                continue
-                            v = n_nodes
-                            n_nodes += 1
-                            if v >= len(px):
-                                px, py, pang, dist = _grow_f(px, v), _grow_f(py, v), _grow_f(pang, v), _grow_f(dist, v)
-                                pcirc, head, circ_next = _grow_i(pcirc, v), _grow_i(head, v), _grow_i(circ_next, v)
-                                pred, pkind = _grow_i(pred, v), _grow_i(pkind, v)
-                                done2 = np.zeros(len(px), np.bool_)
-                                done2[:v] = done[:v]
-                                done = done2
-                            if side == 0:
-                                px[v], py[v], pang[v] = ax_, ay_, math.atan2(ny_, nx_) % TWO_PI
-                            else:
-                                px[v], py[v], pang[v] = bx_, by_, math.atan2(n2y, n2x) % TWO_PI
-                            pcirc[v] = circ
-                            head[v] = -1
-                            dist[v] = np.inf
-                            done[v] = False
-                            circ_next[v] = circ_head[circ]
-                            circ_head[circ] = v
-                            ends[side] = v
-                        w = math.hypot(bx_ - ax_, by_ - ay_)
-                        for a_, b_ in ((ends[0], ends[1]), (ends[1], ends[0])):
-                            if n_edges >= len(e_to):
-                                e_to, e_kind, e_next = _grow_i(e_to, n_edges), _grow_i(e_kind, n_edges), _grow_i(e_next, n_edges)
-                                e_w = _grow_f(e_w, n_edges)
-                            e_to[n_edges], e_w[n_edges], e_kind[n_edges] = b_, w, 0
-                            e_next[n_edges] = head[a_]
-                            head[a_] = n_edges
-                            n_edges += 1
-            # Arcs between angularly consecutive tangent points of c, where free.
-            if c < K:
-                m = 0
-                v = circ_head[c]
-                while v >= 0:
-                    m += 1
-                    v = circ_next[v]
-                if m >= 2:
-                    on = np.empty(m, np.int64)
-                    v, k = circ_head[c], 0
-                    while v >= 0:
-                        on[k] = v
-                        k += 1
-                        v = circ_next[v]
-                    ang = np.empty(m)
-                    for k in range(m):
-                        ang[k] = pang[on[k]]
-                    on = on[np.argsort(ang, kind="mergesort")]
-                    for k in range(m):
-                        a_, b_ = on[k], on[(k + 1) % m]
-                        t0 = pang[a_]
-                        dt = (pang[b_] - t0) % TWO_PI
-                        if not _arc_free(c, t0, dt, ccx, ccy, ccr, dx, dy, dr, ex0, ey0, ex1, ey1, margin, box, grid):
-                            continue
-                        w = ccr[c] * dt
-                        for x_, y_, kind in ((a_, b_, 1), (b_, a_, -1)):
-                            if n_edges >= len(e_to):
-                                e_to, e_kind, e_next = _grow_i(e_to, n_edges), _grow_i(e_kind, n_edges), _grow_i(e_next, n_edges)
-                                e_w = _grow_f(e_w, n_edges)
-                            e_to[n_edges], e_w[n_edges], e_kind[n_edges] = y_, w, kind
-                            e_next[n_edges] = head[x_]
-                            head[x_] = n_edges
-                            n_edges += 1
+        c = state[4][u]
+        if not state[8][c]:
+            state = _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil,
+                            box, grid, tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, far_small, far_big)
+            if len(state[0]) > len(dist):
+                m = len(dist)
+                dist, pred, pedge = _grow_f(dist, m, np.inf), _grow_i(pred, m), _grow_i(pedge, m)
+                while len(dist) < len(state[0]):
+                    m = len(dist)
+                    dist, pred, pedge = _grow_f(dist, m, np.inf), _grow_i(pred, m), _grow_i(pedge, m)
+                done2 = np.zeros(len(dist), np.bool_)
+                done2[:len(done)] = done
+                done = done2
+        px, py, pcirc, head, e_to, e_next, e_w, e_level = state[0], state[1], state[4], state[5], state[9], state[11], state[12], state[13]
         e = head[u]
         while e >= 0:
-            v = e_to[e]
-            nd = dist[u] + e_w[e]
-            if nd < dist[v]:
-                dist[v], pred[v], pkind[v] = nd, u, e_kind[e]
-                heapq.heappush(heap, (nd + math.hypot(px[v] - gx, py[v] - gy), v))
+            if e_level[e] <= t:
+                v = e_to[e]
+                if cact[pcirc[v]] > t:
+                    nd = dist[u] + e_w[e]
+                    if nd < dist[v]:
+                        dist[v], pred[v], pedge[v] = nd, u, e
+                        heapq.heappush(heap, (nd + math.hypot(px[v] - gx, py[v] - gy), v))
             e = e_next[e]
-    return dist[1], pred[:n_nodes], pkind[:n_nodes], px[:n_nodes], py[:n_nodes], pcirc[:n_nodes], pang[:n_nodes], (expanded.sum(), n_pairs, n_tests, n_free)
+    n_nodes = state[14][0]
+    return state, dist[1], pred[:n_nodes].copy(), pedge[:n_nodes].copy()
+
 
 
 def _triangles(rings):
@@ -596,55 +672,110 @@ def _triangles(rings):
     return np.ascontiguousarray(tri), np.ascontiguousarray(tri_in), tri_rho
 
 
-def shortest_indexed(start, goal, centers, radii, pole_count, box, walls=(), margin=0.0):
-    """The exact 2D shortest path of mstlbo.optimum.shortest_2d over the indexed lazy graph:
-    circles ``centers``/``radii`` whose first ``pole_count`` are the poles' safe discs (blockers) and
-    the rest corner circles of ``walls`` (footprints as (V, 2) counter-clockwise arrays), grown by
-    ``margin``. Returns (length, pieces) like shortest_2d; raises ValueError when no path exists."""
-    centers = np.asarray(centers, float).reshape(-1, 2)
-    radii = np.asarray(radii, float)
-    start, goal = np.asarray(start, float), np.asarray(goal, float)
-    ccx = np.concatenate([centers[:, 0], [start[0], goal[0]]])
-    ccy = np.concatenate([centers[:, 1], [start[1], goal[1]]])
-    ccr = np.concatenate([radii, [0.0, 0.0]])
-    dx, dy, dr = centers[:pole_count, 0].copy(), centers[:pole_count, 1].copy(), radii[:pole_count].copy()
-    rings = [np.asarray(w, float) for w in walls]
-    pe1 = np.cumsum([len(w) for w in rings]).astype(np.int64)
-    pe0 = (pe1 - np.array([len(w) for w in rings], np.int64)).astype(np.int64)
-    if rings:
-        xy0 = np.concatenate(rings)
-        xy1 = np.concatenate([np.roll(w, -1, axis=0) for w in rings])
-        poly_lo = np.array([w.min(axis=0) for w in rings])
-        poly_hi = np.array([w.max(axis=0) for w in rings])
-    else:
-        xy0 = xy1 = np.empty((0, 2))
-        poly_lo = poly_hi = np.empty((0, 2))
-    ex0, ey0, ex1, ey1 = (np.ascontiguousarray(a) for a in (xy0[:, 0], xy0[:, 1], xy1[:, 0], xy1[:, 1]))
-    lo, hi = np.asarray(box[0], float), np.asarray(box[1], float)
-    grid = build_grid(dx, dy, dr, ex0, ey0, ex1, ey1, margin, poly_lo, poly_hi, (lo, hi))
-    tri, tri_in, tri_rho = _triangles(rings)
-    g0 = np.array([grid[0], grid[1]])
-    occ = np.concatenate([np.column_stack([dx, dy]), tri_in]).reshape(-1, 2)
-    ostart, oitems = _csr(occ, occ, g0, grid[2], grid[3], grid[4])
-    box4 = np.array([lo[0], lo[1], hi[0], hi[1]])
-    for name, p in (("start", start), ("goal", goal)):
-        if not _point_free(p[0], p[1], dx, dy, dr, ex0, ey0, ex1, ey1, float(margin), pe0, pe1, box4, grid):
-            raise ValueError(f"no collision-free path: the {name} lies inside a safe range")
-    length, pred, kind, px, py, circ, ang, _ = _search(ccx, ccy, ccr, dx, dy, dr, ex0, ey0, ex1, ey1, float(margin),
-                                                       pe0, pe1, box4, grid, tri, tri_in, tri_rho,
-                                                       ostart, oitems)
-    if not math.isfinite(length):
-        raise ValueError("no collision-free path from start to goal: the obstacles close off the area")
-    pieces, v = [], 1
-    while v != 0:
-        u = int(pred[v])
-        a, b = np.array([px[u], py[u]]), np.array([px[v], py[v]])
-        if kind[v] == 0:
-            pieces.append(("seg", a, b))
+
+
+
+class Levels:
+    """The exact 2D shortest paths of mstlbo.optimum.shortest_2d among the blockers kept at each
+    level t (those whose ceiling is above t), every level searched over one lazily built graph.
+
+    ``centers``/``radii``: the circles, the first ``pole_count`` of them the poles' safe discs
+    (blockers), the rest the corner circles of ``walls`` (footprints as (V, 2) counter-clockwise
+    arrays, grown by ``margin``); ``circle_ceil``, ``pole_ceil`` (the first pole_count of
+    circle_ceil) and ``wall_ceil``: their ceilings, inf for those that cannot be overflown.
+    ``top``: the highest level that will be searched (edges above it are never made).
+
+    Why one graph serves every level: a tangent, arc or tangent point is made once, with its level,
+    the highest ceiling among the blockers it enters (inf: one that cannot be overflown, or the box
+    left; -inf: none); at level t the graph is the edges of level <= t between circles whose
+    ceiling is above t. That is the tangent graph of the blockers kept at t (shortest_2d's), but
+    for tangent points of other levels lying on its circles, which only cut its arcs into pieces,
+    and what a circle's expansion makes (all its edges, every level) holds for every later search."""
+
+    def __init__(self, start, goal, centers, radii, circle_ceil, pole_count, box, walls=(), wall_ceil=(), margin=0.0,
+                 top=-math.inf):
+        centers = np.asarray(centers, float).reshape(-1, 2)
+        radii = np.asarray(radii, float)
+        self.start, self.goal = np.asarray(start, float), np.asarray(goal, float)
+        ccx = np.concatenate([centers[:, 0], [self.start[0], self.goal[0]]])
+        ccy = np.concatenate([centers[:, 1], [self.start[1], self.goal[1]]])
+        ccr = np.concatenate([radii, [0.0, 0.0]])
+        cact = np.concatenate([np.asarray(circle_ceil, float).reshape(-1), [np.inf, np.inf]])
+        dx, dy, dr = centers[:pole_count, 0].copy(), centers[:pole_count, 1].copy(), radii[:pole_count].copy()
+        dceil = cact[:pole_count].copy()
+        rings = [np.asarray(w, float) for w in walls]
+        wall_ceil = np.asarray(wall_ceil, float).reshape(-1)
+        sizes = np.array([len(w) for w in rings], np.int64)
+        pe1 = np.cumsum(sizes).astype(np.int64)
+        pe0 = (pe1 - sizes).astype(np.int64)
+        if rings:
+            xy0 = np.concatenate(rings)
+            xy1 = np.concatenate([np.roll(w, -1, axis=0) for w in rings])
+            poly_lo = np.array([w.min(axis=0) for w in rings])
+            poly_hi = np.array([w.max(axis=0) for w in rings])
+            eceil = np.repeat(wall_ceil, sizes)
         else:
-            c = int(circ[v])
-            ctr, r = np.array([ccx[c], ccy[c]]), float(ccr[c])
-            dt = (ang[v] - ang[u]) % TWO_PI if kind[v] == 1 else -((ang[u] - ang[v]) % TWO_PI)
-            pieces.append(("arc", ctr, r, float(ang[u]), float(dt)))
-        v = u
-    return float(length), pieces[::-1]
+            xy0 = xy1 = np.empty((0, 2))
+            poly_lo = poly_hi = np.empty((0, 2))
+            eceil = np.empty(0)
+        ex0, ey0, ex1, ey1 = (np.ascontiguousarray(a) for a in (xy0[:, 0], xy0[:, 1], xy1[:, 0], xy1[:, 1]))
+        lo, hi = np.asarray(box[0], float), np.asarray(box[1], float)
+        grid = build_grid(dx, dy, dr, ex0, ey0, ex1, ey1, margin, poly_lo, poly_hi, (lo, hi))
+        # The culling horizon: only blockers that no level overflies occlude (mstlbo.visibility, 'Culled').
+        tri, tri_in, tri_rho = _triangles([w for w, cl in zip(rings, wall_ceil) if cl == np.inf])
+        g0 = np.array([grid[0], grid[1]])
+        tall = np.nonzero(dceil == np.inf)[0]
+        occ = np.concatenate([np.column_stack([dx[tall], dy[tall]]), tri_in]).reshape(-1, 2)
+        ostart, owners = _csr(occ, occ, g0, grid[2], grid[3], grid[4])
+        oitems = np.concatenate([tall, pole_count + np.arange(len(tri), dtype=np.int64)]).astype(np.int64)[owners]
+        box4 = np.array([lo[0], lo[1], hi[0], hi[1]])
+        args = (dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, float(margin), pe0, pe1, wall_ceil.copy(), box4, grid)
+        self._start_level, self._goal_level = (
+            _point_level(p[0], p[1], *args, np.inf) for p in (self.start, self.goal))
+        self._circles = (ccx, ccy, ccr, cact)
+        self._args = args + (tri, tri_in, tri_rho, ostart, oitems.astype(np.int64), float(np.nextafter(top, np.inf)),
+                             np.zeros(len(dr) + len(ex0), np.int64))
+        self._state = _new_state(ccx, ccy, self._start_level, self._goal_level)
+
+    @property
+    def counts(self):
+        """(nodes, edges, circles expanded, circle pairs past the culling, tangents tested, tangents kept)."""
+        return tuple(int(v) for v in self._state[14][:6])
+
+    def search(self, t: float = -math.inf):
+        """(length, pieces) of the shortest path at level t (<= top) like shortest_2d; raises
+        ValueError when no path exists."""
+        for name, level in (("start", self._start_level), ("goal", self._goal_level)):
+            if level > t:
+                raise ValueError(f"no collision-free path: the {name} lies inside a safe range")
+        self._state, length, pred, pedge = _search(float(t), self._state, *self._circles, *self._args)
+        if not math.isfinite(length):
+            raise ValueError("no collision-free path from start to goal: the obstacles close off the area")
+        px, py, pang, pcirc = self._state[0], self._state[1], self._state[2], self._state[4]
+        e_kind = self._state[10]
+        ccx, ccy, ccr, _ = self._circles
+        pieces, v = [], 1
+        while v != 0:
+            u = int(pred[v])
+            kind = int(e_kind[pedge[v]])
+            if kind == 0:
+                pieces.append(("seg", np.array([px[u], py[u]]), np.array([px[v], py[v]])))
+            else:
+                c = int(pcirc[v])
+                dt = (pang[v] - pang[u]) % TWO_PI if kind == 1 else -((pang[u] - pang[v]) % TWO_PI)
+                prev = pieces[-1] if pieces else None
+                if prev is not None and prev[0] == "arc" and prev[5] == c and (prev[4] > 0) == (dt > 0):
+                    # the same arc, cut by a tangent point of another level: joined (walking backwards)
+                    pieces[-1] = ("arc", prev[1], prev[2], float(pang[u]), prev[4] + float(dt), c)
+                else:
+                    pieces.append(("arc", np.array([ccx[c], ccy[c]]), float(ccr[c]), float(pang[u]), float(dt), c))
+            v = u
+        return float(length), [p[:5] for p in pieces[::-1]]
+
+
+def shortest_indexed(start, goal, centers, radii, pole_count, box, walls=(), margin=0.0):
+    """The exact 2D shortest path of mstlbo.optimum.shortest_2d over the indexed lazy graph, every
+    circle and wall a blocker (see Levels). Returns (length, pieces) like shortest_2d; raises
+    ValueError when no path exists."""
+    return Levels(start, goal, centers, radii, np.full(len(radii), np.inf), pole_count, box, walls, np.full(len(walls), np.inf),
+                  margin).search()

@@ -345,8 +345,9 @@ def test_matches_a_fine_grid_search(seed):
     assert opt.length - 1e-9 <= pulled <= opt.length * 1.01
 
 
+@pytest.mark.parametrize("method", ["auto", "indexed"])
 @pytest.mark.parametrize("seed", range(0, 40, 4))
-def test_bound_equals_the_least_over_every_candidate(seed):
+def test_bound_equals_the_least_over_every_candidate(seed, method):
     # The branch and bound skips candidates; it must give the least bound a plain loop over every
     # candidate ceiling gives (random scenes with some overflyable poles).
     from mstlbo.generate import random_scenario as random_scene
@@ -364,7 +365,7 @@ def test_bound_equals_the_least_over_every_candidate(seed):
             continue
         climb = abs(dz) if t == -math.inf else max(abs(dz), max(t - sc.start[2], 0) + max(t - sc.goal[2], 0))
         least = min(least, math.hypot(l2, climb))
-    assert optimum(sc).length == pytest.approx(least, abs=1e-9)
+    assert optimum(sc, method=method).length == pytest.approx(least, abs=1e-9)
 
 
 # ---------------------------------------------------------------- at map scale: the indexed lazy search
@@ -500,3 +501,75 @@ def test_the_upper_bound_is_feasible_and_above_the_lower_one(seed):
         assert opt.upper == opt.length <= polyline_length(opt.upper_path) <= opt.length * (1 + 1e-3)
     else:  # the path found, measured as it is flown
         assert opt.upper == pytest.approx(polyline_length(opt.upper_path), rel=1e-9)
+
+
+# ---------------------------------------------------------------- every level over one graph
+
+def _mixed(seed, poles=20, buildings=6, alt=None):
+    from mstlbo.generate import random_mixed_scenario_dict
+
+    d = random_mixed_scenario_dict(seed, poles=poles, buildings=buildings)
+    if alt is not None:  # start and goal high in the band (2-30 m): overflying the low obstacles pays
+        d["start"]["alt"], d["goal"]["alt"] = alt
+    return scenario_from_dict(d, "mixed")
+
+
+def _levels(sc):
+    m = sc.safety_margin
+    pole_ceil = sc.heights + m
+    prism_ceil = np.array([q.height + m for q in sc.polygons], float)
+    blocking, prisms_blocking = pole_ceil >= sc.z_max, prism_ceil >= sc.z_max
+    ts = [-math.inf, *sorted(set(pole_ceil[~blocking]) | set(prism_ceil[~prisms_blocking]))]
+    return pole_ceil, prism_ceil, blocking, prisms_blocking, ts
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_one_graph_for_every_level_gives_each_levels_own_optimum(seed):
+    """mstlbo.visibility.Levels searches every overflight level over one lazily built graph (edges
+    tagged with the highest ceiling they cross): at each level, in any order, the length (and the
+    verdict) of the whole tangent graph built in numpy for the obstacles kept at that level alone."""
+    from mstlbo.optimum import _searcher, _shortest_among
+
+    sc = _mixed(seed)
+    pole_ceil, prism_ceil, blocking, prisms_blocking, ts = _levels(sc)
+    search = _searcher(sc, pole_ceil, prism_ceil, blocking, prisms_blocking, ts[-1], method="indexed")
+    order = np.random.default_rng(seed).permutation(len(ts))
+    assert len(ts) > 2  # the scenes of interest: several levels
+    for k in order:
+        try:
+            dense, _ = _shortest_among(sc, blocking | (pole_ceil > ts[k]), prisms_blocking | (prism_ceil > ts[k]), "dense")
+        except ValueError:
+            with pytest.raises(ValueError):
+                search(ts[k])
+            continue
+        length, pieces = search(ts[k])
+        assert length == pytest.approx(dense, abs=1e-9), (k, ts[k])
+        # The pieces are the path: their lengths add up to it, and they join end to end.
+        ends = [p[2] if p[0] == "seg" else p[1] + p[2] * np.array([math.cos(p[3] + p[4]), math.sin(p[3] + p[4])]) for p in pieces]
+        begins = [p[1] if p[0] == "seg" else p[1] + p[2] * np.array([math.cos(p[3]), math.sin(p[3])]) for p in pieces]
+        np.testing.assert_allclose(np.array(ends[:-1]), np.array(begins[1:]), atol=1e-6)
+        total = sum(float(np.hypot(*(p[2] - p[1]))) if p[0] == "seg" else abs(p[2] * p[4]) for p in pieces)
+        assert total == pytest.approx(length, abs=1e-6)
+
+
+@pytest.mark.parametrize("method", ["dense", "indexed"])
+@pytest.mark.parametrize("seed", [0, 1, 3, 6, 8])  # the optimum an overflight's bound but for 8; 2-3 searches each
+def test_the_plateaus_branch_and_bound_gives_the_least_bound_on_maps_of_poles_and_buildings(seed, method):
+    # As test_bound_equals_the_least_over_every_candidate, on scenes with overflyable buildings too,
+    # and with the indexed search (one graph for every level).
+    from mstlbo.optimum import _shortest_among
+
+    sc = _mixed(seed, poles=30, buildings=8, alt=(18.0, 16.0))
+    pole_ceil, prism_ceil, blocking, prisms_blocking, ts = _levels(sc)
+    dz = sc.goal[2] - sc.start[2]
+    least = math.inf
+    for t in ts:
+        try:
+            l2, _ = _shortest_among(sc, blocking | (pole_ceil > t), prisms_blocking | (prism_ceil > t), "dense")
+        except ValueError:
+            continue
+        climb = abs(dz) if t == -math.inf else max(abs(dz), max(t - sc.start[2], 0) + max(t - sc.goal[2], 0))
+        least = min(least, math.hypot(l2, climb))
+    opt = optimum(sc, method=method)
+    # (or the fast path: the blocking obstacles' own 2D optimum passes beside or above the others, exact)
+    assert opt.length == pytest.approx(least, abs=1e-9) or (opt.exact and opt.length <= least + 1e-9)
