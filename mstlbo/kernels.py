@@ -105,6 +105,15 @@ def _jit_exact(fn):
     return fn if numba is None else numba.njit(cache=True, nogil=True)(fn)
 
 
+def _jit_ieee(fn):
+    """IEEE arithmetic whoever calls it. numba compiles a callee that sets no fastmath with its first
+    caller's flags (and keeps that one compilation for every caller of the signature): the grid's walk,
+    called from the fastmath cost, must not be contracted or reassociated into leaving cells out."""
+    if _AOT is not None:
+        return _AOT.get(fn)
+    return fn if numba is None else numba.njit(cache=True, nogil=True, fastmath=False)(fn)
+
+
 def _violation(z, z_min, z_max):
     if z <= 0.0:
         return GROUND_PENALTY
@@ -204,6 +213,210 @@ def terms(x, *args) -> dict[str, np.ndarray]:
     return {"length": out[0], "collision": out[1], "altitude": out[2]}
 
 
+# ---------------------------------------------------------------- the cost over a grid of the map
+# On a map of hundreds or thousands of obstacles almost every segment-obstacle pair is far apart and
+# its penalty max(1 - d / r^S, 0) is 0; only J2 visits obstacles (J1 and J3 are per segment), so the
+# cost need only visit the obstacles whose safe range could reach the segment. mstlbo.problem.CostGrid
+# lists, for each cell of a uniform grid over the map, the obstacles whose safe range (grown by a
+# micrometre) overlaps the cell; each segment walks the cells it crosses (row by row, each row's
+# stretch of cells widened by a small pad) and visits each obstacle found there once, in ascending
+# order, as the plain loop does. A pair left out has a penalty of exactly 0 (it would add nothing),
+# so the sums are the plain kernels' (tests/test_cost_grid.py: to 1e-12 on random maps).
+
+def _clip_to_box(ax, ay, bx, by, x0, y0, x1, y1):
+    """(t0, t1): the part of the 2D segment a + t (b - a), t in [0, 1], inside the box [x0, x1] x
+    [y0, y1] (Liang-Barsky); t0 > t1 where it misses the box."""
+    t0, t1 = 0.0, 1.0
+    dx, dy = bx - ax, by - ay
+    for k in range(4):
+        if k == 0:
+            p, q = -dx, ax - x0
+        elif k == 1:
+            p, q = dx, x1 - ax
+        elif k == 2:
+            p, q = -dy, ay - y0
+        else:
+            p, q = dy, y1 - ay
+        if p == 0.0:
+            if q < 0.0:
+                return 1.0, 0.0
+        else:
+            r = q / p
+            if p < 0.0:
+                t0 = max(t0, r)
+            else:
+                t1 = min(t1, r)
+    return t0, t1
+
+
+_clip_to_box = _jit_ieee(_clip_to_box)
+
+
+def _grid_candidates(ax, ay, bx, by, x0, y0, inv_h, nx, ny, pad, cell_start, cell_items, stamp, mark, buf):
+    """The obstacles listed in the grid cells that the 2D segment (a, b) crosses, each once, ascending,
+    into buf; returns how many. stamp: per obstacle, the last mark it was taken under (mark: unique
+    per segment). pad (in cells) widens every row's stretch and the rows' range against rounding."""
+    au, av = (ax - x0) * inv_h, (ay - y0) * inv_h
+    bu, bv = (bx - x0) * inv_h, (by - y0) * inv_h
+    # Only the part inside the grid (every obstacle's region lies inside it), so floor() stays in range.
+    t0, t1 = _clip_to_box(au, av, bu, bv, -pad, -pad, nx + pad, ny + pad)
+    if not t0 <= t1:  # (NaN coordinates included: no cell, as no obstacle is that near)
+        return 0
+    du, dv = bu - au, bv - av
+    au, av, bu, bv = au + t0 * du, av + t0 * dv, au + t1 * du, av + t1 * dv
+    vlo, vhi = min(av, bv), max(av, bv)
+    ulo, uhi = min(au, bu), max(au, bu)
+    j0 = max(int(math.floor(vlo - pad)), 0)
+    j1 = min(int(math.floor(vhi + pad)), ny - 1)
+    dv = bv - av
+    n = 0
+    for j in range(j0, j1 + 1):
+        if dv != 0.0:
+            # The segment's u at the row's lower and upper edges (within the segment), clamped.
+            v0 = min(max(float(j), vlo), vhi)
+            v1 = min(max(float(j + 1), vlo), vhi)
+            s = (bu - au) / dv
+            u0 = min(max(au + (v0 - av) * s, ulo), uhi)
+            u1 = min(max(au + (v1 - av) * s, ulo), uhi)
+            lo, hi = min(u0, u1), max(u0, u1)
+        else:
+            lo, hi = ulo, uhi
+        i0 = max(int(math.floor(lo - pad)), 0)
+        i1 = min(int(math.floor(hi + pad)), nx - 1)
+        for i in range(i0, i1 + 1):
+            c = j * nx + i
+            for q in range(cell_start[c], cell_start[c + 1]):
+                k = cell_items[q]
+                if stamp[k] != mark:
+                    stamp[k] = mark
+                    buf[n] = k
+                    n += 1
+    if n > 1:
+        buf[:n].sort()
+    return n
+
+
+_grid_candidates = _jit_ieee(_grid_candidates)
+
+
+def _terms_grid(x, start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, gx0, gy0, inv_h, nx, ny, pad, cell_start,
+                cell_items, length, collision, altitude):
+    """_terms, the collision term visiting only the obstacles of the grid cells each segment crosses
+    (the same arithmetic per pair)."""
+    n_rows = x.shape[0]
+    n_pts = x.shape[1] // 3 + 2
+    n_seg = n_pts - 1
+    n_obs = cx.shape[0]
+    norm = 1.0 / (n_seg * n_obs) if n_obs > 0 else 0.0
+    stamp = np.zeros(n_obs, dtype=np.int64)
+    buf = np.empty(n_obs, dtype=np.int64)
+    mark = 0
+    for i in range(n_rows):
+        total_len = 0.0
+        total_col = 0.0
+        total_alt = 0.0
+        ax, ay, az = start[0], start[1], start[2]
+        va = _violation(az, z_min, z_max)
+        for s in range(n_seg):
+            if s < n_seg - 1:
+                bx, by, bz = x[i, 3 * s], x[i, 3 * s + 1], x[i, 3 * s + 2]
+            else:
+                bx, by, bz = goal[0], goal[1], goal[2]
+            abx, aby, abz = bx - ax, by - ay, bz - az
+            total_len += math.sqrt(abx * abx + aby * aby + abz * abz)
+            mark += 1
+            if paper:
+                total_alt += _violation(0.5 * (az + bz), z_min, z_max)
+                mxs, mys, mz = 0.5 * (ax + bx), 0.5 * (ay + by), 0.5 * (az + bz)
+                m = _grid_candidates(mxs, mys, mxs, mys, gx0, gy0, inv_h, nx, ny, pad, cell_start, cell_items, stamp,
+                                     mark, buf)
+                for q in range(m):
+                    k = buf[q]
+                    if mz > ceil[k]:
+                        continue
+                    mx, my = mxs - cx[k], mys - cy[k]
+                    pen = 1.0 - math.sqrt(mx * mx + my * my) * inv_safe[k]
+                    if pen > 0.0:
+                        total_col += pen
+            else:
+                vb = _violation(bz, z_min, z_max)
+                total_alt += max(va, vb)
+                va = vb
+                denom = abx * abx + aby * aby
+                inv = 1.0 / denom if denom > 0.0 else 1.0
+                m = _grid_candidates(ax, ay, bx, by, gx0, gy0, inv_h, nx, ny, pad, cell_start, cell_items, stamp, mark, buf)
+                for q in range(m):
+                    k = buf[q]
+                    acx, acy = cx[k] - ax, cy[k] - ay
+                    t = (acx * abx + acy * aby) * inv
+                    lo, hi = 0.0, 1.0
+                    c = ceil[k]
+                    if c < math.inf:
+                        if abz == 0.0:
+                            if az > c:
+                                continue
+                        else:
+                            tc = (c - az) / abz
+                            if abz > 0.0:
+                                if tc < 0.0:
+                                    continue
+                                hi = min(max(tc, 0.0), 1.0)
+                            else:
+                                if tc > 1.0:
+                                    continue
+                                lo = min(max(tc, 0.0), 1.0)
+                    t = min(max(t, lo), hi)
+                    px, py = t * abx - acx, t * aby - acy
+                    pen = 1.0 - math.sqrt(px * px + py * py) * inv_safe[k]
+                    if pen > 0.0:
+                        total_col += pen
+            ax, ay, az = bx, by, bz
+        length[i] = total_len
+        collision[i] = total_col * norm
+        altitude[i] = total_alt
+
+
+_terms_grid = _jit(_terms_grid)
+
+
+def terms_grid(x, args, grid) -> dict[str, np.ndarray]:
+    """terms() over a grid of the map: args from kernel_args(), grid from mstlbo.problem.CostGrid.args."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[None]
+    if not x.flags.c_contiguous:
+        x = np.ascontiguousarray(x)
+    out = np.empty((3, x.shape[0]))
+    _terms_grid(x, *args, *grid, out[0], out[1], out[2])
+    return {"length": out[0], "collision": out[1], "altitude": out[2]}
+
+
+def _cost_grid(x, start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, gx0, gy0, inv_h, nx, ny, pad, cell_start,
+               cell_items, w_len, w_col, w_alt, out, violation):
+    n = x.shape[0]
+    length, collision, altitude = np.empty(n), np.empty(n), np.empty(n)
+    _terms_grid(x, start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, gx0, gy0, inv_h, nx, ny, pad, cell_start,
+                cell_items, length, collision, altitude)
+    for i in range(n):
+        out[i] = w_len * length[i] + w_col * collision[i] + w_alt * altitude[i]
+        violation[i] = collision[i] + altitude[i]
+
+
+_cost_grid = _jit(_cost_grid)
+
+
+def evaluate_grid(x, args, grid, weights) -> tuple[np.ndarray, np.ndarray]:
+    """evaluate() over a grid of the map (terms_grid)."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[None]
+    if not x.flags.c_contiguous:
+        x = np.ascontiguousarray(x)
+    out, violation = np.empty(x.shape[0]), np.empty(x.shape[0])
+    _cost_grid(x, *args, *grid, *weights, out, violation)
+    return out, violation
+
+
 def _cost(x, start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, w_len, w_col, w_alt, out, violation):
     n = x.shape[0]
     length, collision, altitude = np.empty(n), np.empty(n), np.empty(n)
@@ -260,6 +473,9 @@ def warm_up(baselines: bool = True) -> float:
         args = kernel_args(np.zeros(3), np.ones(3), np.zeros((1, 2)), np.ones(1), np.array([5.0]), 1.0, 9.0, paper)
         terms(x, *args)
         evaluate(x, args, (1.0, 1.0, 1.0))
+        grid = (0.0, 0.0, 1.0, 1, 1, 1e-6, np.array([0, 1], dtype=np.int64), np.zeros(1, dtype=np.int64))
+        terms_grid(x, args, grid)
+        evaluate_grid(x, args, grid, (1.0, 1.0, 1.0))
     u = np.full((2, 3), 0.5)
     lo, hi, f, idx = np.zeros(3), np.ones(3), np.zeros(2), np.zeros(2, dtype=np.int64)
     learner_candidates(u, f, u, u, lo, hi)

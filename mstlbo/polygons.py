@@ -219,11 +219,12 @@ def polygon_penalty(a, b, arrays: PolygonArrays, model: str = "segment") -> np.n
 
 # ---------------------------------------------------------------- independent check (shapely)
 
-def prism_gaps(path, scenario, margin: float | None = None) -> np.ndarray:
+def prism_gaps(path, scenario, margin: float | None = None, pairs=None) -> np.ndarray:
     """(S, P) clearance of each segment of a polyline (M, 3) to each prism's safe range, with
     shapely (apart from the cost's numpy code): distance to the footprint minus the margin, for the
     part of the segment below the prism's ceiling; inside the footprint, minus (margin + depth);
-    +inf where the segment is wholly above."""
+    +inf where the segment is wholly above. ``pairs``: an (S, P) mask, the pairs to measure (the
+    others +inf)."""
     import shapely
 
     margin = scenario.safety_margin if margin is None else margin
@@ -234,8 +235,9 @@ def prism_gaps(path, scenario, margin: float | None = None) -> np.ndarray:
         return gaps
     ceilings = np.array([q.height for q in scenario.polygons]) + margin
     lo, hi, empty = clip_below(a, b, ceilings)
+    todo = ~empty if pairs is None else ~empty & np.asarray(pairs, bool)
     for k, q in enumerate(scenario.polygons):
-        for s in np.nonzero(~empty[:, k])[0]:
+        for s in np.nonzero(todo[:, k])[0]:
             p0 = a[s, :2] + lo[s, k] * (b[s, :2] - a[s, :2])
             p1 = a[s, :2] + hi[s, k] * (b[s, :2] - a[s, :2])
             line = shapely.LineString([p0, p1]) if np.any(p0 != p1) else shapely.Point(p0)
@@ -247,6 +249,30 @@ def prism_gaps(path, scenario, margin: float | None = None) -> np.ndarray:
             else:
                 gaps[s, k] = float(line.distance(q.shape)) - margin
     return gaps
+
+
+def prism_gap_bounds(path, scenario, margin: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds on prism_gaps, in numpy, for choosing which pairs to measure: (lower, upper), each (S, P).
+    lower: the clipped segment's distance to the bounding circle's centre, less its radius and the
+    margin (the footprint lies in the circle); upper: its distance to the nearest vertex, less the
+    margin (a footprint entered has a negative gap, below both). +inf where the segment is wholly above."""
+    margin = scenario.safety_margin if margin is None else margin
+    p = np.asarray(path, float)
+    a, b = p[:-1], p[1:]
+    polys = scenario.polygons
+    e_max = max(len(q.xy) for q in polys)
+    v = np.array([np.concatenate([q.xy, np.repeat(np.asarray(q.xy[:1], float), e_max - len(q.xy), axis=0)]) for q in polys])
+    cen = 0.5 * (v.min(axis=1) + v.max(axis=1))  # (P, 2), as polygon_arrays
+    bounds = np.hypot(*(v - cen[:, None]).transpose(2, 0, 1)).max(axis=1)
+    lo, hi, empty = clip_below(a, b, np.array([q.height for q in polys]) + margin)
+    ab = (b - a)[:, None, :2]
+    c0 = a[:, None, :2] + lo[..., None] * ab  # (S, P, 2)
+    c1 = a[:, None, :2] + hi[..., None] * ab
+    lower = _point_segment(cen[:, 0], cen[:, 1], c0[..., 0], c0[..., 1], c1[..., 0], c1[..., 1]) - bounds - margin
+    # (A padded vertex repeats the first one: the least distance is the same.)
+    dv = _point_segment(v[None, :, :, 0], v[None, :, :, 1], c0[..., 0:1], c0[..., 1:2], c1[..., 0:1], c1[..., 1:2])
+    upper = dv.min(axis=-1) - margin
+    return np.where(empty, np.inf, lower), np.where(empty, np.inf, upper)
 
 
 # ---------------------------------------------------------------- the compiled cost term (numba)
@@ -365,15 +391,79 @@ def _penalty_kernel(x, start, goal, e0, e1, nedges, centers, bounds, ceilings, r
 
 _penalty_kernel = _jit_exact(_penalty_kernel)
 
+def _penalty_kernel_grid(x, start, goal, e0, e1, nedges, centers, bounds, ceilings, rho, margin, paper, boxes, gx0, gy0,
+                         inv_h, nx, ny, pad, cell_start, cell_items, out):
+    """_penalty_kernel visiting only the prisms of the grid cells each segment crosses (a prism's cells:
+    those its grown footprint's box overlaps; kernels._grid_candidates), and of those only the ones whose
+    box (P, 4: the footprint's, grown by the margin and GRID_SLACK) the clipped segment meets: the others
+    are farther than the margin from the footprint, a penalty of 0. The same arithmetic per pair."""
+    n_rows, n_pts = x.shape[0], x.shape[1] // 3 + 2
+    tbuf = np.empty(e0.shape[1] + 1)
+    stamp = np.zeros(e0.shape[0], dtype=np.int64)
+    buf = np.empty(e0.shape[0], dtype=np.int64)
+    mark = 0
+    for i in range(n_rows):
+        total = 0.0
+        for s in range(n_pts - 1):
+            if s == 0:
+                ax, ay, az = start[0], start[1], start[2]
+            else:
+                ax, ay, az = x[i, 3 * s - 3], x[i, 3 * s - 2], x[i, 3 * s - 1]
+            if s == n_pts - 2:
+                bx, by, bz = goal[0], goal[1], goal[2]
+            else:
+                bx, by, bz = x[i, 3 * s], x[i, 3 * s + 1], x[i, 3 * s + 2]
+            if paper:
+                ax, ay, az = 0.5 * (ax + bx), 0.5 * (ay + by), 0.5 * (az + bz)
+                bx, by, bz = ax, ay, az
+            dz = bz - az
+            mark += 1
+            m = kernels._grid_candidates(ax, ay, bx, by, gx0, gy0, inv_h, nx, ny, pad, cell_start, cell_items, stamp, mark,
+                                         buf)
+            for q in range(m):
+                p = buf[q]
+                c = ceilings[p]
+                lo, hi = 0.0, 1.0  # the part of the segment below the ceiling (see clip_below)
+                if dz == 0:
+                    if az > c:
+                        continue
+                else:
+                    tc = (c - az) / dz
+                    if (dz > 0 and tc < 0) or (dz < 0 and tc > 1):
+                        continue
+                    if dz < 0:
+                        lo = min(max(tc, 0.0), 1.0)
+                    else:
+                        hi = min(max(tc, 0.0), 1.0)
+                c0x, c0y = ax + lo * (bx - ax), ay + lo * (by - ay)
+                c1x, c1y = ax + hi * (bx - ax), ay + hi * (by - ay)
+                t0, t1 = kernels._clip_to_box(c0x, c0y, c1x, c1y, boxes[p, 0], boxes[p, 1], boxes[p, 2], boxes[p, 3])
+                if t0 > t1:  # the clipped segment misses the grown box
+                    continue
+                if _pt_seg(centers[p, 0], centers[p, 1], c0x, c0y, c1x, c1y) >= bounds[p] + margin:
+                    continue
+                sd = _sd_1(c0x, c0y, c1x, c1y, e0, e1, p, nedges[p], tbuf)
+                if sd < margin:
+                    total += (margin - sd) / rho[p]
+        out[i] = total
+
+
+_penalty_kernel_grid = _jit_exact(_penalty_kernel_grid)
+
 AVAILABLE = kernels.AVAILABLE
 
 
-def polygon_penalty_x(x, start, goal, arrays: PolygonArrays, model: str = "segment") -> np.ndarray:
-    """polygon_penalty for decision vectors x (N, 3n) with the compiled kernel: (N,)."""
+def polygon_penalty_x(x, start, goal, arrays: PolygonArrays, model: str = "segment", grid=None) -> np.ndarray:
+    """polygon_penalty for decision vectors x (N, 3n) with the compiled kernel: (N,). grid: the prisms'
+    mstlbo.problem.CostGrid arguments (CostGrid.args), to visit only the prisms near each segment."""
     x = np.ascontiguousarray(np.atleast_2d(x), dtype=float)
     out = np.empty(len(x))
-    _penalty_kernel(x, np.asarray(start, float), np.asarray(goal, float), arrays.e0, arrays.e1, arrays.nedges,
-                    arrays.centers, arrays.bounds, arrays.ceilings, arrays.rho, arrays.margin, model == "paper", out)
+    common = (x, np.asarray(start, float), np.asarray(goal, float), arrays.e0, arrays.e1, arrays.nedges,
+              arrays.centers, arrays.bounds, arrays.ceilings, arrays.rho, arrays.margin, model == "paper")
+    if grid is None:
+        _penalty_kernel(*common, out)
+    else:
+        _penalty_kernel_grid(*common, *grid, out)  # grid: (boxes, *CostGrid.args), see PathProblem
     return out
 
 
@@ -384,5 +474,8 @@ def warm_up() -> None:
 
     square = Prism("warm-up", ((0.0, 0.0),) * 4, ((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)), 5.0)
     arrays = polygon_arrays(None, 0.5, polygons=[square])
+    grid = (np.array([[-1.0, -1.0, 2.0, 2.0]]), 0.0, 0.0, 1.0, 1, 1, 1e-6, np.array([0, 1], dtype=np.int64),
+            np.zeros(1, dtype=np.int64))
     for model in ("segment", "paper"):
         polygon_penalty_x(np.zeros((1, 3)), np.zeros(3), np.ones(3), arrays, model)
+        polygon_penalty_x(np.zeros((1, 3)), np.zeros(3), np.ones(3), arrays, model, grid)

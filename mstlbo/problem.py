@@ -13,11 +13,24 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import kernels, polygons
-from .polygons import half_perimeters, polygon_arrays, polygon_penalty, prism_gaps
+from .polygons import half_perimeters, polygon_arrays, polygon_penalty, prism_gap_bounds, prism_gaps
 from .scenario import Scenario
 
 COLLISION_MODELS = ("segment", "paper")
 BACKENDS = ("auto", "numba", "numpy")
+# How the compiled cost finds the obstacles a segment may cut into: "grid" (CostGrid), "none" (every
+# obstacle, the plain loop), "auto": the grid from GRID_FROM obstacles on.
+INDEXES = ("auto", "grid", "none")
+# From this many obstacles (poles + prisms) on, the cost visits only those near each segment
+# (CostGrid). Below it the plain loop over every obstacle is faster (a scene of 50 costs 1.3-2x more
+# per evaluation with the grid, one of 61 plans 25 % faster: docs/benchmarks.md, "The cost over a
+# grid"), and the paper's scenes and the built-in one keep the plain loop and their plans bit for bit.
+GRID_FROM = 60
+# Safe ranges are listed grown by this much, and each segment's walk widened by it (metres): rounding in
+# the cell arithmetic (1e-13 m on a 10 km map) can then never leave out a pair whose penalty is not 0.
+GRID_SLACK = 1.0e-6
+# At most this many cells (the cell grows on a map that would need more).
+GRID_MAX_CELLS = 1 << 22
 # The paper's J3 is infinite for a segment at or below the ground; a large finite value keeps the
 # arithmetic finite and still dwarfs every other term (metres of altitude violation per segment).
 GROUND_PENALTY = 1.0e4
@@ -116,6 +129,89 @@ def altitude_violation(z, z_min, z_max):
 
 
 @dataclass(frozen=True)
+class CostGrid:
+    """A uniform grid over the map listing, per cell, the obstacles whose penalty region overlaps it,
+    ascending (CSR: cell c's obstacles are items[start[c]:start[c + 1]]; c = row * nx + column). The
+    compiled cost walks the cells each segment crosses (kernels._grid_candidates)."""
+
+    x0: float
+    y0: float
+    cell: float  # metres
+    nx: int
+    ny: int
+    start: np.ndarray  # (nx * ny + 1,) int64
+    items: np.ndarray  # int64
+
+    @property
+    def args(self) -> tuple:
+        """The kernels' arguments: origin, 1 / cell, nx, ny, the walk's pad in cells, start, items."""
+        return (float(self.x0), float(self.y0), 1.0 / self.cell, int(self.nx), int(self.ny), GRID_SLACK / self.cell,
+                self.start, self.items)
+
+
+def cost_grid(boxes: np.ndarray, circles: np.ndarray, area: tuple, cell: float | None = None) -> CostGrid:
+    """The grid of the items whose penalty is 0 outside both their box (K, 4: xmin, ymin, xmax, ymax)
+    and their circle (K, 3: x, y, radius): a cell lists an item where it overlaps both, grown by
+    GRID_SLACK. ``area`` (lower xy, upper xy): what the grid covers besides the items. ``cell``: the
+    cell's side (default: half the median of the boxes' shorter sides, at least 1 m: about a pole's
+    safe radius, a quarter of a building; measured on street-grid towns, docs/benchmarks.md)."""
+    boxes = np.asarray(boxes, float).reshape(-1, 4) + np.array([-1.0, -1.0, 1.0, 1.0]) * GRID_SLACK
+    circles = np.asarray(circles, float).reshape(-1, 3)
+    k = len(boxes)
+    lo = np.minimum(np.asarray(area[0], float)[:2], boxes[:, :2].min(axis=0, initial=np.inf))
+    hi = np.maximum(np.asarray(area[1], float)[:2], boxes[:, 2:].max(axis=0, initial=-np.inf))
+    if cell is None:
+        cell = max(1.0, 0.5 * float(np.median(np.minimum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1])))) if k else 1.0
+    span = np.maximum(hi - lo, 1e-9)
+    cell = max(float(cell), float(np.sqrt(span[0] * span[1] / GRID_MAX_CELLS)))
+    nx, ny = (int(v) for v in np.maximum(np.ceil(span / cell), 1))
+    x0, y0 = float(lo[0]), float(lo[1])
+    i0 = np.clip(np.floor((boxes[:, 0] - x0) / cell), 0, nx - 1).astype(np.int64)
+    i1 = np.clip(np.floor((boxes[:, 2] - x0) / cell), 0, nx - 1).astype(np.int64)
+    j0 = np.clip(np.floor((boxes[:, 1] - y0) / cell), 0, ny - 1).astype(np.int64)
+    j1 = np.clip(np.floor((boxes[:, 3] - y0) / cell), 0, ny - 1).astype(np.int64)
+    ni, nj = i1 - i0 + 1, j1 - j0 + 1
+    count = ni * nj
+    item = np.repeat(np.arange(k, dtype=np.int64), count)
+    local = np.arange(int(count.sum()), dtype=np.int64) - np.repeat(np.cumsum(count) - count, count)
+    ci = i0[item] + local % ni[item]
+    cj = j0[item] + local // ni[item]
+    # The circle overlaps the cell: the distance from its centre to the cell's rectangle.
+    cx, cy, r = circles[item, 0], circles[item, 1], circles[item, 2] + GRID_SLACK
+    dx = np.maximum(np.maximum(x0 + ci * cell - cx, cx - (x0 + (ci + 1) * cell)), 0.0)
+    dy = np.maximum(np.maximum(y0 + cj * cell - cy, cy - (y0 + (cj + 1) * cell)), 0.0)
+    keep = dx * dx + dy * dy <= r * r
+    c = (cj * nx + ci)[keep]
+    item = item[keep]
+    order = np.lexsort((item, c))
+    start = np.zeros(nx * ny + 1, np.int64)
+    np.cumsum(np.bincount(c, minlength=nx * ny), out=start[1:])
+    return CostGrid(x0, y0, float(cell), nx, ny, start, np.ascontiguousarray(item[order], dtype=np.int64))
+
+
+def pole_grid(scenario: Scenario, cell: float | None = None) -> CostGrid:
+    """The poles' grid: a pole's penalty is 0 outside its safe disc."""
+    c, r = scenario.centers.reshape(-1, 2), scenario.safe_radii
+    boxes = np.column_stack([c - r[:, None], c + r[:, None]])
+    return cost_grid(boxes, np.column_stack([c, r]), (scenario.lower, scenario.upper), cell)
+
+
+def prism_boxes(scenario: Scenario, margin: float) -> np.ndarray:
+    """(P, 4) each footprint's box (xmin, ymin, xmax, ymax) grown by ``margin``: a prism's penalty is 0
+    outside it."""
+    return np.array([[*(np.min(q.xy, axis=0) - margin), *(np.max(q.xy, axis=0) + margin)] for q in scenario.polygons],
+                    float).reshape(-1, 4)
+
+
+def prism_grid(scenario: Scenario, arrays, cell: float | None = None) -> CostGrid:
+    """The prisms' grid: a prism's penalty is 0 farther than the margin from its footprint, so outside
+    the footprint's box grown by the margin and outside its bounding circle grown by it."""
+    m = arrays.margin
+    circles = np.column_stack([arrays.centers, arrays.bounds + m])
+    return cost_grid(prism_boxes(scenario, m), circles, (scenario.lower, scenario.upper), cell)
+
+
+@dataclass(frozen=True)
 class PathProblem:
     """A scenario seen as a box-bounded minimisation over (N, D) populations."""
 
@@ -129,12 +225,18 @@ class PathProblem:
     # above every penalty-free J), so the least cost collides only where nothing else was found. For
     # the polish of a run whose least J collided (mstlbo.restarts); the paper's cost otherwise.
     feasibility_first: bool = False
+    # How the compiled cost finds the obstacles near each segment (INDEXES); the same cost to 1e-12.
+    index: str = "auto"
+    # The grids' cell side (metres); None: cost_grid's default, from the obstacles' sizes.
+    grid_cell: float | None = None
 
     def __post_init__(self):
         if self.collision not in COLLISION_MODELS:
             raise ValueError(f"collision model must be one of {COLLISION_MODELS}, got {self.collision!r}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.index not in INDEXES:
+            raise ValueError(f"index must be one of {INDEXES}, got {self.index!r}")
         if self.backend == "numba" and not kernels.AVAILABLE:
             raise ValueError("backend 'numba' needs numba installed (pip install numba)")
         if self.weights.collision is None:
@@ -154,6 +256,17 @@ class PathProblem:
         object.__setattr__(self, "_penalty_floor", self.weights.length * (self.n_waypoints + 1) * diagonal)
         object.__setattr__(self, "_kernel", kernel and kernels.kernel_args(
             sc.start, sc.goal, self._centers, self._inv_safe, self._ceilings, sc.z_min, sc.z_max, self.collision == "paper"))
+        # The grids over the map (CostGrid), for the compiled cost only: the numpy reference visits every pair.
+        grid = bool(self._kernel) and (self.index == "grid" or (self.index == "auto" and sc.n_obstacles >= GRID_FROM))
+        object.__setattr__(self, "_pole_grid", pole_grid(sc, self.grid_cell).args if grid and len(sc.obstacles) else None)
+        object.__setattr__(self, "_prism_grid", (prism_boxes(sc, sc.safety_margin + GRID_SLACK),
+                                                 *prism_grid(sc, self._prisms, self.grid_cell).args)
+                           if grid and self._prisms is not None and polygons.AVAILABLE else None)
+
+    @property
+    def indexed(self) -> bool:
+        """Whether the cost visits only the obstacles near each segment (the grids, CostGrid)."""
+        return self._pole_grid is not None or self._prism_grid is not None
 
     @property
     def n_waypoints(self) -> int:
@@ -195,7 +308,7 @@ class PathProblem:
         # J2 is the mean over L segments and K = poles + prisms of each pair's penalty.
         sc, n_seg = self.scenario, self.n_waypoints + 1
         if polygons.AVAILABLE:
-            pen = polygons.polygon_penalty_x(x, sc.start, sc.goal, self._prisms, self.collision)
+            pen = polygons.polygon_penalty_x(x, sc.start, sc.goal, self._prisms, self.collision, self._prism_grid)
         else:
             p = self.paths(x)
             pen = polygon_penalty(p[:, :-1], p[:, 1:], self._prisms, self.collision)
@@ -205,6 +318,8 @@ class PathProblem:
     def _pole_terms(self, x) -> dict[str, np.ndarray]:
         """The terms with the poles alone (J2 normalised by their count)."""
         if self._kernel:
+            if self._pole_grid is not None:
+                return kernels.terms_grid(x, self._kernel, self._pole_grid)
             return kernels.terms(x, *self._kernel)
         p = self.paths(x)
         a, b = p[:, :-1], p[:, 1:]
@@ -242,8 +357,8 @@ class PathProblem:
     def compiled_spec(self) -> tuple | None:
         """The cost kernel's arguments, weights and feasibility-first constant, for an optimiser step
         compiled whole (kernels.mstlbo_step); None where the cost is not the kernel's alone (prisms,
-        the numpy backend)."""
-        if not self._kernel or self._prisms is not None:
+        the numpy backend, the grid over a map: the optimiser's loop in Python then, the same arithmetic)."""
+        if not self._kernel or self._prisms is not None or self._pole_grid is not None:
             return None
         w = self.weights
         return (*self._kernel, w.length, w.collision, w.altitude, self._penalty_floor if self.feasibility_first else 0.0)
@@ -253,7 +368,10 @@ class PathProblem:
         Evaluator keeps the best such row, mstlbo.budget)."""
         if self._kernel and self._prisms is None:
             w = self.weights
-            f, violation = kernels.evaluate(x, self._kernel, (w.length, w.collision, w.altitude))
+            if self._pole_grid is not None:
+                f, violation = kernels.evaluate_grid(x, self._kernel, self._pole_grid, (w.length, w.collision, w.altitude))
+            else:
+                f, violation = kernels.evaluate(x, self._kernel, (w.length, w.collision, w.altitude))
         else:
             t = self.terms(x)
             f, violation = self.combine(t), t["collision"] + t["altitude"]
@@ -298,7 +416,12 @@ def clearance_check(scenario: Scenario, path, tolerance: float = CLEARANCE_TOLER
     reasons = [f"segment {seg} passes {-gap[seg, k]:.3f} m inside the safe range of obstacle {k}"
                for seg, k in zip(*np.nonzero(gap < -tolerance))]
     if scenario.polygons:
-        pg = prism_gaps(p, scenario)
+        # Measured with shapely only where it can matter (on a map, a few pairs of thousands): the pairs
+        # whose lower bound is below every pair's upper bound (the least gap is among them) or below
+        # -tolerance (every pair that fails is); the others keep their lower bound, above both.
+        lower, upper = prism_gap_bounds(p, scenario)
+        need = lower <= max(float(upper.min(initial=math.inf)), -tolerance)
+        pg = np.where(need, prism_gaps(p, scenario, pairs=need), lower)
         reasons += [f"segment {seg} passes {-pg[seg, k]:.3f} m inside the safe range of polygon {scenario.polygons[k].name!r}"
                     for seg, k in zip(*np.nonzero(pg < -tolerance))]
         gap = np.hstack([gap, pg])

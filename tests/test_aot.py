@@ -46,6 +46,12 @@ for paper in (False, True):
     p = PathProblem(s, collision="paper" if paper else "segment")
     x = np.random.default_rng(3).uniform(p.lower, p.upper, (300, p.dim))
     out[f"terms {paper}"] = {k: [repr(v) for v in a] for k, a in p.terms(x).items()}
+    # The cost over a grid of the map (mstlbo.problem.CostGrid): poles alone, and a town's poles and prisms.
+    from mstlbo.generate import street_grid_scenario
+    for name, sc in (("poles", s), ("town", street_grid_scenario(200, 1))):
+        g = PathProblem(sc, collision="paper" if paper else "segment", index="grid", grid_cell=2.0)
+        x = np.random.default_rng(4).uniform(g.lower, g.upper, (100, g.dim))
+        out[f"grid {name} {paper}"] = [repr(v) for v in np.concatenate(g.evaluate(x))]
 print(json.dumps(out))
 """
 
