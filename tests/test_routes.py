@@ -132,3 +132,25 @@ def test_map_routes_follow_the_exact_2d_optima():
     assert check_path(sc, path).feasible  # round each circle by its apexes, never across a chord
     # ... a little longer than the optimum (the apexes lie outside the arcs), never shorter.
     assert length - 1e-9 <= np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1).sum() <= length * 1.02
+
+
+def test_auto_waypoints_and_the_map_routes_search_the_way_round_once(monkeypatch):
+    """`--waypoints auto` and the map's route seeds need the same 2D optimum round every obstacle: one
+    search serves both (the waypoint count and the heights aside, the same geometry); another geometry
+    searches again."""
+    from mstlbo import routes
+    from mstlbo.generate import street_grid_scenario
+
+    calls = []
+    real = routes._shortest_among
+    monkeypatch.setattr(routes, "_shortest_among", lambda *a: calls.append(a[1:]) or real(*a))
+    monkeypatch.setattr(routes, "_SHORTEST", {})
+    sc = street_grid_scenario(100, 3)
+    n = routes.auto_waypoints(sc)
+    planned = routes.with_waypoints(sc, n)
+    seeds = routes.map_routes(PathProblem(planned), 2)
+    assert len(calls) == 2  # round every obstacle (once), round the blocking ones
+    assert np.all(calls[0][0]) and not np.all(calls[1][0])
+    assert seeds and routes.auto_waypoints(planned) == n and len(calls) == 2
+    routes.auto_waypoints(street_grid_scenario(100, 4))
+    assert len(calls) == 3
