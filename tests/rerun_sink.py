@@ -52,17 +52,42 @@ def url(port: int) -> str:
     return f"rerun+http://127.0.0.1:{port}/proxy"
 
 
-def flight_times(path: Path, entity: str = "/world/vehicle/marker") -> np.ndarray:
-    """The flight_time (s) of every row of ``entity`` the sink has written so far (empty before any)."""
+# An .rrd file: a 12-byte header (FourCC, version, options), then messages, each a 16-byte header (kind u64,
+# payload length u64, little-endian) and its payload. The sink appends them as they come, so the file
+# read mid-flight most often ends in a partial one, and rerun's reader refuses the whole file for it.
+RRD_FILE_HEADER, RRD_MESSAGE_HEADER = 12, 16
+
+
+def whole_messages(data: bytes) -> int:
+    """The length of ``data``'s prefix that ends on a whole message (the file header alone: 12)."""
+    end = RRD_FILE_HEADER
+    while end + RRD_MESSAGE_HEADER <= len(data):
+        n = int.from_bytes(data[end + 8:end + 16], "little")
+        if end + RRD_MESSAGE_HEADER + n > len(data):
+            break
+        end += RRD_MESSAGE_HEADER + n
+    return end
+
+
+def flight_times(path: Path, entity: str = "/world/vehicle/marker", upto: int | None = None) -> np.ndarray:
+    """The flight_time (s) of every row of ``entity`` the sink has written so far (empty before any): read
+    from a copy cut at the last whole message (of the first ``upto`` bytes: what the file, which only grows,
+    held when it was that long)."""
+    import tempfile
+
     from rerun.chunk import RrdReader
 
-    if not path.exists() or path.stat().st_size == 0:
+    data = path.read_bytes()[:upto] if path.exists() else b""
+    data = data[:whole_messages(data)]
+    if len(data) <= RRD_FILE_HEADER:
         return np.empty(0)
-    with warnings.catch_warnings():
+    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "no footer": the file is still being written, as meant
+        copy = Path(tmp) / "so-far.rrd"
+        copy.write_bytes(data)
         try:
-            chunks = list(RrdReader(path).stream())
-        except Exception:  # caught mid-write before its first whole message
+            chunks = list(RrdReader(copy).stream())
+        except ValueError:  # no recording store yet (only the viewer's blueprint so far)
             return np.empty(0)
     out = [ch.to_record_batch().column("flight_time").cast("int64").to_numpy() / 1e9
            for ch in chunks if ch.entity_path == entity and not ch.is_static and "flight_time" in ch.timeline_names]
