@@ -292,6 +292,20 @@ def _pt_seg(px, py, ax, ay, bx, by):
 _pt_seg = _jit_exact(_pt_seg)
 
 
+def _pt_seg2(px, py, ax, ay, bx, by):
+    """_pt_seg squared: the same value before its square root (the least of several distances is the
+    root of the least square, to the bit: the root is correctly rounded and monotonic)."""
+    dx, dy = bx - ax, by - ay
+    den = dx * dx + dy * dy
+    t = ((px - ax) * dx + (py - ay) * dy) / den if den > 0 else 0.0
+    t = min(max(t, 0.0), 1.0)
+    ex, ey = ax + t * dx - px, ay + t * dy - py
+    return ex * ex + ey * ey
+
+
+_pt_seg2 = _jit_exact(_pt_seg2)
+
+
 def _inside_1(px, py, e0, e1, p, ne):
     hits = 0
     for k in range(ne):
@@ -307,13 +321,14 @@ _inside_1 = _jit_exact(_inside_1)
 
 
 def _sd_1(ax, ay, bx, by, e0, e1, p, ne, tbuf):
-    """The signed distance of segment (a, b) to polygon p, as segment_polygon_sd computes it."""
-    d = math.inf
+    """The signed distance of segment (a, b) to polygon p, as segment_polygon_sd computes it (the least
+    of the squared distances, then one square root: the same value)."""
+    d2 = math.inf
     nc = 0
     for k in range(ne):
         cx, cy, dx, dy = e0[p, k, 0], e0[p, k, 1], e1[p, k, 0], e1[p, k, 1]
-        d = min(d, _pt_seg(ax, ay, cx, cy, dx, dy), _pt_seg(bx, by, cx, cy, dx, dy),
-                _pt_seg(cx, cy, ax, ay, bx, by), _pt_seg(dx, dy, ax, ay, bx, by))
+        d2 = min(d2, _pt_seg2(ax, ay, cx, cy, dx, dy), _pt_seg2(bx, by, cx, cy, dx, dy),
+                 _pt_seg2(cx, cy, ax, ay, bx, by), _pt_seg2(dx, dy, ax, ay, bx, by))
         o1 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
         o2 = (bx - ax) * (dy - ay) - (by - ay) * (dx - ax)
         o3 = (dx - cx) * (ay - cy) - (dy - cy) * (ax - cx)
@@ -322,7 +337,7 @@ def _sd_1(ax, ay, bx, by, e0, e1, p, ne, tbuf):
             tbuf[nc] = o3 / (o3 - o4)
             nc += 1
     if nc == 0 and not _inside_1(ax, ay, e0, e1, p, ne):
-        return d
+        return math.sqrt(d2)
     # Entering: minus the deepest of the samples (uniform ones and the chords' midpoints).
     tbuf[:nc].sort()
     depth = 0.0
@@ -336,10 +351,10 @@ def _sd_1(ax, ay, bx, by, e0, e1, p, ne, tbuf):
             t = 0.5 * (t0 + t1)
         px, py = ax + t * (bx - ax), ay + t * (by - ay)
         if _inside_1(px, py, e0, e1, p, ne):
-            db = math.inf
+            db2 = math.inf
             for k in range(ne):
-                db = min(db, _pt_seg(px, py, e0[p, k, 0], e0[p, k, 1], e1[p, k, 0], e1[p, k, 1]))
-            depth = max(depth, db)
+                db2 = min(db2, _pt_seg2(px, py, e0[p, k, 0], e0[p, k, 1], e1[p, k, 0], e1[p, k, 1]))
+            depth = max(depth, math.sqrt(db2))
     return -depth
 
 
