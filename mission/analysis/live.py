@@ -62,6 +62,18 @@ class LiveStats:
         return {"offered": self.offered, "dropped": self.dropped, "logged": self.logged, "error": self.error}
 
 
+# The streams' threads that close() left to finish (still inside rerun: an absent viewer makes it wait 5 s
+# for a connection). See left_running.
+_LEFT: list[threading.Thread] = []
+
+
+def left_running() -> bool:
+    """Whether a stream's thread is still running after its close(): the command line then exits without
+    finalizing the interpreter, which would kill that thread inside rerun's native code and abort the
+    process (SIGABRT after "run ok", seen with an absent viewer on a loaded machine)."""
+    return any(t.is_alive() for t in _LEFT)
+
+
 class LiveStream:
     """A rerun recording stream fed from a bounded queue by a thread of its own. ``url``: a running
     viewer or server (rerun's gRPC form ``rerun+http://HOST:PORT/proxy``); None: spawn a viewer."""
@@ -100,6 +112,7 @@ class LiveStream:
         self._thread.join(timeout)
         out = self.stats.to_dict()
         if self._thread.is_alive():
+            _LEFT.append(self._thread)
             out["error"] = out["error"] or f"the viewer had not taken the stream's end after {timeout:g} s (left to finish)"
         return out
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import gc
+import os
 import sys
 
 from mstlbo.algorithms import ALGORITHMS
@@ -204,6 +205,16 @@ def batch_collector(active: bool):
             gc.enable()
 
 
+def _exit_past_a_live_stream(code: int) -> None:
+    """Where a --live stream's thread is still inside rerun (mission.analysis.live.left_running), exit now
+    with the run's code: finalizing the interpreter would kill that thread there and abort the process
+    (exit -6 after "run ok"). Everything the run writes is written by now; stderr is flushed here."""
+    live = sys.modules.get("mission.analysis.live")
+    if live is not None and live.left_running():
+        sys.stderr.flush()
+        os._exit(code)
+
+
 def main(argv=None) -> int:
     command_line = argv is None
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -214,6 +225,8 @@ def main(argv=None) -> int:
             with batch_collector(command_line and "--plan-only" in argv):
                 code = run_main(argv)
         sys.stdout.flush()  # here, where a closed pipe is caught, not at interpreter exit
+        if command_line:
+            _exit_past_a_live_stream(code)
         return code
     except (ScenarioError, UsageError) as exc:
         return die(str(exc))
