@@ -31,15 +31,19 @@ BEARINGS = 8  # nodes round each safe range
 OUTSIDE = 1.02 / np.cos(np.pi / BEARINGS)
 NEIGHBOURS = 4  # gap nodes between each obstacle and this many nearest others
 REUSE_PENALTY = 1.6  # a node a route used costs this much more to the next routes (per use)
-# Poles plus buildings' convex corners from which the routes come from the indexed visibility graph.
-MAP_ROUTES_FROM = 1000
+# Poles plus buildings' convex corners from which the routes come from the indexed visibility graph
+# (optimum.INDEXED_FROM: where the reference optimum itself is searched over it). On a 230-obstacle
+# town (574 circles) the roadmap's routes left 8 of 10 seeds 4-14 % above the optimum, where the way the
+# optimum goes brings all 10 within 0.5 % (docs/benchmarks.md, "Maps at their real size").
+MAP_ROUTES_FROM = 150
 
 
 def route_seeds(problem: PathProblem, count: int) -> list[np.ndarray]:
     """Up to ``count`` distinct decision vectors (D,), shortest route first; fewer where the roadmap
     has fewer distinct routes, none where it joins start and goal by no route. On a map (MAP_ROUTES_FROM
     circles or more) the dense roadmap's sight tests would take minutes (11 min for a town of 913
-    obstacles): the routes are then the exact 2D optima of the indexed visibility graph (map_routes)."""
+    obstacles) and its routes climb staircases of streets: the routes are then the exact 2D optima of the
+    indexed visibility graph (map_routes)."""
     sc = problem.scenario
     if _circle_count(sc) >= MAP_ROUTES_FROM and indexed_available():
         return map_routes(problem, count)
