@@ -4,7 +4,8 @@ band that must be flown round, parks of trees, kerbside trees that may be flown 
 1,000 and 10,000 obstacles. Per town it prints the obstacle count, the reference optimum's time (CPU
 and wall) and length (exact or a lower bound, with the feasible 3D upper bound beside it), the
 planner's time and gap to both, and the nanoseconds one cost evaluation takes (a population of 100
-random rows, median of repeats); a markdown table and a log-log plot of the times against the
+random rows, median of repeats; beside it the plain cost's, which visits every segment-obstacle pair;
+scripts/map_plan.py --cost compares the two also near the optimum's way); a markdown table and a log-log plot of the times against the
 obstacle count go to --out. Run:
 
     python scripts/scale_benchmark.py [--sizes 100 1000 10000] [--seed 1] [--plan-up-to 1000]
@@ -66,8 +67,10 @@ def timed(fn):
     return out, time.perf_counter() - t, time.process_time() - c
 
 
-def ns_per_evaluation(scenario, rows: int = 100, repeats: int = 15) -> float:
-    pr = PathProblem(scenario)
+def ns_per_evaluation(scenario, rows: int = 100, repeats: int = 15, index: str = "auto") -> float:
+    """Median ns per evaluation of random rows; index: PathProblem's ("none": every pair, the plain cost;
+    "auto": the grid over the map from problem.GRID_FROM obstacles on)."""
+    pr = PathProblem(scenario, index=index)
     x = np.random.default_rng(0).uniform(pr.lower, pr.upper, (rows, pr.dim))
     pr.evaluate(x)
     times = []
@@ -135,6 +138,7 @@ def plot(path: Path, rows: list[dict]) -> None:
         ax.loglog([r["obstacles"] for r in peers], [r["peer_total_s"] for r in peers], "^-", label="extremitypathfinder 2D (wall)")
     ax2 = ax.twinx()
     ax2.loglog(n, [r["ns_per_evaluation"] for r in rows], "x:", color="0.4", label="ns per evaluation (right)")
+    ax2.loglog(n, [r["ns_per_evaluation_plain"] for r in rows], "+:", color="0.7", label="ns per evaluation, every pair (right)")
     ax2.set_ylabel("ns per cost evaluation")
     ax.set_xlabel("obstacles (poles + buildings)")
     ax.set_ylabel("seconds")
@@ -176,10 +180,12 @@ def main() -> int:
         opt, row["optimum_wall_s"], row["optimum_cpu_s"] = timed(lambda: optimum(planning))
         row.update(optimum_m=opt.length, exact=opt.exact, upper_m=opt.upper, load=load)
         row["ns_per_evaluation"] = ns_per_evaluation(planning)
+        row["ns_per_evaluation_plain"] = ns_per_evaluation(planning, index="none")
         print(f"{sc.n_obstacles} obstacles ({len(sc.obstacles)} trees, {len(sc.polygons)} buildings, "
               f"{row['size_m'][0]:.0f} x {row['size_m'][1]:.0f} m, load {load:.1f}): {optimum_label(opt.exact)} "
               f"{opt.length:.2f} m (feasible 3D path {fmt(opt.upper)} m) in {row['optimum_wall_s']:.2f} s wall, "
-              f"{row['optimum_cpu_s']:.2f} s CPU; {row['ns_per_evaluation']:.0f} ns per evaluation", flush=True)
+              f"{row['optimum_cpu_s']:.2f} s CPU; {row['ns_per_evaluation']:.0f} ns per evaluation (every pair: "
+              f"{row['ns_per_evaluation_plain']:.0f})", flush=True)
         if args.peer_python and n <= args.peer_up_to:
             mine, w, _ = timed(lambda: blocking_only(planning))
             peer = peer_optimum(args.peer_python, planning)
@@ -204,7 +210,7 @@ def main() -> int:
                   flush=True)
         rows.append(row)
     head = ("| obstacles (trees + buildings) | town | optimum (m) | 3D path (m) | optimum time wall / CPU (s) | "
-            "plan (m, waypoints) | gap vs optimum / 3D path | plan time (s) | ns per evaluation |")
+            "plan (m, waypoints) | gap vs optimum / 3D path | plan time (s) | ns per evaluation (every pair) |")
     lines = [f"Street-grid towns (scripts/scale_benchmark.py --sizes {' '.join(map(str, args.sizes))} --seed {args.seed} "
              f"--waypoints {args.waypoints}), "
              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {platform.processor() or platform.machine()}, "
@@ -215,7 +221,7 @@ def main() -> int:
                      f"{r['optimum_m']:.2f} ({'exact' if r['exact'] else 'lower bound'}) | {fmt(r['upper_m'])} | "
                      f"{r['optimum_wall_s']:.2f} / {r['optimum_cpu_s']:.2f} | {fmt(r.get('plan_m'))}{', %d' % r['waypoints'] if 'waypoints' in r else ''} | "
                      f"{fmt(r.get('gap_percent'), '+.2f', '%')} / {fmt(r.get('gap_upper_percent'), '+.2f', '%')} | "
-                     f"{fmt(r.get('plan_wall_s'), '.1f')} | {r['ns_per_evaluation']:.0f} |")
+                     f"{fmt(r.get('plan_wall_s'), '.1f')} | {r['ns_per_evaluation']:.0f} ({r['ns_per_evaluation_plain']:.0f}) |")
     if any("peer_m" in r for r in rows):
         lines += ["", "| obstacles | 2D optimum among the blocking ones: ours (m, s) | extremitypathfinder (m, s) |", "|---|---|---|"]
         lines += [f"| {r['obstacles']} | {r['blocking_m']:.2f}, {r['blocking_wall_s']:.2f} | {r['peer_m']:.2f}, {r['peer_total_s']:.2f} |"
