@@ -19,6 +19,8 @@ from dataclasses import asdict, dataclass, replace
 FRAME_GLOBAL, FRAME_MISSION, FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT = 0, 2, 3, 5, 6
 FRAME_GLOBAL_TERRAIN_ALT, FRAME_GLOBAL_TERRAIN_ALT_INT = 10, 11
 # ArduPilot stores the frame as a flag and answers downloads with the plain frame numbers.
+# A mission item read from a log that does not record its frame (ArduCopter 3.5's CMD): compare() skips it.
+FRAME_NOT_LOGGED = -1
 SAME_FRAME = {FRAME_GLOBAL_INT: FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT_INT: FRAME_GLOBAL_RELATIVE_ALT,
               FRAME_GLOBAL_TERRAIN_ALT_INT: FRAME_GLOBAL_TERRAIN_ALT}
 # MAV_CMD
@@ -162,7 +164,8 @@ def compare(sent: list[Item], got: list[Item], first: int = 1) -> list[str]:
 
     seq 0 is skipped by default: ArduPilot returns its actual home there. Frames are compared after
     mapping the _INT variants to their plain numbers (the same frame to ArduPilot); the frame of a
-    command without a position (DO_CHANGE_SPEED, RTL) means nothing and is not compared.
+    command without a position (DO_CHANGE_SPEED, RTL) means nothing and is not compared, nor one that
+    came back FRAME_NOT_LOGGED.
     """
     diffs = []
     if len(got) != len(sent):
@@ -174,7 +177,7 @@ def compare(sent: list[Item], got: list[Item], first: int = 1) -> list[str]:
         if g.command != s.command:
             diffs.append(f"{where}: command {g.command}, sent {s.command}")
             continue
-        if s.command in NAV_COMMANDS_WITH_POSITION | {NAV_TAKEOFF, FENCE_POLYGON_VERTEX_INCLUSION}:
+        if s.command in NAV_COMMANDS_WITH_POSITION | {NAV_TAKEOFF, FENCE_POLYGON_VERTEX_INCLUSION} and g.frame != FRAME_NOT_LOGGED:
             if SAME_FRAME.get(g.frame, g.frame) != SAME_FRAME.get(s.frame, s.frame):
                 diffs.append(f"{where}: frame {g.frame}, sent {s.frame}")
         if (g.x, g.y) != (s.x, s.y):

@@ -12,6 +12,8 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
+import numpy as np
+
 HEAD = b"\xa3\x95"
 FMT_TYPE = 128
 FORMATS = {  # name: (type, format, columns)
@@ -66,6 +68,12 @@ def e7(deg: float) -> int:
 
 
 def cmd(w: DataflashWriter, name: str, t_us: int, total: int, item) -> None:
-    """One CMD/MISE record for a mission.items.Item (ArduPilot logs the MAVLink form of the command)."""
+    """One CMD/MISE record for a mission.items.Item (ArduPilot logs the MAVLink form of the command), in the
+    writer's format for it: ArduCopter 3.5's CMD ("QHHHfffffff") has float degrees and no Frame."""
+    _, fmt, cols = w.formats[name]
+    float_deg = fmt[9] == "f"
+    # As ArduPilot computes them, (float)lat * 1.0e-7f: two float32 roundings (read off a 3.5.4 SITL log)
+    lat, lon = [float(np.float32(np.float32(v) * np.float32(1e-7))) if float_deg else v for v in (item.x, item.y)]
+    frame = (item.frame,) if cols.endswith(",Frame") else ()
     w.add(name, t_us, total, item.seq, item.command, item.param1, item.param2, item.param3, item.param4,
-          item.x, item.y, item.z, item.frame)
+          lat, lon, item.z, *frame)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dataflash import DataflashWriter, cmd, e7
+from dataflash import FORMATS, DataflashWriter, cmd, e7
 from mission.items import build_mission
 
 HOME_AMSL = 10.0
@@ -47,14 +47,14 @@ def sample(frames, times):
 
 def dataflash_flight(plan_doc, scenario, path, *, speed=2.0, end="land", nav_error=(0.0, 0.0, 0.0), rtl_after_leg=None,
                      imu_hz=0.0, sim2_hz=0.0, repeat=1, vehicle="ArduCopter V4.7.0-dev (2598e9d4)", build_type=2, mission_items=None,
-                     pos=True, arm_record=True):
+                     pos=True, arm_record=True, formats=None):
     """Write the log of a flight of the plan; returns (path, keyframes). ``nav_error``: estimate minus truth
     (m, east/north/up, constant); ``rtl_after_leg``: a GCS failsafe RTL after that leg; ``repeat``: fly
     the plan this many times (a long log)."""
     frame = scenario.frame
     p = np.asarray(plan_doc["path_enu"], float)
     items = mission_items or build_mission(plan_doc["waypoints"], speed, end)
-    w = DataflashWriter()
+    w = DataflashWriter(formats or FORMATS)
     w.add("MSG", 100_000, vehicle)
     w.add("VER", 100_000, 3, 0, 4, 7, 0, 255, 0x2598E9D4, "", 0, build_type, 0, 0, 0)
     w.add("PARM", 100_000, "LOG_BITMASK", 180222.0, 180222.0)

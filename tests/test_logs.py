@@ -11,6 +11,7 @@ from mission.analysis.logs import TRUTH_COLUMNS, read_vehicle_log
 from mission.cli.analyze import analyze_command, analyze_run
 from mission.cli.main import main
 from mission.flown import COLUMNS
+from mission.items import build_mission, land_without_direction
 from mission_plans import AROUND, HOME, THROUGH, plan_doc
 from mstlbo.scenario import scenario_from_dict
 from synthetic_logs import BOOT_S, HOME_AMSL, dataflash_flight, keyframes, sample
@@ -118,6 +119,24 @@ def test_speed_and_end_action_are_the_logs_own(capsys, tmp_path, plan):
     code, stdout, err = run_analyze(capsys, "--plan", plan, "--log", log, "--out", tmp_path / "out")
     m = json.loads((tmp_path / "out" / "report.json").read_text())["log"]["mission"]
     assert code in (0, 1) and m["checked"] and m["speed_m_s"] == 3.0 and m["end"] == "rtl", err
+
+
+def test_a_3_5_log_whose_mission_has_no_frames_is_checked_without_them(capsys, tmp_path, plan):
+    """ArduCopter 3.5.4's CMD has float degrees and no Frame field ("QHHHfffffff", read off a 3.5.4 SITL log):
+    its mission is compared on everything else, and a position moved is still another mission (it was refused
+    "CMD: has no Frame field ... a log format plan-and-fly does not know")."""
+    from dataflash import FORMATS
+
+    old = {**FORMATS, "CMD": (150, "QHHHfffffff", "TimeUS,CTot,CNum,CId,Prm1,Prm2,Prm3,Prm4,Lat,Lng,Alt")}
+    as_uploaded = land_without_direction(build_mission(DOC["waypoints"], 2.0, "land"))  # NAV_LAND param4 0 for 3.5
+    log = bin_log(tmp_path, formats=old, mission_items=as_uploaded)
+    code, stdout, err = run_analyze(capsys, "--plan", plan, "--log", log, "--out", tmp_path / "old")
+    mission = json.loads((tmp_path / "old" / "report.json").read_text())["log"]["mission"]
+    assert code == 0 and mission["checked"] and mission["compared"].startswith("commands, lat/lon"), stdout + err
+    moved = [dict(w) for w in DOC["waypoints"]]
+    moved[1]["lat"] += 2e-5  # 2 m north: beyond float32's rounding of degrees
+    items = build_mission(moved, 2.0, "land")
+    refused(capsys, tmp_path, plan, bin_log(tmp_path, "moved.BIN", formats=old, mission_items=items), "not this plan's mission")
 
 
 def test_another_missions_log_is_refused(capsys, tmp_path, plan):

@@ -22,7 +22,8 @@ import numpy as np
 
 from mstlbo.export import load_plan
 
-from ..items import DEFAULT_SPEED_M_S, DO_CHANGE_SPEED, END_OF, build_mission, compare, items_from_dicts
+from ..items import (DEFAULT_SPEED_M_S, DO_CHANGE_SPEED, END_OF, FRAME_NOT_LOGGED, NAV_LAND, build_mission, compare,
+                     items_from_dicts, land_without_direction)
 from .logs import VehicleLog, VehicleLogError, read_vehicle_log
 from .measure import MAX_LISTED_INTERVALS, Analysis, Thresholds, cross_track_of, measure, stats
 
@@ -65,14 +66,17 @@ def check_mission(vlog: VehicleLog, doc: dict) -> dict:
     got = items
     if end is None:  # an end action plan-and-fly does not make: compare up to the goal
         expected, got = expected[:-1], items[:len(expected) - 1]
-    if vlog.mission_float:  # MISSION_ITEM carries float32 degrees: compare both through float32
-        expected = [_through_float32(i) for i in expected]
+    if got and got[-1].command == NAV_LAND and got[-1].param4 == 0:  # as plan-and-fly uploads it to 3.5 (upload.py)
+        expected = land_without_direction(expected)
+    if vlog.mission_float:  # MISSION_ITEM or 3.5's CMD carries float32 degrees: compare both through float32
+        expected = [_through_float32(e, g) for e, g in zip(expected, got)] + expected[len(got):]
     diffs = [_as_log_difference(d) for d in compare(expected, got)]
     if diffs:
         more = f" (and {len(diffs) - 1} more difference(s))" if len(diffs) > 1 else ""
         raise VehicleLogError(vlog.path, "mission", f"not this plan's mission: {diffs[0]}{more}")
     return {"checked": True, "matches": True, "items": len(items), "speed_m_s": float(speed), "end": end,
-            "compared": "commands, frames, lat/lon to 1e-7 deg" + (" (float32 MISSION_ITEM)" if vlog.mission_float else "")
+            "compared": "commands, " + ("frames, " if all(i.frame != FRAME_NOT_LOGGED for i in items) else "")
+                        + "lat/lon to 1e-7 deg" + (" (float32 MISSION_ITEM)" if vlog.mission_float else "")
                         + ", altitudes to 1 cm, from seq 1; the speed and the end action are the log's own",
             "warnings": [] if end else [f"the mission ends with command {items[-1].command}, which plan-and-fly does not make: "
                                         "compared up to the goal"]}
@@ -84,10 +88,18 @@ def _as_log_difference(text: str) -> str:
             .replace("came back as seq", "is in the log as seq").replace(", sent ", ", the plan's: "))
 
 
-def _through_float32(item):
+def _through_float32(item, got):
+    """``item`` with its lat/lon as float32 degrees read back to 1e-7 integers, rounded as ``got`` was: once
+    (float32 of the degrees) or twice, as ArduPilot computes them, ``(float)lat * 1.0e-7f`` (its MISSION_ITEM
+    and ArduCopter 3.5's CMD log: one float32 step apart, seen in a 3.5.4 SITL log)."""
     from dataclasses import replace
 
-    return replace(item, x=int(round(float(np.float32(item.x / 1e7)) * 1e7)), y=int(round(float(np.float32(item.y / 1e7)) * 1e7)))
+    def read(v: int, seen: int) -> int:
+        once = int(round(float(np.float32(v / 1e7)) * 1e7))
+        twice = int(round(float(np.float32(np.float32(v) * np.float32(1e-7))) * 1e7))
+        return twice if seen == twice else once
+
+    return replace(item, x=read(item.x, got.x), y=read(item.y, got.y))
 
 
 # ---------------------------------------------------------------- what only a log has

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ..flown import TRUTH_COLUMNS, FlightLog, FlightLogError, _flight_log
-from ..items import COPTER_MODES, Item
+from ..items import COPTER_MODES, FRAME_NOT_LOGGED, Item
 
 AUTO = 3
 # ArduPilot's ModeReason (libraries/AP_Vehicle/ModeReason.h), the ones a copter flight shows.
@@ -286,7 +286,8 @@ def _dataflash_mission(cmd) -> tuple[list[Item] | None, bool]:
     if cmd is None or not cmd.n:
         return None, False
     as_float = cmd.chars.get("Lat") == "f"
-    cols = [cmd.col(c) for c in ("CNum", "CTot", "Frame", "CId", "Prm1", "Prm2", "Prm3", "Prm4", "Lat", "Lng", "Alt")]
+    cols = [cmd.col(c) if c != "Frame" or c in cmd.chars else np.full(cmd.n, FRAME_NOT_LOGGED)  # 3.5: no Frame
+            for c in ("CNum", "CTot", "Frame", "CId", "Prm1", "Prm2", "Prm3", "Prm4", "Lat", "Lng", "Alt")]
     best, run = None, []
     for n, total, frame_, command, p1, p2, p3, p4, lat, lon, alt in zip(*cols):
         n, total = int(n), int(total)
