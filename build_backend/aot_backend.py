@@ -26,6 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def build_editable(wheel_directory, config_settings=None, metadata_directory=None):
     name = _setuptools.build_editable(wheel_directory, config_settings, metadata_directory)
     build_kernels()
+    warm_visibility()
     return name
 
 
@@ -41,4 +42,22 @@ def build_kernels() -> bool:
         print(f"plan-and-fly: the kernels were not compiled at install ({why}); the first import tries again", file=sys.stderr)
         return False
     print(out.stdout.strip(), file=sys.stderr)
+    return True
+
+
+def warm_visibility() -> bool:
+    """Compile the reference optimum's map-scale search (mstlbo/visibility.py, numba's JIT, 15-60 s on
+    2 cores) into numba's on-disk cache next to the source, where the first large map's import finds
+    it (the same interpreter and numba; with another numba it compiles again then, as without this
+    step). True where it was compiled; a failure does not fail the install."""
+    if os.environ.get("PLAN_AND_FLY_AOT", "1") == "0":
+        return False
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
+    out = subprocess.run([sys.executable, "-c", "from mstlbo import visibility; visibility.warm_up()"], cwd=ROOT,
+                         env=dict(os.environ, PYTHONPATH=path), capture_output=True, text=True)
+    if out.returncode != 0:
+        why = (out.stderr.strip().splitlines() or [f"exit status {out.returncode}"])[-1]
+        print(f"plan-and-fly: the optimum's search was not compiled at install ({why}); its first use compiles it",
+              file=sys.stderr)
+        return False
     return True

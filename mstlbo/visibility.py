@@ -779,3 +779,17 @@ def shortest_indexed(start, goal, centers, radii, pole_count, box, walls=(), mar
     ValueError when no path exists."""
     return Levels(start, goal, centers, radii, np.full(len(radii), np.inf), pole_count, box, walls, np.full(len(walls), np.inf),
                   margin).search()
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the search with the types mstlbo.optimum calls it with:
+    a pole that can be overflown, one that cannot and a building, searched at two levels. An editable
+    install runs it (build_backend/aot_backend.py), so that the first large map does not wait for
+    the compiler."""
+    square = np.array([[4.0, -1.0], [6.0, -1.0], [6.0, 1.0], [4.0, 1.0]])
+    centers = np.concatenate([[[2.0, 0.2], [8.0, -0.3]], square])
+    radii = np.array([0.5, 0.6, 0.5, 0.5, 0.5, 0.5])
+    graph = Levels((0.0, 0.0), (10.0, 0.0), centers, radii, np.array([3.0, np.inf, np.inf, np.inf, np.inf, np.inf]), 2,
+                   ((-2.0, -5.0), (12.0, 5.0)), [square], np.array([np.inf]), 0.5, top=3.0)
+    graph.search(3.0)
+    graph.search(-math.inf)

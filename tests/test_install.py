@@ -36,6 +36,8 @@ def test_an_editable_install_builds_the_kernels_and_the_first_plan_does_not_comp
     assert len(built) == 1, install.stderr[-3000:]
     assert json.loads(built[0].read_text())["built_by"] == "install"
     assert built[0].with_name(built[0].stem + sysconfig.get_config_var("EXT_SUFFIX")).exists()
+    # and the reference optimum's map-scale search (numba's JIT) is in numba's cache beside its source
+    assert list((checkout / "mstlbo" / "__pycache__").glob("visibility._search-*.nbi")), install.stderr[-3000:]
 
     first = subprocess.run([str(bin_dir / "plan-and-fly"), "--plan-only", "--no-progress", "--out", str(tmp_path / "run")],
                            cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
