@@ -525,7 +525,7 @@ def _levels(sc):
 
 @pytest.mark.parametrize("seed", range(10))
 def test_one_graph_for_every_level_gives_each_levels_own_optimum(seed):
-    """mstlbo.visibility.Levels searches every overflight level over one lazily built graph (edges
+    """mstlbo.visibility.Levels searches the overflight levels over one lazily built graph (edges
     tagged with the highest ceiling they cross): at each level, in any order, the length (and the
     verdict) of the whole tangent graph built in numpy for the obstacles kept at that level alone."""
     from mstlbo.optimum import _searcher, _shortest_among
@@ -533,7 +533,8 @@ def test_one_graph_for_every_level_gives_each_levels_own_optimum(seed):
     sc = _mixed(seed)
     pole_ceil, prism_ceil, blocking, prisms_blocking, ts = _levels(sc)
     search = _searcher(sc, pole_ceil, prism_ceil, blocking, prisms_blocking, ts[-1], method="indexed")
-    order = np.random.default_rng(seed).permutation(len(ts))
+    # Falling levels (as the branch and bound asks), then in a random order.
+    order = [*range(len(ts) - 1, -1, -1), *np.random.default_rng(seed).permutation(len(ts))]
     assert len(ts) > 2  # the scenes of interest: several levels
     for k in order:
         try:
