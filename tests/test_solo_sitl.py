@@ -99,6 +99,12 @@ def test_solo_stand_in_flies_the_built_in_plan(sitl_binary, built_in_plan, tmp_p
     f = flown_matches_run(tmp_path / "run", run)
     goal = json.loads(built_in_plan.read_text())["path_enu"][-1]
     assert np.hypot(f["east"][-1] - goal[0], f["north"][-1] - goal[1]) < 2.0 and f["alt"][-1] < 0.5
+    # Judged as issue 21 asks, with the firmware's own parameters: the analysis passed (no safe range entered)
+    # and the mean cross-track <= 0.3 m. A WPNAV_ACCEL below 250 (3.5-4.0's 100) flew at the speed chosen for it.
+    report = json.loads((tmp_path / "run" / "report.json").read_text())
+    assert run["analysis"]["passed"] and report["cross_track"]["mean"] <= 0.3, report["cross_track"]
+    corners = run["cornering"]
+    assert corners["speed_chosen"] == (corners["WPNAV_ACCEL"] is not None and corners["WPNAV_ACCEL"] < 250)
     assert not processes_in(tmp_path / "solo" / "sitl")
 
 

@@ -99,9 +99,11 @@ class Flown:
     date: str
 
 
-# Flown on 2026-12-20 on this project's 2-core build machine: the built-in scenario and a 12-tree one
-# (the built-in plus two), --speedup 5; figures are the analysis's own. The commands are in the docs
-# (Flying: firmware generations); the fault flights are tests/test_solo_sitl.py under ARDUCOPTER_SITL_MATRIX.
+# Flown on this project's 2-core build machine: the built-in scenario and a 12-tree one (the built-in plus
+# two), --speedup 5; figures are the analysis's own. The commands are in the docs (Flying: firmware
+# generations); the fault flights are tests/test_solo_sitl.py under ARDUCOPTER_SITL_MATRIX. Behind the
+# stand-in the old generations keep their own WPNAV_ACCEL 100, so the tool flies them at 3.1 m/s
+# (safety.cornering); at 5 m/s they had come within 0.77-1.02 m (2026-12-20).
 FLOWN = (
     Flown("today", "ArduCopter V4.7.0-dev (2598e9d4)", "github:blitzy-public-samples/ardupilot-blitzy 99c7df4296",
           "flies; tests/test_mission_sitl.py 3 passed",
@@ -109,20 +111,20 @@ FLOWN = (
           "(SMART_RTL), GPS loss, battery failsafe", "2026-12-20"),
     Flown("OpenSolo 4", "ArduCopter V4.0.7 (0bb18a15)", "github:OpenSolo/ardupilot-solo solo-build-ardu4.0.7",
           "flies, analysis passed: cross-track mean 0.09 m, min clearance 1.36 m (planned 1.51 m); "
-          "tests/test_mission_sitl.py 3 passed",
-          "flies, analysis passed: cross-track mean 0.12 m, min clearance 1.02 m (WPNAV_ACCEL 100: wider corners); "
-          "tests/test_solo_sitl.py 7 passed, every fault flight", "2026-12-20"),
+          "tests/test_mission_sitl.py 3 passed (2026-12-20)",
+          "flies at 3.1 m/s (its WPNAV_ACCEL 100), analysis passed: cross-track mean 0.07 m, min clearance 1.41 m "
+          "(at 5 m/s: 1.02 m); tests/test_solo_sitl.py 7 passed, every fault flight (2026-12-20)", "2026-12-22"),
     Flown("ArduCopter 3.6", "ArduCopter V3.6.12 (cb570c06)", "github:bnsgeyer/ardupilot Copter-3.6 cb570c06",
-          "flies, analysis passed: cross-track mean 0.10 m, min clearance 1.35 m; tests/test_mission_sitl.py 3 passed",
-          "flies, cross-track mean 0.13 m; min clearance 1.02 m in one flight, 0.98 m (safe range entered by "
-          "0.02 m: analysis failed) in two others (WPNAV_ACCEL 100; with 250: 1.35 m); every fault flight "
-          "passed (link cut, second client, Ctrl-C twice: SMART_RTL, GPS loss, battery failsafe)", "2026-12-20"),
+          "flies, analysis passed: cross-track mean 0.10 m, min clearance 1.34 m; tests/test_mission_sitl.py 3 passed",
+          "flies at 3.1 m/s (its WPNAV_ACCEL 100), analysis passed: cross-track mean 0.07 m, min clearance 1.40 m "
+          "(at 5 m/s: 0.98 m, the safe range entered); tests/test_solo_sitl.py 7 passed: link cut, second client, "
+          "Ctrl-C twice (SMART_RTL), GPS loss, battery failsafe", "2026-12-22"),
     Flown("OpenSolo 3", "APM:Copter V3.5.4 (284349c3)", "github:Pedals2Paddles/ardupilot Copter-3.5.4",
-          "flies, analysis passed: cross-track mean 0.24 m, min clearance 1.18 m; positions recorded at 5 Hz (its "
-          "GLOBAL_POSITION_INT carries the last GPS fix's time), so the >= 10 Hz test fails; Ctrl-C test passed",
-          "flies to the goal and lands; analysis failed: min clearance 0.77 m (WPNAV_ACCEL 100), 5 Hz positions; "
-          "every fault flight passed (link cut, second client, Ctrl-C twice: LAND, GPS loss, battery failsafe)",
-          "2026-12-20"),
+          "flies, analysis passed: cross-track mean 0.23 m, min clearance 1.17 m; positions recorded at 5 Hz (its "
+          "GLOBAL_POSITION_INT carries the last GPS fix's time); its DataFlash log's mission checked (no Frame field)",
+          "flies at 3.1 m/s (its WPNAV_ACCEL 100), analysis passed: cross-track mean 0.14 m, min clearance 1.36 m "
+          "(at 5 m/s: 0.77 m), 5 Hz positions; tests/test_solo_sitl.py 7 passed: link cut, second client, Ctrl-C "
+          "twice (LAND: no SMART_RTL), GPS loss, battery failsafe", "2026-12-22"),
     Flown("3DR stock", "APM:Copter solo-1.5.3 (3.2-based; AUTOPILOT_VERSION reports 0)",
           "github:3drobotics/ardupilot-solo (a make-based 3.3-dev tree): not built",
           "not flown: refused before consent in one line (against the loopback test vehicle speaking as it does)",
