@@ -88,7 +88,65 @@ def scenario_kml(scenario: Scenario, planned: list[dict] | None = None, flown=No
     """KML for Google Earth: area, obstacles (poles as extruded 16-gons, prisms extruded to their
     height), safe ranges on the ground, start, goal, the planned path and the flown track as a
     timestamped gx:Track (``flown``: (M, 4) t, lat, lon, alt; ``flown_start`` a datetime for t = 0,
-    default the Unix epoch when unknown)."""
+    default the Unix epoch when unknown).
+
+    fastkml builds the document; the obstacles' and safe ranges' placemarks, all but a few of a map's
+    thousands of elements, are written as the text fastkml writes for them (_placemarks_text; the same
+    document to the character, tests/test_exports.py): on a town of 913 obstacles fastkml's objects took
+    2.6 s of the command's time."""
+    text = _scenario_kml(scenario, planned, flown, flown_start, folders=False)
+    for name, marks in (("obstacles", _obstacle_marks(scenario)), ("safe ranges", _safe_marks(scenario))):
+        empty = f"    <Folder>\n      <name>{name}</name>\n    </Folder>\n"
+        full = f"    <Folder>\n      <name>{name}</name>\n" + "".join(_placemark_text(*m) for m in marks) + "    </Folder>\n"
+        assert text.count(empty) == 1, name  # (the area's own name is escaped, a folder's never)
+        text = text.replace(empty, full, 1)
+    return text
+
+
+def _obstacle_marks(scenario: Scenario):
+    """(name, style, data, extrude, ring [(lon, lat, alt)]) of every obstacle's placemark."""
+    import shapely
+
+    for k, o in enumerate(scenario.obstacles):
+        h = o.height if math.isfinite(o.height) else scenario.z_max
+        disc = np.asarray(shapely.Point(o.east, o.north).buffer(o.radius, quad_segs=4).exterior.coords)[:-1]
+        extra = {"height": o.height} if math.isfinite(o.height) else {}
+        data = {"role": "obstacle", "radius": o.radius, "lat": repr(o.lat), "lon": repr(o.lon), **extra}
+        yield f"obstacle {k} (r {o.radius:g} m)", "obstacle", data, True, [(lo, la, h) for lo, la in _ring(scenario, disc)]
+    for q in scenario.polygons:
+        h = q.height if math.isfinite(q.height) else scenario.z_max
+        extra = {"height": q.height} if math.isfinite(q.height) else {"height_unlimited": "true"}
+        yield q.name, "building", {"role": "obstacle", **extra}, True, [(lo, la, h) for la, lo in (*q.outline, q.outline[0])]
+
+
+def _safe_marks(scenario: Scenario):
+    for label, shape in _safe_shapes(scenario):
+        ring = _ring(scenario, np.asarray(shape.exterior.coords)[:-1])
+        yield label, "safe", {"role": "safe_range"}, False, [(lo, la, 0.0) for lo, la in ring]
+
+
+def _placemark_text(name, style, data, extrude, ring) -> str:
+    """A Polygon placemark in a Folder of the Document, as fastkml's to_string(prettyprint=True) writes it."""
+    from xml.sax.saxutils import escape
+
+    out = [f"      <Placemark>\n        <name>{escape(str(name))}</name>\n        <styleUrl>#{style}</styleUrl>\n"
+           "        <ExtendedData>\n"]
+    for k, v in data.items():
+        key = escape(str(k), {'"': "&quot;"})
+        out.append(f'          <Data name="{key}">\n            <value>{escape(str(v))}</value>\n          </Data>\n')
+    out.append("        </ExtendedData>\n        <Polygon>\n")
+    if extrude:
+        out.append("          <extrude>1</extrude>\n")
+    coords = " ".join(f"{float(x)},{float(y)},{float(z)}" for x, y, z in ring)
+    out.append("          <altitudeMode>relativeToGround</altitudeMode>\n          <outerBoundaryIs>\n            <LinearRing>\n"
+               f"              <coordinates>{coords}</coordinates>\n            </LinearRing>\n          </outerBoundaryIs>\n"
+               "        </Polygon>\n      </Placemark>\n")
+    return "".join(out)
+
+
+def _scenario_kml(scenario: Scenario, planned=None, flown=None, flown_start=None, folders: bool = True) -> str:
+    """scenario_kml all through fastkml (``folders``: with the obstacles' and safe ranges' placemarks;
+    without, their two folders empty)."""
     import datetime as dt
 
     import shapely
@@ -121,7 +179,7 @@ def scenario_kml(scenario: Scenario, planned: list[dict] | None = None, flown=No
         Style(id="flown", styles=[styles.LineStyle(color="ff8e2d7b", width=3)]),
     ])
     obstacles = Folder(name="obstacles")
-    for k, o in enumerate(scenario.obstacles):
+    for k, o in enumerate(scenario.obstacles if folders else ()):
         h = o.height if math.isfinite(o.height) else scenario.z_max
         disc = np.asarray(shapely.Point(o.east, o.north).buffer(o.radius, quad_segs=4).exterior.coords)[:-1]
         extra = {"height": o.height} if math.isfinite(o.height) else {}
@@ -129,14 +187,14 @@ def scenario_kml(scenario: Scenario, planned: list[dict] | None = None, flown=No
         obstacles.append(placemark(f"obstacle {k} (r {o.radius:g} m)", kg.Polygon(
             geometry=poly_ll(disc, h), extrude=True, altitude_mode=ground), "obstacle", role="obstacle", radius=o.radius,
             lat=repr(o.lat), lon=repr(o.lon), **extra))
-    for q in scenario.polygons:
+    for q in scenario.polygons if folders else ():
         h = q.height if math.isfinite(q.height) else scenario.z_max
         extra = {"height": q.height} if math.isfinite(q.height) else {"height_unlimited": "true"}
         ring = [(lo, la, h) for la, lo in (*q.outline, q.outline[0])]
         obstacles.append(placemark(q.name, kg.Polygon(geometry=pg.Polygon(ring), extrude=True, altitude_mode=ground),
                                    "building", role="obstacle", **extra))
     safe = Folder(name="safe ranges")
-    for label, shape in _safe_shapes(scenario):
+    for label, shape in _safe_shapes(scenario) if folders else ():
         safe.append(placemark(label, kg.Polygon(geometry=poly_ll(np.asarray(shape.exterior.coords)[:-1]), altitude_mode=ground),
                               "safe", role="safe_range"))
     area = placemark("area", kg.Polygon(geometry=poly_ll(_area_ring(scenario)), altitude_mode=ground), "safe", role="area")

@@ -261,3 +261,24 @@ def test_builtin_scenario_through_plan_geojson_and_scenario_import(tmp_path, cap
     pa, pb = (json.loads((tmp_path / d / "plan.json").read_text()) for d in ("a", "b"))
     assert pa["path_enu"] == pb["path_enu"] and pa["cost"] == pb["cost"]
     assert pa["optimum"] == pb["optimum"] and pa["optimum"]["exact"]
+
+
+def test_plan_kml_is_fastkml_s_document_to_the_character():
+    """scenario_kml writes the obstacles' and safe ranges' placemarks as text (a map's thousands): the
+    document is the one fastkml builds and prints whole, names to escape, tall and unlimited heights,
+    with and without a planned path, and a generated town included."""
+    from mstlbo.generate import street_grid_scenario
+    from mstlbo.geofiles import _scenario_kml, scenario_kml
+    from scenario_factory import enu_dict, geo
+
+    d = enu_dict(goal=(40, 0, 5), box=((-10, -20), (50, 20)), obstacles=[(10, 3, 1.0, 8.0), (20, -3, 1.5)], waypoints=2)
+    d["polygons"] = [{"name": 'hall & <annex> "B"', "outline": [geo(e, n) for e, n in ((25, -5), (30, -5), (30, 5), (25, 5))],
+                      "height": 12.0},
+                     {"name": "tower", "outline": [geo(e, n) for e, n in ((32, -5), (35, -5), (35, 5))]}]
+    sc = scenario_from_dict(d, "t")
+    sc = scenario_from_dict({**sc.to_dict(), "name": "site <1> & co"}, "t")
+    planned = [{"lat": sc.start_geo[0], "lon": sc.start_geo[1], "alt": 5.0}, {"lat": sc.goal_geo[0], "lon": sc.goal_geo[1], "alt": 5.0}]
+    for scenario, path in ((sc, None), (sc, planned), (street_grid_scenario(100, 2), None)):
+        fast = scenario_kml(scenario, path)
+        assert fast == _scenario_kml(scenario, path)
+        assert fast.count("<Placemark>") == 2 * scenario.n_obstacles + 3 + (path is not None)
