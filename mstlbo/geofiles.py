@@ -215,6 +215,16 @@ def _scenario_kml(scenario: Scenario, planned=None, flown=None, flown_start=None
     return KML(features=[doc]).to_string(prettyprint=True)
 
 
+def geojson_text(collection: dict) -> str:
+    """A FeatureCollection as JSON text, one feature a line (json's C encoder writes each; with indent=1
+    the whole document went through its Python one: 1 s for a 913-obstacle town's 5 MB)."""
+    import json
+
+    head = json.dumps({k: v for k, v in collection.items() if k != "features"}, allow_nan=False)
+    features = ",\n".join(json.dumps(f, allow_nan=False) for f in collection.get("features", []))
+    return f'{head[:-1]}{", " if len(head) > 2 else ""}"features": [\n{features}\n]}}\n'
+
+
 def write_geo_files(out_dir, scenario: Scenario, planned: list[dict], flown=None, flown_start=None) -> list:
     """plan.geojson and plan.kml in out_dir (with the flown track when given); returns the paths."""
     import json
@@ -223,6 +233,6 @@ def write_geo_files(out_dir, scenario: Scenario, planned: list[dict], flown=None
     from .export import atomic_write
 
     out = Path(out_dir)
-    atomic_write(out / "plan.geojson", json.dumps(scenario_geojson(scenario, planned, flown), indent=1, allow_nan=False) + "\n")
+    atomic_write(out / "plan.geojson", geojson_text(scenario_geojson(scenario, planned, flown)))
     atomic_write(out / "plan.kml", scenario_kml(scenario, planned, flown, flown_start))
     return [out / "plan.geojson", out / "plan.kml"]

@@ -282,3 +282,13 @@ def test_plan_kml_is_fastkml_s_document_to_the_character():
         fast = scenario_kml(scenario, path)
         assert fast == _scenario_kml(scenario, path)
         assert fast.count("<Placemark>") == 2 * scenario.n_obstacles + 3 + (path is not None)
+
+
+def test_plan_geojson_text_is_the_collection_one_feature_a_line():
+    from mstlbo.generate import street_grid_scenario
+    from mstlbo.geofiles import geojson_text, scenario_geojson
+
+    for collection in (scenario_geojson(street_grid_scenario(100, 2)), {"type": "FeatureCollection", "features": []}):
+        text = geojson_text(collection)
+        assert json.loads(text) == collection
+        assert len(text.splitlines()) == len(collection["features"]) + 2 + (not collection["features"])
