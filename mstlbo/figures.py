@@ -11,6 +11,11 @@ from .export import atomic_write
 from .scenario import Scenario
 
 
+# Scenes with fewer obstacles are drawn patch by patch with the legend where it hides least (matplotlib's
+# "best"); maps, from this many on, as one collection with the legend upper left.
+BEST_LEGEND_UP_TO = 60
+
+
 def draw_top_view(ax, scenario: Scenario, paths: dict[str, np.ndarray], optimum_path=None, optimum_exact=True) -> None:
     """Obstacles (filled), safe ranges (dashed), start, goal and each path with direction arrows;
     the reference optimum's path dotted, labelled a bound where it is one (``optimum_exact`` False)."""
@@ -18,11 +23,20 @@ def draw_top_view(ax, scenario: Scenario, paths: dict[str, np.ndarray], optimum_
 
     lo, hi = scenario.lower, scenario.upper
     ax.add_patch(_rect(lo, hi))
+    # A map's thousands of patches go in as one collection, drawn the same: one by one, add_patch
+    # measured each one's Bezier extent for the data limits (set below anyway), 4-5 s on a town.
+    many = scenario.n_obstacles >= BEST_LEGEND_UP_TO
+    patches = [] if many else None
+    add = patches.append if many else ax.add_patch
     for o in scenario.obstacles:
-        ax.add_patch(_circle((o.east, o.north), o.radius, fill=True, color="#3b6e3b", alpha=0.8))
-        ax.add_patch(_circle((o.east, o.north), o.radius + scenario.safety_margin, fill=False, ls="--", color="#3b6e3b"))
+        add(_circle((o.east, o.north), o.radius, fill=True, color="#3b6e3b", alpha=0.8))
+        add(_circle((o.east, o.north), o.radius + scenario.safety_margin, fill=False, ls="--", color="#3b6e3b"))
     for q in scenario.polygons:
-        draw_prism(ax, q, scenario.safety_margin)
+        draw_prism(ax, q, scenario.safety_margin, patches)
+    if many:
+        from matplotlib.collections import PatchCollection
+
+        ax.add_collection(PatchCollection(patches, match_original=True), autolim=False)
     if optimum_path is not None:
         ax.plot(optimum_path[:, 0], optimum_path[:, 1], color="0.55", lw=1, ls=":", label=optimum_label(optimum_exact))
     for (label, p), colour in zip(paths.items(), ("#d4a017", "#7b2d8e", "#1f77b4", "#d62728")):
@@ -38,19 +52,22 @@ def draw_top_view(ax, scenario: Scenario, paths: dict[str, np.ndarray], optimum_
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
-    ax.legend(loc="best", fontsize=7)
+    # "best" tries every place against every artist: 5.8 s of a 913-obstacle town's 10 s drawing.
+    ax.legend(loc="best" if scenario.n_obstacles < BEST_LEGEND_UP_TO else "upper left", fontsize=7)
 
 
-def draw_prism(ax, prism, margin: float) -> None:
+def draw_prism(ax, prism, margin: float, patches: list | None = None) -> None:
     """A footprint (filled, grey-brown like a roof) and its safe range (dashed: the footprint grown
-    by the margin), labelled with its height."""
+    by the margin), labelled with its height; the two patches into ``patches`` where given (a
+    collection the caller adds), else onto ax."""
     import math
 
     from matplotlib.patches import Polygon
 
-    ax.add_patch(Polygon(np.asarray(prism.xy), closed=True, fill=True, color="#8c6d4f", alpha=0.8))
+    add = ax.add_patch if patches is None else patches.append
+    add(Polygon(np.asarray(prism.xy), closed=True, fill=True, color="#8c6d4f", alpha=0.8))
     grown = prism.shape.buffer(margin, quad_segs=16)
-    ax.add_patch(Polygon(np.asarray(grown.exterior.coords), closed=True, fill=False, ls="--", color="#8c6d4f"))
+    add(Polygon(np.asarray(grown.exterior.coords), closed=True, fill=False, ls="--", color="#8c6d4f"))
     if math.isfinite(prism.height):
         c = prism.shape.representative_point()
         ax.annotate(f"{prism.height:g} m", (c.x, c.y), ha="center", va="center", fontsize=6, color="w")

@@ -253,3 +253,24 @@ def test_waypoints_auto_takes_one_per_turn_of_the_way_round(tmp_path):
     f.write_text(json.dumps({**data, "waypoints": "seven"}))
     r = run("--plan-only", "--scenario", str(f), "--no-progress", "--out", str(tmp_path / "seven"))
     assert r.returncode == 2 and "three.json: waypoints: must be an integer" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_a_map_s_top_view_is_one_collection_of_every_obstacle_and_safe_range():
+    """From figures.BEST_LEGEND_UP_TO obstacles on, the obstacles and safe ranges are one collection (two
+    paths per obstacle) and the legend sits upper left; a small scene keeps its patches and "best"."""
+    from matplotlib.collections import PatchCollection
+    from matplotlib.figure import Figure
+
+    from mstlbo import figures
+    from mstlbo.generate import street_grid_scenario
+    from mstlbo.scenario import load_scenario
+
+    town = street_grid_scenario(100, 1)
+    assert town.n_obstacles >= figures.BEST_LEGEND_UP_TO
+    for sc, many in ((town, True), (load_scenario(None), False)):
+        ax = Figure().subplots()
+        figures.draw_top_view(ax, sc, {"plan": np.array([sc.start, sc.goal])})
+        cols = [c for c in ax.collections if isinstance(c, PatchCollection)]
+        assert len(cols) == many and (not many or len(cols[0].get_paths()) == 2 * sc.n_obstacles)
+        assert len(ax.patches) == 1 + (0 if many else 2 * sc.n_obstacles)  # the area's rectangle
+        assert ax.get_legend()._loc == (2 if many else 0)  # 2: upper left, 0: best
