@@ -60,7 +60,10 @@ def test_flies_the_plan_and_lands_at_the_goal(two_runs, index, sitl_binary):
     assert np.hypot(f["east"][-1] - goal[0], f["north"][-1] - goal[1]) < 2.0
     assert f["alt"][-1] < 0.5 and f["up"].max() > 3.0
     dt = np.diff(f["t"])
-    assert np.all(dt > 0) and np.median(dt) <= 0.1 + 1e-6  # >= 10 Hz of vehicle time
+    # >= 10 Hz of vehicle time; before 3.6 GLOBAL_POSITION_INT carries the last GPS fix's time
+    # (ArduCopter/GCS_Mavlink.cpp send_location), so the distinct samples come at SITL's GPS rate, 5 Hz
+    period = 0.2 if version is not None and version < (3, 6) else 0.1
+    assert np.all(dt > 0) and np.median(dt) <= period + 1e-6
     assert f["t"][-1] > 1.5 * run["flight"]["wall_s"]  # vehicle seconds (speedup 5), not wall seconds
     assert (out / run["sitl"]["files"]["dataflash_log"]).stat().st_size > 10_000
     assert (out / "sitl.log").exists() and not processes_in(out / "sitl")
