@@ -111,9 +111,9 @@ FLOWN = (
           "(SMART_RTL), GPS loss, battery failsafe", "2026-12-20"),
     Flown("OpenSolo 4", "ArduCopter V4.0.7 (0bb18a15)", "github:OpenSolo/ardupilot-solo solo-build-ardu4.0.7",
           "flies, analysis passed: cross-track mean 0.09 m, min clearance 1.36 m (planned 1.51 m); "
-          "tests/test_mission_sitl.py 3 passed (2026-12-20)",
+          "tests/test_mission_sitl.py 3 passed",
           "flies at 3.1 m/s (its WPNAV_ACCEL 100), analysis passed: cross-track mean 0.07 m, min clearance 1.41 m "
-          "(at 5 m/s: 1.02 m); tests/test_solo_sitl.py 7 passed, every fault flight (2026-12-20)", "2026-12-22"),
+          "(at 5 m/s: 1.02 m); tests/test_solo_sitl.py 7 passed, every fault flight", "2026-12-22"),
     Flown("ArduCopter 3.6", "ArduCopter V3.6.12 (cb570c06)", "github:bnsgeyer/ardupilot Copter-3.6 cb570c06",
           "flies, analysis passed: cross-track mean 0.10 m, min clearance 1.34 m; tests/test_mission_sitl.py 3 passed",
           "flies at 3.1 m/s (its WPNAV_ACCEL 100), analysis passed: cross-track mean 0.07 m, min clearance 1.40 m "
@@ -121,7 +121,8 @@ FLOWN = (
           "Ctrl-C twice (SMART_RTL), GPS loss, battery failsafe", "2026-12-22"),
     Flown("OpenSolo 3", "APM:Copter V3.5.4 (284349c3)", "github:Pedals2Paddles/ardupilot Copter-3.5.4",
           "flies, analysis passed: cross-track mean 0.23 m, min clearance 1.17 m; positions recorded at 5 Hz (its "
-          "GLOBAL_POSITION_INT carries the last GPS fix's time); its DataFlash log's mission checked (no Frame field)",
+          "GLOBAL_POSITION_INT carries the last GPS fix's time); its DataFlash log's mission checked (no Frame field); "
+          "tests/test_mission_sitl.py 3 passed",
           "flies at 3.1 m/s (its WPNAV_ACCEL 100), analysis passed: cross-track mean 0.14 m, min clearance 1.36 m "
           "(at 5 m/s: 0.77 m), 5 Hz positions; tests/test_solo_sitl.py 7 passed: link cut, second client, Ctrl-C "
           "twice (LAND: no SMART_RTL), GPS loss, battery failsafe", "2026-12-22"),
