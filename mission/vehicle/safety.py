@@ -175,6 +175,11 @@ class Cornering:
                 "note": self.note, "warning": self.warning}
 
 
+def _as_tight_as_today(wpnav_accel: float) -> float:
+    """The speed (m/s, rounded down to 0.1) at which corners are as tight as 4.x's default at 5 m/s."""
+    return math.floor(DEFAULT_SPEED_M_S * math.sqrt(wpnav_accel / WPNAV_ACCEL_TODAY) * 10) / 10
+
+
 def cornering(asked: float | None, wpnav_accel: float | None) -> Cornering:
     """The mission's speed. A corner is rounded on an arc whose size goes as speed^2 / acceleration, so at
     ``WPNAV_ACCEL_TODAY * (v / 5)^2`` cm/s/s a vehicle at v m/s rounds corners as 4.x's default does at 5.
@@ -185,13 +190,13 @@ def cornering(asked: float | None, wpnav_accel: float | None) -> Cornering:
     if asked is None:
         if unknown or wpnav_accel >= WPNAV_ACCEL_TODAY:
             return Cornering(DEFAULT_SPEED_M_S, False, None, None)
-        v = max(SLOWEST_CHOSEN_M_S, math.floor(DEFAULT_SPEED_M_S * math.sqrt(wpnav_accel / WPNAV_ACCEL_TODAY) * 10) / 10)
+        v = max(SLOWEST_CHOSEN_M_S, _as_tight_as_today(wpnav_accel))
         return Cornering(v, True, f"speed {v:g} m/s, not {DEFAULT_SPEED_M_S:g}: this vehicle's WPNAV_ACCEL is "
                          f"{wpnav_accel:g} cm/s/s, below ArduCopter 4.x's {WPNAV_ACCEL_TODAY:g}, and at {v:g} m/s it "
                          f"rounds corners no wider than 4.x does at {DEFAULT_SPEED_M_S:g} (--speed to choose)", None)
     if unknown or asked ** 2 / wpnav_accel <= DEFAULT_SPEED_M_S ** 2 / WPNAV_ACCEL_TODAY * (1 + 1e-9):
         return Cornering(asked, False, None, None)
-    v = math.floor(DEFAULT_SPEED_M_S * math.sqrt(wpnav_accel / WPNAV_ACCEL_TODAY) * 10) / 10
+    v = _as_tight_as_today(wpnav_accel)
     return Cornering(asked, False, None,
                      f"WPNAV_ACCEL is {wpnav_accel:g} cm/s/s: at --speed {asked:g} the vehicle rounds corners wider "
                      f"than ArduCopter 4.x's {WPNAV_ACCEL_TODAY:g} does at {DEFAULT_SPEED_M_S:g} m/s, which the "
