@@ -106,9 +106,11 @@ class Flown:
 # (safety.cornering); at 5 m/s they had come within 0.77-1.02 m (2026-12-20).
 FLOWN = (
     Flown("today", "ArduCopter V4.7.0-dev (2598e9d4)", "github:blitzy-public-samples/ardupilot-blitzy 99c7df4296",
-          "flies; tests/test_mission_sitl.py 3 passed",
-          "flies; tests/test_solo_sitl.py 7 passed (its own copter.parm): link cut, second client, Ctrl-C twice "
-          "(SMART_RTL), GPS loss, battery failsafe", "2026-12-20"),
+          "flies at 5 m/s, analysis passed: cross-track mean 0.04 m (truth), min clearance 1.55 m; "
+          "tests/test_mission_sitl.py 3 passed",
+          "flies at 5 m/s (WPNAV_ACCEL 250), analysis passed: mean 0.03 m, min clearance 1.53 m; "
+          "tests/test_solo_sitl.py 7 passed (its own copter.parm): link cut, second client, Ctrl-C twice "
+          "(SMART_RTL), GPS loss, battery failsafe", "2026-12-22"),
     Flown("OpenSolo 4", "ArduCopter V4.0.7 (0bb18a15)", "github:OpenSolo/ardupilot-solo solo-build-ardu4.0.7",
           "flies, analysis passed: cross-track mean 0.09 m, min clearance 1.36 m (planned 1.51 m); "
           "tests/test_mission_sitl.py 3 passed",
