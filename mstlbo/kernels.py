@@ -123,6 +123,48 @@ def _violation(z, z_min, z_max):
 _violation = _jit(_violation)
 
 
+def _point_penalty(mx, my, mz, cxk, cyk, ck, inv_safek):
+    """The paper model's pair: 1 - d / r^S for the segment's midpoint (mx, my, mz) and a pole, where the
+    midpoint is below the pole's ceiling ck (else 0); the caller adds it where positive."""
+    if mz > ck:
+        return 0.0
+    dx, dy = mx - cxk, my - cyk
+    return 1.0 - math.sqrt(dx * dx + dy * dy) * inv_safek
+
+
+_point_penalty = _jit(_point_penalty)
+
+
+def _segment_penalty(ax, ay, az, abx, aby, abz, inv, cxk, cyk, ck, inv_safek):
+    """The segment model's pair: 1 - d / r^S for the segment a + t (b - a) (inv = 1 / |ab|^2 in 2D, or 1)
+    and a pole, d measured over the part of the segment below the pole's ceiling ck (as in the reference;
+    0 where the segment is wholly above); the caller adds it where positive."""
+    acx, acy = cxk - ax, cyk - ay
+    t = (acx * abx + acy * aby) * inv
+    lo, hi = 0.0, 1.0
+    if ck < math.inf:
+        # The part t in [lo, hi] of the segment below the ceiling.
+        if abz == 0.0:
+            if az > ck:
+                return 0.0
+        else:
+            tc = (ck - az) / abz
+            if abz > 0.0:
+                if tc < 0.0:
+                    return 0.0
+                hi = min(max(tc, 0.0), 1.0)
+            else:
+                if tc > 1.0:
+                    return 0.0
+                lo = min(max(tc, 0.0), 1.0)
+    t = min(max(t, lo), hi)
+    px, py = t * abx - acx, t * aby - acy
+    return 1.0 - math.sqrt(px * px + py * py) * inv_safek
+
+
+_segment_penalty = _jit(_segment_penalty)
+
+
 def _terms(x, start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, length, collision, altitude):
     """Fill length, collision, altitude (each (N,)) for the decision vectors x (N, 3n)."""
     n_rows = x.shape[0]
@@ -147,10 +189,7 @@ def _terms(x, start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, length, 
                 total_alt += _violation(0.5 * (az + bz), z_min, z_max)
                 mxs, mys, mz = 0.5 * (ax + bx), 0.5 * (ay + by), 0.5 * (az + bz)
                 for k in range(n_obs):
-                    if mz > ceil[k]:
-                        continue
-                    mx, my = mxs - cx[k], mys - cy[k]
-                    pen = 1.0 - math.sqrt(mx * mx + my * my) * inv_safe[k]
+                    pen = _point_penalty(mxs, mys, mz, cx[k], cy[k], ceil[k], inv_safe[k])
                     if pen > 0.0:
                         total_col += pen
             else:
@@ -160,28 +199,7 @@ def _terms(x, start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, length, 
                 denom = abx * abx + aby * aby
                 inv = 1.0 / denom if denom > 0.0 else 1.0
                 for k in range(n_obs):
-                    acx, acy = cx[k] - ax, cy[k] - ay
-                    t = (acx * abx + acy * aby) * inv
-                    lo, hi = 0.0, 1.0
-                    c = ceil[k]
-                    if c < math.inf:
-                        # The part t in [lo, hi] of the segment below the ceiling (as in the reference).
-                        if abz == 0.0:
-                            if az > c:
-                                continue
-                        else:
-                            tc = (c - az) / abz
-                            if abz > 0.0:
-                                if tc < 0.0:
-                                    continue
-                                hi = min(max(tc, 0.0), 1.0)
-                            else:
-                                if tc > 1.0:
-                                    continue
-                                lo = min(max(tc, 0.0), 1.0)
-                    t = min(max(t, lo), hi)
-                    px, py = t * abx - acx, t * aby - acy
-                    pen = 1.0 - math.sqrt(px * px + py * py) * inv_safe[k]
+                    pen = _segment_penalty(ax, ay, az, abx, aby, abz, inv, cx[k], cy[k], ceil[k], inv_safe[k])
                     if pen > 0.0:
                         total_col += pen
             ax, ay, az = bx, by, bz
@@ -332,10 +350,7 @@ def _terms_grid(x, start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, gx0
                                      mark, buf)
                 for q in range(m):
                     k = buf[q]
-                    if mz > ceil[k]:
-                        continue
-                    mx, my = mxs - cx[k], mys - cy[k]
-                    pen = 1.0 - math.sqrt(mx * mx + my * my) * inv_safe[k]
+                    pen = _point_penalty(mxs, mys, mz, cx[k], cy[k], ceil[k], inv_safe[k])
                     if pen > 0.0:
                         total_col += pen
             else:
@@ -347,27 +362,7 @@ def _terms_grid(x, start, goal, cx, cy, inv_safe, ceil, z_min, z_max, paper, gx0
                 m = _grid_candidates(ax, ay, bx, by, gx0, gy0, inv_h, nx, ny, pad, cell_start, cell_items, stamp, mark, buf)
                 for q in range(m):
                     k = buf[q]
-                    acx, acy = cx[k] - ax, cy[k] - ay
-                    t = (acx * abx + acy * aby) * inv
-                    lo, hi = 0.0, 1.0
-                    c = ceil[k]
-                    if c < math.inf:
-                        if abz == 0.0:
-                            if az > c:
-                                continue
-                        else:
-                            tc = (c - az) / abz
-                            if abz > 0.0:
-                                if tc < 0.0:
-                                    continue
-                                hi = min(max(tc, 0.0), 1.0)
-                            else:
-                                if tc > 1.0:
-                                    continue
-                                lo = min(max(tc, 0.0), 1.0)
-                    t = min(max(t, lo), hi)
-                    px, py = t * abx - acx, t * aby - acy
-                    pen = 1.0 - math.sqrt(px * px + py * py) * inv_safe[k]
+                    pen = _segment_penalty(ax, ay, az, abx, aby, abz, inv, cx[k], cy[k], ceil[k], inv_safe[k])
                     if pen > 0.0:
                         total_col += pen
             ax, ay, az = bx, by, bz

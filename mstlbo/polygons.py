@@ -361,6 +361,39 @@ def _sd_1(ax, ay, bx, by, e0, e1, p, ne, tbuf):
 _sd_1 = _jit_exact(_sd_1)
 
 
+def _below_ceiling(az, dz, c):
+    """(lo, hi): the part t in [lo, hi] of a segment (starting at height az, rising dz) below the ceiling c
+    (see clip_below); lo > hi where it is wholly above."""
+    lo, hi = 0.0, 1.0
+    if dz == 0:
+        if az > c:
+            return 1.0, 0.0
+    else:
+        tc = (c - az) / dz
+        if (dz > 0 and tc < 0) or (dz < 0 and tc > 1):
+            return 1.0, 0.0
+        if dz < 0:
+            lo = min(max(tc, 0.0), 1.0)
+        else:
+            hi = min(max(tc, 0.0), 1.0)
+    return lo, hi
+
+
+_below_ceiling = _jit_exact(_below_ceiling)
+
+
+def _prism_term(c0x, c0y, c1x, c1y, p, e0, e1, nedges, centers, bounds, rho, margin, tbuf):
+    """One pair's penalty max(margin - sd, 0) / rho for the clipped segment (c0, c1) and prism p: 0 where
+    the segment stays beyond the bounding circle grown by the margin (sd >= margin there)."""
+    if _pt_seg(centers[p, 0], centers[p, 1], c0x, c0y, c1x, c1y) >= bounds[p] + margin:
+        return 0.0
+    sd = _sd_1(c0x, c0y, c1x, c1y, e0, e1, p, nedges[p], tbuf)
+    return (margin - sd) / rho[p] if sd < margin else 0.0
+
+
+_prism_term = _jit_exact(_prism_term)
+
+
 def _penalty_kernel(x, start, goal, e0, e1, nedges, centers, bounds, ceilings, rho, margin, paper, out):
     """out[i] = sum over segments and prisms of max(margin - sd, 0) / rho for decision vector x[i]."""
     n_rows, n_pts = x.shape[0], x.shape[1] // 3 + 2
@@ -381,26 +414,12 @@ def _penalty_kernel(x, start, goal, e0, e1, nedges, centers, bounds, ceilings, r
                 bx, by, bz = ax, ay, az
             dz = bz - az
             for p in range(e0.shape[0]):
-                c = ceilings[p]
-                lo, hi = 0.0, 1.0  # the part of the segment below the ceiling (see clip_below)
-                if dz == 0:
-                    if az > c:
-                        continue
-                else:
-                    tc = (c - az) / dz
-                    if (dz > 0 and tc < 0) or (dz < 0 and tc > 1):
-                        continue
-                    if dz < 0:
-                        lo = min(max(tc, 0.0), 1.0)
-                    else:
-                        hi = min(max(tc, 0.0), 1.0)
+                lo, hi = _below_ceiling(az, dz, ceilings[p])
+                if lo > hi:
+                    continue
                 c0x, c0y = ax + lo * (bx - ax), ay + lo * (by - ay)
                 c1x, c1y = ax + hi * (bx - ax), ay + hi * (by - ay)
-                if _pt_seg(centers[p, 0], centers[p, 1], c0x, c0y, c1x, c1y) >= bounds[p] + margin:
-                    continue
-                sd = _sd_1(c0x, c0y, c1x, c1y, e0, e1, p, nedges[p], tbuf)
-                if sd < margin:
-                    total += (margin - sd) / rho[p]
+                total += _prism_term(c0x, c0y, c1x, c1y, p, e0, e1, nedges, centers, bounds, rho, margin, tbuf)
         out[i] = total
 
 
@@ -437,29 +456,15 @@ def _penalty_kernel_grid(x, start, goal, e0, e1, nedges, centers, bounds, ceilin
                                          buf)
             for q in range(m):
                 p = buf[q]
-                c = ceilings[p]
-                lo, hi = 0.0, 1.0  # the part of the segment below the ceiling (see clip_below)
-                if dz == 0:
-                    if az > c:
-                        continue
-                else:
-                    tc = (c - az) / dz
-                    if (dz > 0 and tc < 0) or (dz < 0 and tc > 1):
-                        continue
-                    if dz < 0:
-                        lo = min(max(tc, 0.0), 1.0)
-                    else:
-                        hi = min(max(tc, 0.0), 1.0)
+                lo, hi = _below_ceiling(az, dz, ceilings[p])
+                if lo > hi:
+                    continue
                 c0x, c0y = ax + lo * (bx - ax), ay + lo * (by - ay)
                 c1x, c1y = ax + hi * (bx - ax), ay + hi * (by - ay)
                 t0, t1 = kernels._clip_to_box(c0x, c0y, c1x, c1y, boxes[p, 0], boxes[p, 1], boxes[p, 2], boxes[p, 3])
                 if t0 > t1:  # the clipped segment misses the grown box
                     continue
-                if _pt_seg(centers[p, 0], centers[p, 1], c0x, c0y, c1x, c1y) >= bounds[p] + margin:
-                    continue
-                sd = _sd_1(c0x, c0y, c1x, c1y, e0, e1, p, nedges[p], tbuf)
-                if sd < margin:
-                    total += (margin - sd) / rho[p]
+                total += _prism_term(c0x, c0y, c1x, c1y, p, e0, e1, nedges, centers, bounds, rho, margin, tbuf)
         out[i] = total
 
 
