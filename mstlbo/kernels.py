@@ -219,13 +219,17 @@ def kernel_args(start, goal, centers, inv_safe, ceilings, z_min, z_max, paper) -
             float(z_min), float(z_max), bool(paper))
 
 
-def terms(x, *args) -> dict[str, np.ndarray]:
-    """J1, J2, J3 for each row of x (N, 3n), like PathProblem.terms; args from kernel_args()."""
+def _rows(x) -> np.ndarray:
+    """x as the kernels take it: float64, 2-d (a single vector becomes one row), C-contiguous."""
     x = np.asarray(x, dtype=np.float64)
     if x.ndim == 1:
         x = x[None]
-    if not x.flags.c_contiguous:
-        x = np.ascontiguousarray(x)
+    return x if x.flags.c_contiguous else np.ascontiguousarray(x)
+
+
+def terms(x, *args) -> dict[str, np.ndarray]:
+    """J1, J2, J3 for each row of x (N, 3n), like PathProblem.terms; args from kernel_args()."""
+    x = _rows(x)
     out = np.empty((3, x.shape[0]))
     _terms(x, *args, out[0], out[1], out[2])
     return {"length": out[0], "collision": out[1], "altitude": out[2]}
@@ -376,11 +380,7 @@ _terms_grid = _jit(_terms_grid)
 
 def terms_grid(x, args, grid) -> dict[str, np.ndarray]:
     """terms() over a grid of the map: args from kernel_args(), grid from mstlbo.problem.CostGrid.args."""
-    x = np.asarray(x, dtype=np.float64)
-    if x.ndim == 1:
-        x = x[None]
-    if not x.flags.c_contiguous:
-        x = np.ascontiguousarray(x)
+    x = _rows(x)
     out = np.empty((3, x.shape[0]))
     _terms_grid(x, *args, *grid, out[0], out[1], out[2])
     return {"length": out[0], "collision": out[1], "altitude": out[2]}
@@ -402,11 +402,7 @@ _cost_grid = _jit(_cost_grid)
 
 def evaluate_grid(x, args, grid, weights) -> tuple[np.ndarray, np.ndarray]:
     """evaluate() over a grid of the map (terms_grid)."""
-    x = np.asarray(x, dtype=np.float64)
-    if x.ndim == 1:
-        x = x[None]
-    if not x.flags.c_contiguous:
-        x = np.ascontiguousarray(x)
+    x = _rows(x)
     out, violation = np.empty(x.shape[0]), np.empty(x.shape[0])
     _cost_grid(x, *args, *grid, *weights, out, violation)
     return out, violation
@@ -428,11 +424,7 @@ def evaluate(x, args, weights) -> tuple[np.ndarray, np.ndarray]:
     """J of eq. (1) per row, weights (b1, b2, b3), and each row's J2 + J3 (0: no penalty at all): the
     terms and their sum in one compiled call (the optimisers call this ~3000 times a run, so the
     per-call overhead counts)."""
-    x = np.asarray(x, dtype=np.float64)
-    if x.ndim == 1:
-        x = x[None]
-    if not x.flags.c_contiguous:
-        x = np.ascontiguousarray(x)
+    x = _rows(x)
     out, violation = np.empty(x.shape[0]), np.empty(x.shape[0])
     _cost(x, *args, *weights, out, violation)
     return out, violation
