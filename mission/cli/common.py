@@ -103,22 +103,29 @@ def write_plan_files(out: Path, doc, scenario, items: list[Item], result=None, r
     from the items that are uploaded; plan.geojson and plan.kml (the flown track is added to both
     after a flight, by the analysis). ``reference``: plan_from_args' Optimum (else computed again).
     ``figure``: a figure_process.FigureProcess to draw plan.png while the rest is written."""
-    from mstlbo.export import atomic_write, write_plan
     from mstlbo.geofiles import write_geo_files
     from mstlbo.planning import write_outputs
 
-    from ..qgc import to_qgc_plan
-
     try:
         files = write_outputs(out, doc, scenario, result, reference, draw=figure and figure.draw)
-        atomic_write(out / "mission.waypoints", to_wpl(items))
-        write_plan(out / "mission.plan", to_qgc_plan(items, area_corners(scenario)))
+        missions = write_mission_files(out, scenario, items)
         geo = write_geo_files(out, scenario, doc["waypoints"])
         if figure is not None:
             figure.finish()
-        return [*files, out / "mission.waypoints", out / "mission.plan", *geo]
+        return [*files, *missions, *geo]
     except OSError as exc:
         raise UsageError(f"--out: cannot write {exc.filename or out}: {exc.strerror or exc}") from None
+
+
+def write_mission_files(out: Path, scenario, items: list[Item]) -> list[Path]:
+    """mission.waypoints (Mission Planner) and mission.plan (QGroundControl), from the items uploaded."""
+    from mstlbo.export import atomic_write, write_plan
+
+    from ..qgc import to_qgc_plan
+
+    atomic_write(out / "mission.waypoints", to_wpl(items))
+    write_plan(out / "mission.plan", to_qgc_plan(items, area_corners(scenario)))
+    return [out / "mission.waypoints", out / "mission.plan"]
 
 
 # Where a QGroundControl plan's home and last waypoint may lie from the scenario's start and goal (m).

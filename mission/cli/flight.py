@@ -16,7 +16,7 @@ from pathlib import Path
 
 from mstlbo.scenario import ScenarioError
 
-from ..items import DEFAULT_SPEED_M_S, area_corners, build_mission, to_wpl, waypoint_seqs
+from ..items import DEFAULT_SPEED_M_S, build_mission, waypoint_seqs
 from ..vehicle.fence import describe_fence, flight_fence_action, install_fence, restore_fence
 from ..vehicle.connect import open_link
 from ..vehicle.firmware import refusal
@@ -29,7 +29,7 @@ from ..vehicle.safety import (SafetyError, check_home, check_plan, check_rtl, ch
                               cornering, failsafe_returns, flight_summary, path_length, rtl_altitude)
 from ..vehicle.upload import UploadError, upload_verified
 from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError, die, plan_from_args, run_dir_for, say,
-                     write_plan_files)
+                     write_mission_files, write_plan_files)
 from .rundir import RunRecord
 
 CONNECT_TIMEOUT_S = 30.0
@@ -358,15 +358,10 @@ async def _mission(job: Job, link: Link):
 def _fly_at(job: Job, speed: float) -> None:
     """The mission rebuilt at the speed the vehicle's WPNAV_ACCEL calls for (before consent and upload):
     its items, the run's mission.waypoints and mission.plan, and run.json say what is flown."""
-    from mstlbo.export import atomic_write, write_plan
-
-    from ..qgc import to_qgc_plan
-
     job.speed = speed
     job.items = build_mission(job.doc["waypoints"], speed, job.args.end)
     job.record.data.update(mission_items=[i.to_dict() for i in job.items], speed_m_s=speed)
-    atomic_write(job.run_dir / "mission.waypoints", to_wpl(job.items))
-    write_plan(job.run_dir / "mission.plan", to_qgc_plan(job.items, area_corners(job.scenario)))
+    write_mission_files(job.run_dir, job.scenario, job.items)
 
 
 async def _failsafe_params(link: Link) -> dict:
