@@ -21,23 +21,60 @@ SAFE_RANGE_SEGMENTS = 16  # shapely quad_segs for the drawn safe ranges: 64 vert
 def _ring(scenario: Scenario, xy) -> list[list[float]]:
     """ENU (M, 2) ring -> closed [[lon, lat], ...], counter-clockwise as RFC 7946 asks (shapely's
     buffers come out clockwise)."""
-    xy = np.asarray(xy, float)
-    x, y = xy[:, 0], xy[:, 1]
-    if np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y) < 0:  # twice the signed area
-        xy = xy[::-1]
-    lat, lon, _ = scenario.frame.to_geodetic(xy[:, 0], xy[:, 1], np.zeros(len(xy)))
-    ring = [[float(o), float(a)] for a, o in zip(lat, lon)]
-    return ring + ring[:1] if ring[0] != ring[-1] else ring
+    return _rings(scenario, [xy])[0]
+
+
+def _rings(scenario: Scenario, rings) -> list[list[list[float]]]:
+    """_ring of each ENU ring in ``rings``, all converted in one call of the frame's transform (a
+    call per ring cost a map of a thousand obstacles most of a second; PROJ converts each point
+    alone, so the values are the same)."""
+    rings = [np.asarray(xy, float).reshape(-1, 2) for xy in rings]
+    if not rings:
+        return []
+    sizes = np.array([len(xy) for xy in rings])
+    flat = np.concatenate(rings)
+    x, y = flat[:, 0], flat[:, 1]
+    first = np.cumsum(sizes) - sizes
+    nxt = np.arange(len(flat)) + 1
+    nxt[first + sizes - 1] = first  # each vertex's successor round its own ring
+    twice_area = np.add.reduceat(x * y[nxt] - x[nxt] * y, first)  # signed, per ring
+    lat, lon, _ = scenario.frame.to_geodetic(x, y, np.zeros(len(flat)))
+    lon_lat = np.column_stack([lon, lat]).tolist()
+    out = []
+    for a, n, area in zip(first.tolist(), sizes.tolist(), twice_area.tolist()):
+        ring = lon_lat[a:a + n]
+        if area < 0:
+            ring = ring[::-1]
+        out.append(ring + ring[:1] if ring[0] != ring[-1] else ring)
+    return out
+
+
+def _exteriors(shapes) -> list[np.ndarray]:
+    """Each shapely polygon's exterior vertices (M, 2), the closing one left off."""
+    import shapely
+
+    if not len(shapes):
+        return []
+    coords, idx = shapely.get_coordinates(shapely.get_exterior_ring(np.asarray(shapes, dtype=object)), return_index=True)
+    return [c[:-1] for c in np.split(coords, np.flatnonzero(np.diff(idx)) + 1)]
 
 
 def _safe_shapes(scenario: Scenario):
-    """(label, shapely geometry in ENU) of every safe range: discs and grown footprints."""
+    """(label, shapely geometry in ENU) of every safe range: discs and grown footprints (the discs
+    buffered in one call of shapely's: the same polygons as one by one)."""
     import shapely
 
-    for k, o in enumerate(scenario.obstacles):
-        yield f"obstacle {k}", shapely.Point(o.east, o.north).buffer(o.radius + scenario.safety_margin, quad_segs=SAFE_RANGE_SEGMENTS)
+    if scenario.obstacles:
+        discs = shapely.buffer(shapely.points(scenario.centers), scenario.safe_radii, quad_segs=SAFE_RANGE_SEGMENTS)
+        yield from ((f"obstacle {k}", d) for k, d in enumerate(discs))
     for q in scenario.polygons:
         yield q.name, q.shape.buffer(scenario.safety_margin, quad_segs=SAFE_RANGE_SEGMENTS)
+
+
+def _safe_rings(scenario: Scenario) -> list[tuple[str, list[list[float]]]]:
+    """(label, closed [[lon, lat], ...]) of every safe range, converted together."""
+    shapes = list(_safe_shapes(scenario))
+    return list(zip([label for label, _ in shapes], _rings(scenario, _exteriors([g for _, g in shapes]))))
 
 
 def _area_ring(scenario: Scenario):
@@ -70,9 +107,8 @@ def scenario_geojson(scenario: Scenario, planned: list[dict] | None = None, flow
         if math.isfinite(q.height):
             props["height"] = q.height
         add({"type": "Polygon", "coordinates": [ring + ring[:1]]}, **props)
-    for label, shape in _safe_shapes(scenario):
-        add({"type": "Polygon", "coordinates": [_ring(scenario, np.asarray(shape.exterior.coords)[:-1])]}, role="safe_range",
-            name=label, safety_margin=scenario.safety_margin)
+    for label, ring in _safe_rings(scenario):
+        add({"type": "Polygon", "coordinates": [ring]}, role="safe_range", name=label, safety_margin=scenario.safety_margin)
     for role, (lat, lon, alt) in (("start", scenario.start_geo), ("goal", scenario.goal_geo)):
         add({"type": "Point", "coordinates": [lon, lat, alt]}, role=role)
     if planned:
@@ -107,12 +143,12 @@ def _obstacle_marks(scenario: Scenario):
     """(name, style, data, extrude, ring [(lon, lat, alt)]) of every obstacle's placemark."""
     import shapely
 
-    for k, o in enumerate(scenario.obstacles):
+    discs = _exteriors(shapely.buffer(shapely.points(scenario.centers), scenario.radii, quad_segs=4)) if scenario.obstacles else []
+    for k, (o, ring) in enumerate(zip(scenario.obstacles, _rings(scenario, discs))):
         h = o.height if math.isfinite(o.height) else scenario.z_max
-        disc = np.asarray(shapely.Point(o.east, o.north).buffer(o.radius, quad_segs=4).exterior.coords)[:-1]
         extra = {"height": o.height} if math.isfinite(o.height) else {}
         data = {"role": "obstacle", "radius": o.radius, "lat": repr(o.lat), "lon": repr(o.lon), **extra}
-        yield f"obstacle {k} (r {o.radius:g} m)", "obstacle", data, True, [(lo, la, h) for lo, la in _ring(scenario, disc)]
+        yield f"obstacle {k} (r {o.radius:g} m)", "obstacle", data, True, [(lo, la, h) for lo, la in ring]
     for q in scenario.polygons:
         h = q.height if math.isfinite(q.height) else scenario.z_max
         extra = {"height": q.height} if math.isfinite(q.height) else {"height_unlimited": "true"}
@@ -120,9 +156,13 @@ def _obstacle_marks(scenario: Scenario):
 
 
 def _safe_marks(scenario: Scenario):
-    for label, shape in _safe_shapes(scenario):
-        ring = _ring(scenario, np.asarray(shape.exterior.coords)[:-1])
+    for label, ring in _safe_rings(scenario):
         yield label, "safe", {"role": "safe_range"}, False, [(lo, la, 0.0) for lo, la in ring]
+
+
+def _floats(xyz) -> tuple[float, float, float]:
+    x, y, z = xyz
+    return float(x), float(y), float(z)
 
 
 def _placemark_text(name, style, data, extrude, ring) -> str:
@@ -137,7 +177,7 @@ def _placemark_text(name, style, data, extrude, ring) -> str:
     out.append("        </ExtendedData>\n        <Polygon>\n")
     if extrude:
         out.append("          <extrude>1</extrude>\n")
-    coords = " ".join(f"{float(x)},{float(y)},{float(z)}" for x, y, z in ring)
+    coords = " ".join([f"{x!r},{y!r},{z!r}" for x, y, z in map(_floats, ring)])
     out.append("          <altitudeMode>relativeToGround</altitudeMode>\n          <outerBoundaryIs>\n            <LinearRing>\n"
                f"              <coordinates>{coords}</coordinates>\n            </LinearRing>\n          </outerBoundaryIs>\n"
                "        </Polygon>\n      </Placemark>\n")
