@@ -115,8 +115,8 @@ def optimum(scenario: Scenario, method: str = "auto") -> Optimum:
     blocking, prisms_blocking = pole_ceil >= scenario.z_max, prism_ceil >= scenario.z_max
     start, goal = scenario.start, scenario.goal
     dz = float(goal[2] - start[2])
-    ts = [-math.inf, *sorted(set(pole_ceil[~blocking]) | set(prism_ceil[~prisms_blocking]))]
-    search = _searcher(scenario, pole_ceil, prism_ceil, blocking, prisms_blocking, ts[-1], method)
+    ts = _levels(scenario)
+    search = shared_search(scenario, method)
     # The lower bound: the blocking obstacles alone. Where its path clears the others, it is the optimum.
     length2d, pieces = search(ts[-1])
     path = _polyline(pieces, start, goal)
@@ -189,6 +189,73 @@ def optimum(scenario: Scenario, method: str = "auto") -> Optimum:
     if best_j == 0:
         upper, upper_path = best, best_path
     return Optimum(best, best_j == 0, best_path, upper, upper_path)
+
+
+def _levels(scenario: Scenario) -> list[float]:
+    """The candidate levels t of the branch and bound: -inf, then every overflyable ceiling, ascending (the
+    last is the top: at it only the blocking obstacles are kept)."""
+    m = scenario.safety_margin
+    pole_ceil = scenario.heights + m
+    prism_ceil = np.array([q.height + m for q in scenario.polygons], float)
+    return [-math.inf, *sorted(set(pole_ceil[pole_ceil < scenario.z_max]) | set(prism_ceil[prism_ceil < scenario.z_max]))]
+
+
+# The searches of the last few scenes' geometries (geometry_key), each with the levels it has answered:
+# --waypoints auto (round every obstacle, t = -inf), the map's route seeds (that and round the blocking
+# ones, the top) and the reference optimum (the top, then its branch and bound) ask one graph, built once.
+_SEARCHES: dict = {}
+_SEARCHES_KEEP = 4
+
+
+def geometry_key(sc: Scenario) -> str:
+    """A digest of what the 2D optima depend on: start, goal, area, obstacles, heights, margin and band (not the
+    waypoint count)."""
+    import hashlib
+
+    h = hashlib.sha1()
+    for a in (sc.start[:2], sc.goal[:2], sc.lower[:2], sc.upper[:2], sc.centers, sc.safe_radii, sc.heights,
+              np.array([sc.safety_margin, sc.z_max])):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+        h.update(b"|")
+    for q in sc.polygons:
+        h.update(np.ascontiguousarray(q.xy, dtype=float).tobytes())
+        h.update(np.array([q.height], float).tobytes())
+        h.update(b"/")
+    return h.hexdigest()
+
+
+def shared_search(scenario: Scenario, method: str = "auto"):
+    """search(t) -> (L2(t), pieces) of _searcher for ``scenario``, one per geometry and method for the last
+    _SEARCHES_KEEP of them, each level's answer (or its ValueError) remembered."""
+    key = (geometry_key(scenario), method)
+    if key not in _SEARCHES:
+        m = scenario.safety_margin
+        pole_ceil = scenario.heights + m
+        prism_ceil = np.array([q.height + m for q in scenario.polygons], float)
+        blocking, prisms_blocking = pole_ceil >= scenario.z_max, prism_ceil >= scenario.z_max
+        _SEARCHES[key] = (_searcher(scenario, pole_ceil, prism_ceil, blocking, prisms_blocking, _levels(scenario)[-1], method), {})
+        while len(_SEARCHES) > _SEARCHES_KEEP:
+            _SEARCHES.pop(next(iter(_SEARCHES)))
+    search, answered = _SEARCHES[key]
+
+    def remembered(t: float):
+        if t not in answered:
+            try:
+                answered[t] = search(t)
+            except ValueError as exc:
+                answered[t] = exc
+        out = answered[t]
+        if isinstance(out, ValueError):
+            raise out
+        return out
+
+    return remembered
+
+
+def shortest_round(scenario: Scenario, which: str, method: str = "auto"):
+    """(length, pieces) of the 2D optimum round every obstacle (``which`` 'all') or round those that cannot
+    be overflown ('blocking'), from the scene's shared search; raises ValueError where there is none."""
+    return shared_search(scenario, method)(-math.inf if which == "all" else _levels(scenario)[-1])
 
 
 def _searcher(scenario: Scenario, pole_ceil, prism_ceil, blocking, prisms_blocking, top: float, method: str = "auto"):

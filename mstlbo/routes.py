@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .optimum import _segments_free, _shortest_among, indexed_available
+from .optimum import _segments_free, indexed_available, shortest_round
 from .polygons import convex_corners_outward, polygon_arrays
 from .problem import PathProblem
 
@@ -72,39 +72,6 @@ def route_seeds(problem: PathProblem, count: int) -> list[np.ndarray]:
     return out
 
 
-# The 2D optima round every obstacle and round the blocking ones, by the scene's geometry: --waypoints
-# auto (auto_waypoints) and the map's route seeds (map_routes) ask for the same one in a plan.
-_SHORTEST: dict = {}
-_SHORTEST_KEEP = 4
-
-
-def _shortest(sc, poles: np.ndarray, prisms: np.ndarray):
-    """optimum._shortest_among(sc, poles, prisms), remembered for the last few scenes' geometries (the
-    waypoint count, which it does not depend on, aside); raises its ValueError the same way."""
-    import hashlib
-
-    h = hashlib.sha1()
-    for a in (sc.start[:2], sc.goal[:2], sc.lower[:2], sc.upper[:2], sc.centers, sc.safe_radii, poles, prisms,
-              np.array([sc.safety_margin])):
-        h.update(np.ascontiguousarray(a).tobytes())
-        h.update(b"|")
-    for q in sc.polygons:
-        h.update(np.ascontiguousarray(q.xy, dtype=float).tobytes())
-        h.update(b"/")
-    key = h.hexdigest()
-    if key not in _SHORTEST:
-        try:
-            _SHORTEST[key] = _shortest_among(sc, poles, prisms)
-        except ValueError as exc:
-            _SHORTEST[key] = exc
-        while len(_SHORTEST) > _SHORTEST_KEEP:
-            _SHORTEST.pop(next(iter(_SHORTEST)))
-    out = _SHORTEST[key]
-    if isinstance(out, ValueError):
-        raise out
-    return out
-
-
 def _circle_count(sc) -> int:
     return len(sc.obstacles) + sum(len(convex_corners_outward(q)[0]) for q in sc.polygons)
 
@@ -114,13 +81,10 @@ def map_routes(problem: PathProblem, count: int) -> list[np.ndarray]:
     (the reference optimum's lower bound's own path), as decision vectors: the optimiser starts from
     the way the exact optimum goes, not from a staircase of streets."""
     sc = problem.scenario
-    m = sc.safety_margin
-    blocking = sc.heights + m >= sc.z_max
-    prisms_blocking = np.array([q.height + m >= sc.z_max for q in sc.polygons], bool)
     out, seen = [], set()
-    for poles, prisms in ((np.ones(len(sc.obstacles), bool), np.ones(len(sc.polygons), bool)), (blocking, prisms_blocking)):
+    for which in ("all", "blocking"):
         try:
-            _, pieces = _shortest(sc, poles, prisms)
+            _, pieces = shortest_round(sc, which)
         except ValueError:
             continue
         xy = np.array([sc.start[:2], *[p for piece in pieces if piece[0] == "arc" for p in _apexes(*piece[1:])], sc.goal[:2]])
@@ -139,7 +103,7 @@ def auto_waypoints(scenario, limit: int = 100) -> int | None:
     (10 waypoints cannot follow a 1.2 km route through a town: +28 % against +0.4 % with its 84
     turns, docs). At least 1, at most ``limit``; None where no way round exists."""
     try:
-        _, pieces = _shortest(scenario, np.ones(len(scenario.obstacles), bool), np.ones(len(scenario.polygons), bool))
+        _, pieces = shortest_round(scenario, "all")
     except ValueError:
         return None
     turns = sum(len(_apexes(*piece[1:])) for piece in pieces if piece[0] == "arc")

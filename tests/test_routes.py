@@ -134,23 +134,35 @@ def test_map_routes_follow_the_exact_2d_optima():
     assert length - 1e-9 <= np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1).sum() <= length * 1.02
 
 
-def test_auto_waypoints_and_the_map_routes_search_the_way_round_once(monkeypatch):
-    """`--waypoints auto` and the map's route seeds need the same 2D optimum round every obstacle: one
-    search serves both (the waypoint count and the heights aside, the same geometry); another geometry
-    searches again."""
+def test_auto_waypoints_the_map_routes_and_the_optimum_share_one_search(monkeypatch):
+    """`--waypoints auto`, the map's route seeds and the reference optimum need 2D optima of the same
+    geometry (round every obstacle, round the blocking ones, the branch and bound's levels): one graph is
+    built for the scene and each level searched once (the waypoint count aside, the same geometry);
+    another geometry builds its own."""
+    import math
+
+    from mstlbo import optimum as opt_mod
     from mstlbo import routes
     from mstlbo.generate import street_grid_scenario
 
-    calls = []
-    real = routes._shortest_among
-    monkeypatch.setattr(routes, "_shortest_among", lambda *a: calls.append(a[1:]) or real(*a))
-    monkeypatch.setattr(routes, "_SHORTEST", {})
+    built, levels = [], []
+    real = opt_mod._searcher
+
+    def counted(*a, **k):
+        search = real(*a, **k)
+        built.append(a[0].name)
+        return lambda t: levels.append(t) or search(t)
+
+    monkeypatch.setattr(opt_mod, "_searcher", counted)
+    monkeypatch.setattr(opt_mod, "_SEARCHES", {})
     sc = street_grid_scenario(100, 3)
     n = routes.auto_waypoints(sc)
     planned = routes.with_waypoints(sc, n)
     seeds = routes.map_routes(PathProblem(planned), 2)
-    assert len(calls) == 2  # round every obstacle (once), round the blocking ones
-    assert np.all(calls[0][0]) and not np.all(calls[1][0])
-    assert seeds and routes.auto_waypoints(planned) == n and len(calls) == 2
+    assert levels[0] == -math.inf and levels[1] > -math.inf  # round every obstacle, then the blocking ones
+    reference = opt_mod.optimum(planned)
+    assert len(built) == 1 and len(levels) == len(set(levels))  # one graph; no level searched twice
+    assert seeds and routes.auto_waypoints(planned) == n and len(built) == 1
+    assert reference.length == opt_mod.optimum(planned).length and len(built) == 1
     routes.auto_waypoints(street_grid_scenario(100, 4))
-    assert len(calls) == 3
+    assert len(built) == 2
