@@ -19,6 +19,8 @@ class TqdmProgress:
     def __init__(self, label: str, total: int, enabled: bool = True):
         from tqdm import tqdm
 
+        # No monitor thread: the runs may fork (restarts.side_by_side), which a live thread forbids.
+        tqdm.monitor_interval = 0
         self.bar = tqdm(total=total, desc=label, unit="fe", unit_scale=True, file=sys.stderr,
                         disable=not enabled, leave=False, mininterval=0.2)
 
@@ -57,8 +59,9 @@ def polish_share(restarts: int, max_fes: int, polish: float | None = None) -> fl
 
 def run_strategy(problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, seed=None, algorithm: str = "mstlbo",
                  restarts: int = DEFAULT_RESTARTS, polish: float | None = None, progress=None,
-                 routes: bool | None = None) -> OptimizeResult:
-    """R runs of ``algorithm`` then a polish of the best (polish_share), all within ``max_fes``.
+                 routes: bool | None = None, workers: int = 1) -> OptimizeResult:
+    """R runs of ``algorithm`` then a polish of the best (polish_share), all within ``max_fes``;
+    ``workers`` runs at once (mstlbo.restarts: the same result).
 
     routes: start the first ROUTE_RUNS_SHARE of the runs from the roadmap's diverse routes
     (mstlbo.routes); default: with restarts, not for the paper's single run."""
@@ -70,18 +73,19 @@ def run_strategy(problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, seed=None
 
         seeds = route_seeds(problem, max(1, int(restarts * ROUTE_RUNS_SHARE)))
     return explore_then_polish(ALGORITHMS[algorithm], problem, max_fes, seed, restarts, share, progress=progress,
-                               routes=seeds, polish_top=DEFAULT_POLISH_TOP if seeds else 1, **options)
+                               routes=seeds, polish_top=DEFAULT_POLISH_TOP if seeds else 1, workers=workers, **options)
 
 
 def optimise(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_fes: int = DEFAULT_MAX_FES,
              collision: str = "segment", weights: Weights | None = None, progress: bool = False,
-             restarts: int = 1, polish: float | None = None, routes: bool | None = None) -> tuple[PathProblem, OptimizeResult]:
+             restarts: int = 1, polish: float | None = None, routes: bool | None = None,
+             workers: int = 1) -> tuple[PathProblem, OptimizeResult]:
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algorithm!r}; choose from {', '.join(ALGORITHMS)}")
     problem = PathProblem(scenario, collision=collision, weights=weights or Weights())
     bar = TqdmProgress(f"{algorithm} seed {seed}", max_fes, enabled=progress)
     try:
-        result = run_strategy(problem, max_fes, seed, algorithm, restarts, polish, progress=bar, routes=routes)
+        result = run_strategy(problem, max_fes, seed, algorithm, restarts, polish, progress=bar, routes=routes, workers=workers)
     finally:
         bar.close()
     return problem, result
@@ -112,20 +116,20 @@ def with_allowance(scenario: Scenario, allowance: float) -> Scenario:
 
 def plan(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_fes: int = DEFAULT_MAX_FES,
          collision: str = "segment", progress: bool = False, allowance: float = 0.0,
-         restarts: int = 1, polish: float | None = None, routes: bool | None = None) -> tuple[dict, OptimizeResult]:
-    """Optimise and return (the plan.json document, the optimiser's result). routes: see run_strategy.
+         restarts: int = 1, polish: float | None = None, routes: bool | None = None, workers: int = 1) -> tuple[dict, OptimizeResult]:
+    """Optimise and return (the plan.json document, the optimiser's result). routes, workers: see run_strategy.
 
     The optimiser, the feasibility verdict and the reference optimum all use the scenario with its
     safe ranges grown by ``allowance``; plan.json keeps the scenario as given, and the allowance.
     """
     doc, result, _ = plan_with_reference(scenario, algorithm, seed, max_fes, collision, progress, allowance, restarts,
-                                         polish, routes)
+                                         polish, routes, workers)
     return doc, result
 
 
 def plan_with_reference(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_fes: int = DEFAULT_MAX_FES,
                         collision: str = "segment", progress: bool = False, allowance: float = 0.0, restarts: int = 1,
-                        polish: float | None = None, routes: bool | None = None):
+                        polish: float | None = None, routes: bool | None = None, workers: int = 1):
     """As :func:`plan`, and the reference Optimum it measured the plan against (None: no collision-free
     path exists), for plan.png (write_outputs) without computing it again. A scenario whose
     "waypoints" is "auto" is planned with one waypoint per turn of the way round (routes.with_waypoints)."""
@@ -135,7 +139,7 @@ def plan_with_reference(scenario: Scenario, algorithm: str = "mstlbo", seed: int
         scenario = with_waypoints(scenario, None, with_allowance(scenario, allowance))
     planning = with_allowance(scenario, allowance)
     problem, result = optimise(planning, algorithm, seed, max_fes, collision, progress=progress, restarts=restarts,
-                               polish=polish, routes=routes)
+                               polish=polish, routes=routes, workers=workers)
     try:
         opt = reference_optimum(planning)
     except ValueError:

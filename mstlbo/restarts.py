@@ -3,9 +3,17 @@
 Path planning among obstacles is multimodal: a run settles early on one way around each tree and
 spends the rest of its budget refining it (docs/paper-notes.md). R shorter runs from independent
 seeds find the best way around far more often, at the same total number of evaluations.
+
+The runs are independent, so with ``workers`` > 1 they run side by side in forked processes (on
+Linux, from a process with no other thread): each run draws from its own generator and the results are
+put together in the runs' order, so the plan is the same, to the bit, as one after another.
 """
 from __future__ import annotations
 
+import os
+import sys
+import threading
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -20,38 +28,99 @@ def budget_shares(max_fes: int, runs: int) -> list[int]:
 
 
 def with_restarts(algorithm, problem, max_fes: int, seed=None, runs: int = 1, progress=None, routes=(),
-                  **options) -> OptimizeResult:
+                  workers: int = 1, **options) -> OptimizeResult:
     """Run ``algorithm`` ``runs`` times on shares of ``max_fes``; run j is seeded with (seed, j).
 
     routes: decision vectors (mstlbo.routes.route_seeds); run j < len(routes) starts from random
     via-point paths with routes[j] among them (its population drawn from the generator (seed, j, 1)).
     runs=1 is exactly ``algorithm(problem, max_fes, seed)``. The result is the best run's, with the
     evaluations, iterations and wall time of all runs, and a history (fes, iteration, best so far)
-    over the whole budget.
+    over the whole budget; its wall time is the time the runs took, side by side or not. workers: runs
+    at once (side_by_side).
     """
     if runs < 1 or runs > max_fes:
         raise ValueError(f"restarts must be between 1 and max_fes ({max_fes}), got {runs}")
     if runs == 1 and not routes:
         return algorithm(problem, max_fes=max_fes, seed=seed, progress=progress, **options)
-    return _combined(_independent_runs(algorithm, problem, max_fes, seed, runs, progress, routes, options), max_fes, seed)
+    t0 = time.perf_counter()
+    result = _combined(_independent_runs(algorithm, problem, max_fes, seed, runs, progress, routes, options, workers), max_fes, seed)
+    return replace(result, wall_time=time.perf_counter() - t0)
 
 
-def _independent_runs(algorithm, problem, max_fes, seed, runs, progress, routes, options) -> list[OptimizeResult]:
+def _independent_runs(algorithm, problem, max_fes, seed, runs, progress, routes, options, workers=1) -> list[OptimizeResult]:
     """The ``runs`` runs of with_restarts (its callers check ``runs``), each with its history placed."""
-    results, used, iterations, best = [], 0, 0, float("inf")
+    jobs = []
     for j, share in enumerate(budget_shares(max_fes, runs)):
-        offset = used
-        tick = None if progress is None else (lambda f, m, b, off=offset: progress(off + f, max_fes, min(b, best)))
         opts = options
         if j < len(routes):
             opts = {**options, "init": _seeded_population(algorithm, problem, routes[j], None if seed is None else [seed, j, 1],
                                                            options)}
-        r = algorithm(problem, max_fes=share, seed=None if seed is None else [seed, j], progress=tick, **opts)
+        jobs.append((problem, share, None if seed is None else [seed, j], opts))
+    return _placed_runs(algorithm, jobs, 0, 0, float("inf"), progress, max_fes, workers)
+
+
+def _placed_runs(algorithm, jobs, offset: int, iterations: int, best: float, progress, max_fes: int, workers: int):
+    """The runs ``jobs`` ((problem, max_fes, seed, options) each) one after another, each placed after
+    the ones before it in the budget (from ``offset`` evaluations and ``iterations`` iterations, the
+    best so far ``best``); ``workers`` of them at once where side_by_side can (the same results)."""
+    results = []
+
+    def placed(r):
+        nonlocal offset, iterations, best
         results.append(_placed(r, offset, iterations, best))
         best = min(best, r.cost)
-        used += r.fes
+        offset += r.fes
         iterations += r.iterations
+        if progress is not None and workers > 1:
+            progress(offset, max_fes, best)
+
+    def run(problem, share, seed, opts, tick=None):
+        return algorithm(problem, max_fes=share, seed=seed, progress=tick, **opts)
+
+    if side_by_side(workers, len(jobs)):
+        for r in _forked_map(run, jobs, workers):
+            placed(r)
+        return results
+    for job in jobs:
+        off = offset
+        tick = None if progress is None else (lambda f, m, b, off=off, top=best: progress(off + f, max_fes, min(b, top)))
+        placed(run(*job, tick))
     return results
+
+
+def default_workers() -> int:
+    """The cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def side_by_side(workers: int, runs: int) -> bool:
+    """Whether ``runs`` runs go to ``workers`` forked processes: more than one of each, Linux's fork, and no
+    other thread in this process (a thread holding a lock when the process forks leaves it held in the
+    child for ever; tqdm's monitor thread is idle but counts, so the bar's is switched off, TqdmProgress)."""
+    return workers > 1 and runs > 1 and sys.platform.startswith("linux") and threading.active_count() == 1
+
+
+_FORKED = None  # (function, jobs) for the forked workers: inherited through fork, never pickled
+
+
+def _forked_task(i: int):
+    fn, jobs = _FORKED
+    return fn(*jobs[i])
+
+
+def _forked_map(fn, jobs: list, workers: int):
+    """fn(*job) for each job, in order, computed by ``workers`` forked processes (results pickled back)."""
+    import multiprocessing
+
+    global _FORKED
+    _FORKED = (fn, jobs)
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()  # a forked process would write what is buffered a second time
+        with multiprocessing.get_context("fork").Pool(min(workers, len(jobs))) as pool:
+            yield from pool.imap(_forked_task, range(len(jobs)))
+    finally:
+        _FORKED = None
 
 
 def _placed(r: OptimizeResult, offset: int, iterations: int, best: float) -> OptimizeResult:
@@ -80,17 +149,18 @@ def _combined(results: list[OptimizeResult], max_fes: int, seed) -> OptimizeResu
 
 def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int = 10, polish: float = 0.3,
                         polish_noise: float = 0.005, progress=None, polish_options=None, routes=(), polish_top: int = 1,
-                        **options) -> OptimizeResult:
+                        workers: int = 1, **options) -> OptimizeResult:
     """``runs`` short independent runs share ``1 - polish`` of the budget (each finds one way round
     the trees); then the best ``polish_top`` of them are refined, one after another, each by one run
     with an equal part of the remaining ``polish`` share, started from it (its population: that path
     and copies of it moved by ``polish_noise`` x the box, normal). Every evaluation of both stages
     counts against the one ``max_fes``. The best run of either stage is the result.
 
-    polish_options: options for the polish runs only (e.g. a smaller mutation_scale).
+    polish_options: options for the polish runs only (e.g. a smaller mutation_scale). workers: runs at
+    once, in each stage (with_restarts).
     """
     if polish <= 0:
-        return with_restarts(algorithm, problem, max_fes, seed, runs, progress, routes, **options)
+        return with_restarts(algorithm, problem, max_fes, seed, runs, progress, routes, workers, **options)
     if not 0 < polish < 1:
         raise ValueError(f"polish must be in [0, 1), got {polish}")
     polish_fes = int(round(polish * max_fes))
@@ -98,30 +168,26 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
     polish_top = max(1, min(polish_top, runs))
     if runs < 1 or runs > explore_fes or polish_fes < polish_top:
         raise ValueError(f"{runs} runs and a polish share of {polish} do not fit a budget of {max_fes}")
-    explored = _independent_runs(algorithm, problem, explore_fes, seed, runs, progress, routes, options)
-    done = list(explored)
+    t0 = time.perf_counter()
+    explored = _independent_runs(algorithm, problem, explore_fes, seed, runs, progress, routes, options, workers)
     popts = {**options, **(polish_options or {})}
     n = _population(algorithm, popts)
     ranked = _ranked(explored)
-    best = ranked[0].cost
-    offset, iterations = explore_fes, sum(r.iterations for r in explored)
+    jobs = []
     for k, (start, share) in enumerate(zip(ranked[:polish_top], budget_shares(polish_fes, polish_top))):
         # The first polish keeps the generator (seed, runs) of the single-polish plans before polish_top.
         stream = None if seed is None else ([seed, runs] if k == 0 else [seed, runs, k])
         rng = np.random.default_rng(stream)
         x0 = start.x[None] + rng.normal(0.0, polish_noise, (n, problem.dim)) * (problem.upper - problem.lower)
         x0[0] = start.x  # the path itself, unperturbed: the polish can only improve on it
-        tick = None if progress is None else (lambda f, m, b, off=offset, best=best: progress(off + f, max_fes, min(b, best)))
         # A run whose least cost collided (a tree line whose safe ranges overlap: the paper's penalty
         # for the overlap is less than the detour) is polished feasibility first, or it slides back in.
         target = replace(problem, feasibility_first=True) if start.fallback else problem
-        r = algorithm(target, max_fes=share, seed=stream, progress=tick, **{**popts, "init": x0})
-        done.append(_placed(r, offset, iterations, best))
-        best = min(best, r.cost)
-        offset += r.fes
-        iterations += r.iterations
-    result = _combined(done, max_fes, seed)
-    return replace(result, initial_cost=min(r.initial_cost for r in explored))
+        jobs.append((target, share, stream, {**popts, "init": x0}))
+    polished = _placed_runs(algorithm, jobs, explore_fes, sum(r.iterations for r in explored), ranked[0].cost, progress,
+                            max_fes, workers)
+    result = _combined(explored + polished, max_fes, seed)
+    return replace(result, initial_cost=min(r.initial_cost for r in explored), wall_time=time.perf_counter() - t0)
 
 
 def _seeded_population(algorithm, problem, route: np.ndarray, seed, options) -> np.ndarray:

@@ -70,8 +70,19 @@ def plan_from_args(args):
         raise UsageError(f"--restarts must be between 1 and --max-fes, got {args.restarts}")
     doc, result, reference = plan_with_reference(
         scenario, args.algorithm, args.seed, args.max_fes, args.collision, progress=not args.no_progress,
-        allowance=args.flight_allowance, restarts=args.restarts, routes=False if getattr(args, "no_routes", False) else None)
+        allowance=args.flight_allowance, restarts=args.restarts, routes=False if getattr(args, "no_routes", False) else None,
+        workers=plan_workers(args))
     return scenario, doc, result, reference
+
+
+def plan_workers(args) -> int:
+    """--workers: the runs planned at once (0, the default: one per core this process may use)."""
+    from mstlbo.restarts import default_workers
+
+    workers = getattr(args, "workers", 1)
+    if workers < 0:
+        raise UsageError(f"--workers must be >= 0, got {workers}")
+    return workers or default_workers()
 
 
 def with_waypoints(scenario, value: str | None, allowance: float = 0.0):

@@ -79,6 +79,9 @@ def main_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-routes", action="store_true",
                    help="with --restarts > 1, start every run from random paths only (default: half of them start "
                         "from a route of a roadmap round the obstacles; docs: Planning, 'The default plan')")
+    p.add_argument("--workers", type=int, default=0, metavar="N",
+                   help="plan N of the runs at once, in forked processes (the same plan as one after another; default 0: "
+                        "one per core this process may use; 1: all here)")
     p.add_argument("--waypoints", metavar="N|auto",
                    help="interior waypoints to plan with instead of the scenario's: N (1-100), or 'auto': one per turn "
                         "of the shortest way round every obstacle (for maps; written to plan.json's scenario)")

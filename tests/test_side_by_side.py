@@ -1,0 +1,85 @@
+"""The default plan's runs side by side in forked processes (mstlbo.restarts, --workers): the same plan, to
+the bit, as one run after another; and where forking is not safe, one after another."""
+import json
+import subprocess
+import sys
+import textwrap
+import threading
+
+import pytest
+
+CLI = [sys.executable, "-m", "mission.cli"]
+
+# Run in a fresh interpreter: a pytest worker has threads of its own, and with any thread alive the runs
+# are not forked (restarts.side_by_side), so the comparison would compare one after another with itself.
+SAME = textwrap.dedent("""
+    import json, sys
+    import numpy as np
+    from mstlbo import restarts
+    from mstlbo.generate import street_grid_scenario
+    from mstlbo.planning import optimise
+    from mstlbo.scenario import load_scenario
+
+    forks = []
+    real = restarts._forked_map
+    restarts._forked_map = lambda fn, jobs, workers: forks.append(len(jobs)) or real(fn, jobs, workers)
+    out = {}
+    for name, sc in (("built-in", load_scenario(None)), ("town", street_grid_scenario(100, 2))):
+        one = optimise(sc, seed=4, max_fes=12000, restarts=8, routes=True, workers=1)[1]
+        two = optimise(sc, seed=4, max_fes=12000, restarts=8, routes=True, workers=2)[1]
+        out[name] = {"x": bool(np.array_equal(one.x, two.x)), "cost": [one.cost, two.cost],
+                     "history": one.history == two.history, "fes": [one.fes, two.fes],
+                     "iterations": [one.iterations, two.iterations], "fallback": [one.fallback, two.fallback]}
+    out["forks"] = forks
+    print(json.dumps(out))
+""")
+
+
+def test_runs_side_by_side_give_the_plan_of_one_after_another():
+    done = subprocess.run([sys.executable, "-c", SAME], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out["forks"] == [8, 2, 8, 2]  # each scene: the 8 exploring runs, then the 2 polishes, forked
+    for name in ("built-in", "town"):
+        r = out[name]
+        assert r["x"] and r["history"], name
+        for key in ("cost", "fes", "iterations", "fallback"):
+            assert r[key][0] == r[key][1], (name, key)
+        assert r["fes"][0] == 12000
+
+
+def test_no_fork_while_another_thread_lives():
+    """A thread holding a lock when the process forks would leave it held in the child for ever."""
+    from mstlbo import restarts
+
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait)
+    t.start()
+    try:
+        assert not restarts.side_by_side(2, 20)
+    finally:
+        stop.set()
+        t.join()
+    assert not restarts.side_by_side(1, 20) and not restarts.side_by_side(2, 1)
+
+
+def test_cli_workers_one_and_default_write_the_same_plan(tmp_path):
+    docs = []
+    for k, extra in enumerate((["--workers", "1"], [])):
+        out = tmp_path / f"w{k}"
+        r = subprocess.run([*CLI, "--plan-only", "--no-progress", "--max-fes", "20000", "--seed", "2", "--out", str(out),
+                            *extra], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        doc = json.loads((out / "plan.json").read_text())
+        doc.pop("wall_time_s")
+        docs.append(doc)
+    assert docs[0] == docs[1]
+
+
+@pytest.mark.parametrize("value", ["-1", "two"])
+def test_cli_refuses_a_bad_workers_count_in_one_line(tmp_path, value):
+    r = subprocess.run([*CLI, "--plan-only", "--workers", value, "--out", str(tmp_path / "x")], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    assert "--workers" in r.stderr and len(r.stderr.strip().splitlines()) <= 3
+    assert not (tmp_path / "x").exists()
