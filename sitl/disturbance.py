@@ -203,12 +203,10 @@ class Disturbance:
         model = GpsErrorModel("gusts", self.turbulence, 0.0, GUST_TAU_S, "plan-and-fly's gusts (sitl/disturbance.py)")
         return GaussMarkov(model, derive_seed(self.seed, "gusts"), smooth_s=GUST_SMOOTH_S)
 
-    def wind_with(self, gust_east: float, gust_north: float) -> tuple[float, float]:
-        """(SIM_WIND_SPD, SIM_WIND_DIR) of the mean wind plus a gust (m/s east, north); DIR is where it comes from."""
+    def wind_components(self, gust_east: float, gust_north: float) -> tuple[float, float]:
+        """(east, north) m/s where the air goes: the mean wind plus a gust."""
         frm = math.radians(self.wind_dir)
-        v_e = -self.wind_speed * math.sin(frm) + gust_east  # the air moves away from where it comes from
-        v_n = -self.wind_speed * math.cos(frm) + gust_north
-        return math.hypot(v_e, v_n), math.degrees(math.atan2(-v_e, -v_n)) % 360.0
+        return -self.wind_speed * math.sin(frm) + gust_east, -self.wind_speed * math.cos(frm) + gust_north
 
     def gps_process(self) -> GaussMarkov | None:
         model = self.gps_model

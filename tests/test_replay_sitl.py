@@ -12,11 +12,8 @@ import pytest
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 CLI = [sys.executable, "-m", "mission.cli"]
 ROOT = Path(__file__).resolve().parents[1]
-# The disturbance itself replays exactly (the same samples set from the take-off on: asserted below). The flights
-# replay within 0.002-0.042 m on two cores (2026-12-20: 0.023 m at most with the machine otherwise idle, 0.042 m
-# under the full test suite's load; the script runs in the simulator's own thread, now and then a few ms late). The
-# issue asks 0.02 m; 0.1 m is the bound asserted here, against 0.1-1 m when the disturbance was driven from outside.
-TOLERANCE_M = 0.1
+# The issue's bound (issue 20): the same campaign twice, per-run p95 cross-track and minimum clearance within 0.02 m.
+TOLERANCE_M = 0.02
 DISTURBED = ("--runs", "2", "--jobs", "2", "--seed", "7", "--wind", "5", "--turbulence", "2", "--gps", "standard")
 
 
@@ -38,19 +35,27 @@ def first(sitl_binary, tmp_path_factory):
     return campaign(sitl_binary, tmp_path_factory.mktemp("replay") / "a", 5)
 
 
-def applied(run_dir) -> list[tuple[str, ...]]:
-    """The GPS error samples the simulator's script set, from the take-off on (gps_error.csv without its times)."""
-    rows = (Path(run_dir) / "gps_error.csv").read_text().splitlines()[1:]
-    return [tuple(r.split(",")[1:]) for r in rows]
+def assert_the_seeds_own_error_at_the_flights_own_times(run_dir):
+    """Every GPS error the simulator's script set (its record, sitl/gps_error.csv) is the run's seeded series
+    (sitl/gps_error_series.csv, written by sitl.disturbance_script) at the fix's flight time, from the
+    take-off's own millisecond, linearly between its 0.2 s samples."""
+    workdir = Path(run_dir) / "sitl"
+    series = [[float(v) for v in line.split(",")[5:8]] for line in (workdir / "gps_error_series.csv").read_text().splitlines()]
+    rows = [r.split(",") for r in (workdir / "gps_error.csv").read_text().splitlines()[1:] if not r.startswith("#")]
+    assert len(rows) > 100
+    for t_boot, e, n, u, t_flight in rows:
+        t = float(t_flight)
+        k = int(t // 0.2 + 1e-9)
+        f = (t - 0.2 * k) / 0.2
+        want = [a + f * (b - a) for a, b in zip(series[k], series[k + 1])]
+        assert [float(e), float(n), float(u)] == pytest.approx(want, abs=2e-4), (t_boot, t_flight)
 
 
-def assert_same_flights(a, b, same_samples=True):
+def assert_same_flights(a, b):
     for x, y in zip(a["runs"], b["runs"], strict=True):
         assert x["seed"] == y["seed"]
-        if same_samples:  # the disturbance replays sample for sample (the hold may come a sample sooner or later)
-            ax, bx = applied(x["run_dir"]), applied(y["run_dir"])
-            n = min(len(ax), len(bx))
-            assert n > 100 and ax[:n] == bx[:n]
+        for run in (x, y):
+            assert_the_seeds_own_error_at_the_flights_own_times(run["run_dir"])
         assert x["entered_safe_range"] == y["entered_safe_range"]
         assert abs(x["cross_track"]["p95"] - y["cross_track"]["p95"]) <= TOLERANCE_M, (x["cross_track"], y["cross_track"])
         assert abs(x["min_clearance"] - y["min_clearance"]) <= TOLERANCE_M, (x["min_clearance"], y["min_clearance"])
@@ -67,10 +72,17 @@ def test_the_same_campaign_twice_flies_the_same(sitl_binary, first, tmp_path):
     assert_same_flights(first, campaign(sitl_binary, tmp_path / "b", 5))
 
 
-def test_speedup_20_flies_what_speedup_5_flies(sitl_binary, first, tmp_path):
-    # At 20 the script's thread now and then runs a whole 0.2 s sample late on two busy cores (its record then
-    # skips that sample): the flights agree within the tolerance, the samples set not one for one.
-    assert_same_flights(first, campaign(sitl_binary, tmp_path / "fast", 20), same_samples=False)
+@pytest.fixture(scope="module")
+def fast(sitl_binary, first, tmp_path_factory):
+    return campaign(sitl_binary, tmp_path_factory.mktemp("replay") / "fast", 20)
+
+
+def test_speedup_20_flies_what_speedup_5_flies(first, fast):
+    assert_same_flights(first, fast)
+
+
+def test_the_same_campaign_twice_at_speedup_20_flies_the_same(sitl_binary, fast, tmp_path):
+    assert_same_flights(fast, campaign(sitl_binary, tmp_path / "fast2", 20))
 
 
 def test_ray_local_flies_what_jobs_fly(sitl_binary, first, tmp_path):
