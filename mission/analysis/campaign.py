@@ -27,7 +27,9 @@ CAMPAIGN_FORMAT = 1
 # RTL line, firmware, consent) said no before arming. That is the gate working, not the machinery failing,
 # so it is counted apart from "failed" and named so wherever a run's status is shown.
 REFUSED = "refused"
-STATUS_TEXT = {REFUSED: "refused before take-off (safety check)"}
+SCRIPT_STOPPED = "disturbance incomplete"
+STATUS_TEXT = {REFUSED: "refused before take-off (safety check)",
+               SCRIPT_STOPPED: "flown, but the simulator's disturbance script stopped mid-flight (not counted)"}
 NOT_FAILURES = ("ok", "check failed", "interrupted", "not started", REFUSED)
 
 
@@ -104,7 +106,21 @@ def run_entry(run_dir: Path, index: int, seed: int, status: str, exit_code: int 
                                                         "min_clearance": est["min_clearance"],
                                                         "entered_safe_range": est["entered_safe_range"]},
                      passed=r["passed"])
+    stopped = _script_stopped(run_dir)
+    if stopped is not None:  # the flight was not the disturbed one asked for: its figures do not count
+        entry.update(status=SCRIPT_STOPPED, analysed=False,
+                     error=f"the simulator's disturbance script stopped at t_boot_s {stopped:.3f}: the flight after it was "
+                           "not disturbed as asked (run.json disturbance.gps_error)")
     return entry
+
+
+def _script_stopped(run_dir: Path) -> float | None:
+    """run.json's disturbance.gps_error.script_stopped_at_t_boot_s (None where absent or unreadable)."""
+    try:
+        run = json.loads((Path(run_dir) / "run.json").read_text(encoding="utf-8"))
+        return run["disturbance"]["gps_error"].get("script_stopped_at_t_boot_s")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
 
 
 def clopper_pearson(k: int, n: int, level: float = 0.95) -> list[float] | None:

@@ -19,7 +19,7 @@ from sitl.disturbance import GPS_MODELS, GUST_TAU_S, Disturbance, glitch_params
 from sitl.disturbance_script import HOLD_MODES
 from sitl.profiles import PROFILES, profile
 
-from .common import UsageError
+from .common import UsageError, say
 
 GPS_DRIVE_PERIOD_S = 0.1  # wall seconds between updates: 2 Hz of vehicle time at --speedup 5
 
@@ -134,10 +134,17 @@ async def gps_error_running(link, disturbance: dict | None, lat: float, run_dir:
         task.cancel()
         await asyncio.gather(task, return_exceptions=True)
         ran = watch["script_ran"]
+        stopped = None
         if ran:
-            from sitl.disturbance_script import read_record
+            from sitl.disturbance_script import read_record, stopped_at
+
+            from ..vehicle.gps_error import vehicle_time_s
 
             applied[:], held["t_boot_s"] = read_record(run_dir / "sitl")
+            stopped = stopped_at(run_dir / "sitl", vehicle_time_s(link))
+            if stopped is not None:
+                say(f"warning: the simulator's disturbance script stopped at t_boot_s {stopped:.3f} (a Lua error: "
+                    "mavsdk.log has ArduPilot's text): the flight after it was not disturbed as asked")
         _write_applied(run_dir / "gps_error.csv", applied)
         record["gps_error"] = {"file": "gps_error.csv", "updates": len(applied),
                                "mechanism": "script" if ran else "param_set",
@@ -145,7 +152,8 @@ async def gps_error_running(link, disturbance: dict | None, lat: float, run_dir:
                                    " (the script was installed but did not start)" if script else ""),
                                "period_wall_s": None if ran else GPS_DRIVE_PERIOD_S,
                                "held_from_t_boot_s": held.get("t_boot_s"),
-                               "held_when": "the mission reached its end action, or the vehicle is in LAND, RTL or SMART_RTL"}
+                               "held_when": "the mission reached its end action, or the vehicle is in LAND, RTL or SMART_RTL",
+                               "script_stopped_at_t_boot_s": stopped}
 
 
 SCRIPT_NOTE = ("set inside the simulator by its Lua script (sitl/disturbance_script.py) from the series computed here, on the "
