@@ -64,6 +64,7 @@ def _placed_runs(algorithm, jobs, offset: int, iterations: int, best: float, pro
     the ones before it in the budget (from ``offset`` evaluations and ``iterations`` iterations, the
     best so far ``best``); ``workers`` of them at once where side_by_side can (the same results)."""
     results = []
+    forked = side_by_side(workers, len(jobs))
 
     def placed(r):
         nonlocal offset, iterations, best
@@ -71,13 +72,13 @@ def _placed_runs(algorithm, jobs, offset: int, iterations: int, best: float, pro
         best = min(best, r.cost)
         offset += r.fes
         iterations += r.iterations
-        if progress is not None and workers > 1:
+        if progress is not None and forked:  # a forked run ticks nothing here: its end does
             progress(offset, max_fes, best)
 
     def run(problem, share, seed, opts, tick=None):
         return algorithm(problem, max_fes=share, seed=seed, progress=tick, **opts)
 
-    if side_by_side(workers, len(jobs)):
+    if forked:
         for r in _forked_map(run, jobs, workers):
             placed(r)
         return results
