@@ -7,7 +7,8 @@ seeds and disturbance) at several speed-ups, side by side, each compared run by 
 Prints, per speed-up: the wall time, whether the telemetry was faithful (campaign.json 'telemetry'), and the
 largest per-run difference from the first speed-up's campaign in cross-track p95 and minimum clearance, and
 whether the same runs entered a safe range. A speed-up is usable where it is faithful and its differences are
-within the replay's precision (0.02 m; docs/verification.md).
+within the replay's precision (0.02 m; docs/verification.md). A speed-up listed twice (--speedups 5,5,20,20) is
+the replay itself: its second campaign is also compared with its first.
 """
 from __future__ import annotations
 
@@ -51,21 +52,24 @@ def main() -> int:
     ap.add_argument("--out", default="runs/campaign-speed")
     ap.add_argument("extra", nargs="*", help="other verify options, after --")
     args = ap.parse_args()
-    first = None
-    for speedup in (float(s) for s in args.speedups.split(",")):
-        doc, wall = campaign(args.sitl_binary, speedup, Path(args.out) / f"speedup-{speedup:g}", args.runs, args.jobs,
+    first, firsts = None, {}
+    for i, speedup in enumerate(float(s) for s in args.speedups.split(",")):
+        doc, wall = campaign(args.sitl_binary, speedup, Path(args.out) / f"{i:02d}-speedup-{speedup:g}", args.runs, args.jobs,
                              args.instance, args.extra)
         s, tel = doc["summary"], doc.get("telemetry") or {}
         line = (f"--speedup {speedup:g}: {s['completed']}/{s['runs']} completed, entered {s['entered']}/{s['analysed']}, "
                 f"{wall:.0f} s wall; telemetry {'faithful' if tel.get('faithful') else 'NOT faithful'} "
                 f"(at least {tel.get('rate_hz_min', float('nan')):.1f} Hz, longest interval {tel.get('longest_gap_s_max', float('nan')):.2f} s)")
-        if first is None:
-            first = (speedup, doc)
-        else:
-            p95, clear, same = differences(first[1], doc)
-            line += (f"; against --speedup {first[0]:g}: " + ("some run not analysed" if p95 is None else
+        against = [(f"--speedup {first[0]:g}", first[1])] if first is not None else []
+        if speedup in firsts:
+            against.append((f"the first at {speedup:g} (replay)", firsts[speedup]))
+        for name, other in against:
+            p95, clear, same = differences(other, doc)
+            line += (f"; against {name}: " + ("some run not analysed" if p95 is None else
                      f"p95 within {p95:.3f} m, min clearance within {clear:.3f} m, "
                      f"{'the same runs entered' if same else 'OTHER runs entered'}"))
+        first = first or (speedup, doc)
+        firsts.setdefault(speedup, doc)
         print(line, flush=True)
     return 0
 
