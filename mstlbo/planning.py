@@ -153,17 +153,36 @@ def plan_with_reference(scenario: Scenario, algorithm: str = "mstlbo", seed: int
 
 
 def write_outputs(out_dir: str | Path, document: dict, scenario: Scenario, result: OptimizeResult | None = None,
-                  reference=None, draw=None) -> list[Path]:
-    """plan.json and plan.png in out_dir; returns the paths written. ``reference``: the plan's reference
-    Optimum where the caller has it (plan_with_reference), else computed here. ``draw``: what draws
-    plan.png (default figures.plan_figure, here and now). (The mission files, which need MAVLink's
-    mission items, are the mission layer's: mission.cli.common.write_plan_files.)"""
-    if draw is None:
-        from .figures import plan_figure as draw
-
+                  reference=None, draw=None, figure_source: Path | None = None) -> list[Path]:
+    """plan.json and plan.png in out_dir (write_plan_figure); returns the paths written. (The mission files,
+    which need MAVLink's mission items, are the mission layer's: mission.cli.common.write_plan_files.)"""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_plan(out / "plan.json", document)
+    return [out / "plan.json", write_plan_figure(out, document, scenario, reference, draw, figure_source)]
+
+
+def write_plan_figure(out_dir: str | Path, document: dict, scenario: Scenario, reference=None, draw=None,
+                      figure_source: Path | None = None) -> Path:
+    """plan.png in out_dir. ``reference``: the plan's reference Optimum where the caller has it
+    (plan_with_reference), else computed here. ``draw``: what draws it (default figures.plan_figure, here
+    and now). ``figure_source``: this very plan's plan.png, already drawn, copied instead (a campaign's
+    flights fly one plan: each drew it again, most of a second of CPU a flight)."""
+    import shutil
+
+    out = Path(out_dir) / "plan.png"
+    if figure_source is not None:
+        shutil.copyfile(figure_source, out)
+        return out
+    if draw is None:
+        from .figures import plan_figure as draw
+    if reference is None:
+        try:
+            reference = reference_optimum(with_allowance(scenario, document.get("flight_allowance_m", 0.0)))
+        except ValueError:
+            reference = None
+    draw(out, scenario, document, None if reference is None else reference.path)
+    return out
     if reference is None:
         try:
             reference = reference_optimum(with_allowance(scenario, document.get("flight_allowance_m", 0.0)))

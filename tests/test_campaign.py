@@ -52,8 +52,10 @@ def test_campaign_bookkeeping_matches_analyze(vehicles, tmp_path):
     r = run_verify(verify_argv(vehicles, plan, out, 4))
     assert r.returncode == 0, r.stdout + r.stderr
     doc = json.loads((out / "campaign.json").read_text())
-    for name in ("campaign.json", "campaign.md", "campaign.png", "campaign.rrd", "plan/plan.json"):
+    for name in ("campaign.json", "campaign.md", "campaign.png", "campaign.rrd", "plan/plan.json", "plan/plan.png"):
         assert (out / name).exists(), name
+    # one plan, drawn once: every flight's plan.png is the campaign's, copied
+    assert all((Path(e["run_dir"]) / "plan.png").read_bytes() == (out / "plan/plan.png").read_bytes() for e in doc["runs"])
     s = doc["summary"]
     assert (s["runs"], s["started"], s["completed"], s["analysed"], s["failed"], s["entered"]) == (4, 4, 4, 4, 0, 0)
     assert s["entered_ci95"] == pytest.approx([0.0, 0.6024], abs=1e-4)  # Clopper-Pearson, 0 of 4

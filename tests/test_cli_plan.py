@@ -274,3 +274,29 @@ def test_a_map_s_top_view_is_one_collection_of_every_obstacle_and_safe_range():
         assert len(cols) == many and (not many or len(cols[0].get_paths()) == 2 * sc.n_obstacles)
         assert len(ax.patches) == 1 + (0 if many else 2 * sc.n_obstacles)  # the area's rectangle
         assert ax.get_legend()._loc == (2 if many else 0)  # 2: upper left, 0: best
+
+
+def test_a_plan_s_own_figure_is_copied_not_drawn_again(tmp_path, monkeypatch):
+    """plan_figure_of: the plan.png beside a plan.json, where at least as new; a stale one is drawn again."""
+    import os
+
+    from mission.cli.common import plan_figure_of
+    from mstlbo import figures
+    from mstlbo.planning import write_plan_figure
+    from mstlbo.scenario import load_scenario
+
+    plan, png = tmp_path / "plan.json", tmp_path / "plan.png"
+    plan.write_text("{}")
+    assert plan_figure_of(plan) is None  # none beside it
+    png.write_bytes(b"\x89PNG drawn from this plan")
+    os.utime(plan, (1_000_000, 1_000_000))
+    assert plan_figure_of(plan) == png
+    os.utime(plan, (2_000_000_000, 2_000_000_000))  # the plan edited after its figure
+    assert plan_figure_of(plan) is None
+    assert plan_figure_of(tmp_path / "other.json") is None
+    drawn = []
+    monkeypatch.setattr(figures, "plan_figure", lambda *a: drawn.append(a))
+    out = tmp_path / "run"
+    out.mkdir()
+    write_plan_figure(out, {"waypoints": []}, load_scenario(None), figure_source=png)
+    assert (out / "plan.png").read_bytes() == png.read_bytes() and not drawn

@@ -109,16 +109,18 @@ def run_dir_for(args, name: str) -> Path:
     return out
 
 
-def write_plan_files(out: Path, doc, scenario, items: list[Item], result=None, reference=None, figure=None) -> list[Path]:
+def write_plan_files(out: Path, doc, scenario, items: list[Item], result=None, reference=None, figure=None,
+                     figure_source: Path | None = None) -> list[Path]:
     """plan.json and plan.png (mstlbo); mission.waypoints and mission.plan (QGroundControl) written
     from the items that are uploaded; plan.geojson and plan.kml (the flown track is added to both
     after a flight, by the analysis). ``reference``: plan_from_args' Optimum (else computed again).
-    ``figure``: a figure_process.FigureProcess to draw plan.png while the rest is written."""
+    ``figure``: a figure_process.FigureProcess to draw plan.png while the rest is written;
+    ``figure_source``: the plan's own plan.png, copied instead (plan_figure_of)."""
     from mstlbo.geofiles import write_geo_files
     from mstlbo.planning import write_outputs
 
     try:
-        files = write_outputs(out, doc, scenario, result, reference, draw=figure and figure.draw)
+        files = write_outputs(out, doc, scenario, result, reference, draw=figure and figure.draw, figure_source=figure_source)
         missions = write_mission_files(out, scenario, items)
         geo = write_geo_files(out, scenario, doc["waypoints"])
         if figure is not None:
@@ -126,6 +128,17 @@ def write_plan_files(out: Path, doc, scenario, items: list[Item], result=None, r
         return [*files, *missions, *geo]
     except OSError as exc:
         raise UsageError(f"--out: cannot write {exc.filename or out}: {exc.strerror or exc}") from None
+
+
+def plan_figure_of(plan_path) -> Path | None:
+    """The plan.png that plan-and-fly wrote beside a plan.json, where it is at least as new as the plan.json (so
+    drawn from it, not from an earlier version); else None."""
+    plan_path = Path(plan_path)
+    png = plan_path.with_name("plan.png")
+    try:
+        return png if plan_path.name == "plan.json" and png.stat().st_mtime >= plan_path.stat().st_mtime else None
+    except OSError:
+        return None
 
 
 def write_mission_files(out: Path, scenario, items: list[Item]) -> list[Path]:

@@ -28,8 +28,8 @@ from ..vehicle.recorder import Recorder
 from ..vehicle.safety import (SafetyError, check_home, check_plan, check_rtl, check_takeoff, confirm_async,
                               cornering, failsafe_returns, flight_summary, path_length, rtl_altitude)
 from ..vehicle.upload import UploadError, upload_verified
-from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError, die, plan_from_args, run_dir_for, say,
-                     write_mission_files, write_plan_files)
+from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError, die, plan_figure_of, plan_from_args,
+                     run_dir_for, say, write_mission_files, write_plan_files)
 from .rundir import RunRecord
 
 CONNECT_TIMEOUT_S = 30.0
@@ -123,7 +123,10 @@ def _prepare(args) -> Job:
     run_dir = run_dir_for(args, scenario.name)
     speed = DEFAULT_SPEED_M_S if args.speed is None else args.speed  # until the vehicle's WPNAV_ACCEL is read
     items = build_mission(doc["waypoints"], speed, args.end)
-    write_plan_files(run_dir, doc, scenario, items, result, reference)
+    figure = plan_figure_of(args.plan) if args.plan and str(args.plan).endswith(".json") else None
+    if figure is not None and figure.resolve() == (run_dir / "plan.png").resolve():
+        figure = None  # flying the plan of this very run directory again: its plan.png is redrawn in place
+    write_plan_files(run_dir, doc, scenario, items, result, reference, figure_source=figure)
     first, goal = waypoint_seqs(items)
     record = RunRecord(run_dir, getattr(args, "argv", None), args)
     record["phases"]["plan"] = round(time.monotonic() - t_plan, 3)

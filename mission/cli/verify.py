@@ -214,8 +214,10 @@ def _targets(vargs, args) -> list[str]:
 def _plan(camp: Campaign) -> Path:
     """Plan once (or copy --plan) into OUT/plan/, and refuse an infeasible plan before anything flies."""
     from mstlbo.export import load_plan
+    from mstlbo.planning import write_plan_figure
 
     from ..vehicle.safety import SafetyError, check_plan
+    from .common import plan_figure_of
 
     args = camp.args
     plan_dir = camp.out / "plan"
@@ -223,6 +225,8 @@ def _plan(camp: Campaign) -> Path:
         doc, scenario, path_enu = load_plan(args.plan)
         plan_dir.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(args.plan, plan_dir / "plan.json")
+        # The flights copy the campaign's plan.png rather than each drawing it (plan_figure_of).
+        write_plan_figure(plan_dir, doc, scenario, figure_source=plan_figure_of(args.plan))
     else:
         scenario, doc, result, reference = plan_from_args(args)
         path_enu = result.path
