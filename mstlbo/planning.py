@@ -171,7 +171,8 @@ def write_plan_figure(out_dir: str | Path, document: dict, scenario: Scenario, r
     import shutil
 
     out = Path(out_dir) / "plan.png"
-    if figure_source is not None:
+    # A source that is the file itself (a run directory's own plan flown again) is drawn again, in place.
+    if figure_source is not None and Path(figure_source).resolve() != out.resolve():
         shutil.copyfile(figure_source, out)
         return out
     if draw is None:
@@ -183,11 +184,3 @@ def write_plan_figure(out_dir: str | Path, document: dict, scenario: Scenario, r
             reference = None
     draw(out, scenario, document, None if reference is None else reference.path)
     return out
-    if reference is None:
-        try:
-            reference = reference_optimum(with_allowance(scenario, document.get("flight_allowance_m", 0.0)))
-        except ValueError:
-            reference = None
-    optimum_path = None if reference is None else reference.path
-    draw(out / "plan.png", scenario, document, optimum_path)
-    return [out / "plan.json", out / "plan.png"]

@@ -300,3 +300,5 @@ def test_a_plan_s_own_figure_is_copied_not_drawn_again(tmp_path, monkeypatch):
     out.mkdir()
     write_plan_figure(out, {"waypoints": []}, load_scenario(None), figure_source=png)
     assert (out / "plan.png").read_bytes() == png.read_bytes() and not drawn
+    write_plan_figure(tmp_path, {"waypoints": []}, load_scenario(None), figure_source=png)  # its own: drawn again
+    assert len(drawn) == 1 and drawn[0][0] == png

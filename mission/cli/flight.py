@@ -123,10 +123,7 @@ def _prepare(args) -> Job:
     run_dir = run_dir_for(args, scenario.name)
     speed = DEFAULT_SPEED_M_S if args.speed is None else args.speed  # until the vehicle's WPNAV_ACCEL is read
     items = build_mission(doc["waypoints"], speed, args.end)
-    figure = plan_figure_of(args.plan) if args.plan and str(args.plan).endswith(".json") else None
-    if figure is not None and figure.resolve() == (run_dir / "plan.png").resolve():
-        figure = None  # flying the plan of this very run directory again: its plan.png is redrawn in place
-    write_plan_files(run_dir, doc, scenario, items, result, reference, figure_source=figure)
+    write_plan_files(run_dir, doc, scenario, items, result, reference, figure_source=plan_figure_of(args.plan) if args.plan else None)
     first, goal = waypoint_seqs(items)
     record = RunRecord(run_dir, getattr(args, "argv", None), args)
     record["phases"]["plan"] = round(time.monotonic() - t_plan, 3)
