@@ -10,7 +10,6 @@ put together in the runs' order, so the plan is the same, to the bit, as one aft
 """
 from __future__ import annotations
 
-import os
 import sys
 import threading
 import time
@@ -87,11 +86,6 @@ def _placed_runs(algorithm, jobs, offset: int, iterations: int, best: float, pro
         tick = None if progress is None else (lambda f, m, b, off=off, top=best: progress(off + f, max_fes, min(b, top)))
         placed(run(*job, tick))
     return results
-
-
-def default_workers() -> int:
-    """The cores this process may run on."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def side_by_side(workers: int, runs: int) -> bool:

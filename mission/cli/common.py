@@ -77,12 +77,12 @@ def plan_from_args(args):
 
 def plan_workers(args) -> int:
     """--workers: the runs planned at once (0, the default: one per core this process may use)."""
-    from mstlbo.restarts import default_workers
+    from mstlbo.batch import default_jobs
 
     workers = getattr(args, "workers", 1)
     if workers < 0:
         raise UsageError(f"--workers must be >= 0, got {workers}")
-    return workers or default_workers()
+    return workers or default_jobs()
 
 
 def with_waypoints(scenario, value: str | None, allowance: float = 0.0):
