@@ -109,9 +109,7 @@ def optimum_label(exact: bool) -> str:
 def optimum(scenario: Scenario, method: str = "auto") -> Optimum:
     """The shortest collision-free start-goal path of ``scenario`` (see the module docstring);
     ``method``: how the 2D optima are searched (_searcher)."""
-    m = scenario.safety_margin
-    pole_ceil = scenario.heights + m
-    prism_ceil = np.array([q.height + m for q in scenario.polygons], float)
+    pole_ceil, prism_ceil = _ceilings(scenario)
     blocking, prisms_blocking = pole_ceil >= scenario.z_max, prism_ceil >= scenario.z_max
     start, goal = scenario.start, scenario.goal
     dz = float(goal[2] - start[2])
@@ -191,12 +189,16 @@ def optimum(scenario: Scenario, method: str = "auto") -> Optimum:
     return Optimum(best, best_j == 0, best_path, upper, upper_path)
 
 
+def _ceilings(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """The poles' and the prisms' ceilings, height + margin: below them a safe range may not be entered."""
+    m = scenario.safety_margin
+    return scenario.heights + m, np.array([q.height + m for q in scenario.polygons], float)
+
+
 def _levels(scenario: Scenario) -> list[float]:
     """The candidate levels t of the branch and bound: -inf, then every overflyable ceiling, ascending (the
     last is the top: at it only the blocking obstacles are kept)."""
-    m = scenario.safety_margin
-    pole_ceil = scenario.heights + m
-    prism_ceil = np.array([q.height + m for q in scenario.polygons], float)
+    pole_ceil, prism_ceil = _ceilings(scenario)
     return [-math.inf, *sorted(set(pole_ceil[pole_ceil < scenario.z_max]) | set(prism_ceil[prism_ceil < scenario.z_max]))]
 
 
@@ -229,9 +231,7 @@ def shared_search(scenario: Scenario, method: str = "auto"):
     _SEARCHES_KEEP of them, each level's answer (or its ValueError) remembered."""
     key = (geometry_key(scenario), method)
     if key not in _SEARCHES:
-        m = scenario.safety_margin
-        pole_ceil = scenario.heights + m
-        prism_ceil = np.array([q.height + m for q in scenario.polygons], float)
+        pole_ceil, prism_ceil = _ceilings(scenario)
         blocking, prisms_blocking = pole_ceil >= scenario.z_max, prism_ceil >= scenario.z_max
         _SEARCHES[key] = (_searcher(scenario, pole_ceil, prism_ceil, blocking, prisms_blocking, _levels(scenario)[-1], method), {})
         while len(_SEARCHES) > _SEARCHES_KEEP:
