@@ -160,11 +160,6 @@ def _safe_marks(scenario: Scenario):
         yield label, "safe", {"role": "safe_range"}, False, [(lo, la, 0.0) for lo, la in ring]
 
 
-def _floats(xyz) -> tuple[float, float, float]:
-    x, y, z = xyz
-    return float(x), float(y), float(z)
-
-
 def _placemark_text(name, style, data, extrude, ring) -> str:
     """A Polygon placemark in a Folder of the Document, as fastkml's to_string(prettyprint=True) writes it."""
     from xml.sax.saxutils import escape
@@ -177,7 +172,7 @@ def _placemark_text(name, style, data, extrude, ring) -> str:
     out.append("        </ExtendedData>\n        <Polygon>\n")
     if extrude:
         out.append("          <extrude>1</extrude>\n")
-    coords = " ".join([f"{x!r},{y!r},{z!r}" for x, y, z in map(_floats, ring)])
+    coords = " ".join(f"{float(x)},{float(y)},{float(z)}" for x, y, z in ring)
     out.append("          <altitudeMode>relativeToGround</altitudeMode>\n          <outerBoundaryIs>\n            <LinearRing>\n"
                f"              <coordinates>{coords}</coordinates>\n            </LinearRing>\n          </outerBoundaryIs>\n"
                "        </Polygon>\n      </Placemark>\n")
