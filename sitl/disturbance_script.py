@@ -250,6 +250,11 @@ def read_record(workdir: Path) -> tuple[list[tuple[float, float, float, float]],
         lines = (Path(workdir) / RECORD_NAME).read_text(encoding="utf-8").splitlines()
     except OSError:
         return [], None
+    return _parsed(lines)
+
+
+def _parsed(lines: list[str]) -> tuple[list[tuple[float, float, float, float]], float | None]:
+    """read_record of the record's lines."""
     rows, held = [], None
     for line in lines[1:]:
         if line.startswith("# held from t_boot_s "):
@@ -280,7 +285,7 @@ def stopped_at(workdir: Path, end_t_boot_s: float | None) -> float | None:
     took_off = next((float(ln.split()[5].rstrip(",")) for ln in lines if ln.startswith("# took off at t_boot_s ")), None)
     if took_off is None:
         return None
-    rows, held = read_record(workdir)
+    rows, held = _parsed(lines)
     last = rows[-1][0] if rows else took_off
     end = held if held is not None else end_t_boot_s
     return last if end is not None and end - last > STOP_GAP_S else None
