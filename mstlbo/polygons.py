@@ -322,13 +322,12 @@ _inside_1 = _jit_exact(_inside_1)
 
 def _sd_1(ax, ay, bx, by, e0, e1, p, ne, tbuf):
     """The signed distance of segment (a, b) to polygon p, as segment_polygon_sd computes it (the least
-    of the squared distances, then one square root: the same value)."""
-    d2 = math.inf
+    of the squared distances, then one square root: the same value). The distances are measured only
+    where the segment neither crosses an edge nor starts inside: an entering segment's value is minus
+    its depth, which does not use them (7 % of a town's prisms' term, docs/benchmarks.md)."""
     nc = 0
     for k in range(ne):
         cx, cy, dx, dy = e0[p, k, 0], e0[p, k, 1], e1[p, k, 0], e1[p, k, 1]
-        d2 = min(d2, _pt_seg2(ax, ay, cx, cy, dx, dy), _pt_seg2(bx, by, cx, cy, dx, dy),
-                 _pt_seg2(cx, cy, ax, ay, bx, by), _pt_seg2(dx, dy, ax, ay, bx, by))
         o1 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
         o2 = (bx - ax) * (dy - ay) - (by - ay) * (dx - ax)
         o3 = (dx - cx) * (ay - cy) - (dy - cy) * (ax - cx)
@@ -337,6 +336,13 @@ def _sd_1(ax, ay, bx, by, e0, e1, p, ne, tbuf):
             tbuf[nc] = o3 / (o3 - o4)
             nc += 1
     if nc == 0 and not _inside_1(ax, ay, e0, e1, p, ne):
+        # The least of the ends' distances to the edges and of the vertices' to the segment: each
+        # vertex starts one edge of the closed ring (e1[k] is e0[k + 1]), so once per vertex.
+        d2 = math.inf
+        for k in range(ne):
+            cx, cy, dx, dy = e0[p, k, 0], e0[p, k, 1], e1[p, k, 0], e1[p, k, 1]
+            d2 = min(d2, _pt_seg2(ax, ay, cx, cy, dx, dy), _pt_seg2(bx, by, cx, cy, dx, dy),
+                     _pt_seg2(cx, cy, ax, ay, bx, by))
         return math.sqrt(d2)
     # Entering: minus the deepest of the samples (uniform ones and the chords' midpoints).
     tbuf[:nc].sort()
