@@ -10,7 +10,7 @@ from .export import plan_document, write_plan
 from .optimum import optimum as reference_optimum
 from .problem import PathProblem, Weights
 from .restarts import explore_then_polish
-from .scenario import Scenario, ScenarioError, scenario_from_dict
+from .scenario import Scenario, ScenarioError, with_safety_margin
 
 
 class TqdmProgress:
@@ -106,9 +106,8 @@ def with_allowance(scenario: Scenario, allowance: float) -> Scenario:
         raise ValueError(f"the flight allowance must be >= 0, got {allowance}")
     if allowance == 0:
         return scenario
-    data = {**scenario.to_dict(), "safety_margin": scenario.safety_margin + allowance}
     try:
-        return scenario_from_dict(data, scenario.source)
+        return with_safety_margin(scenario, scenario.safety_margin + allowance)
     except ScenarioError as exc:
         raise ScenarioError(exc.source, exc.field, f"{exc.why} once the flight allowance of {allowance:g} m is added to "
                             "the safety margin (--flight-allowance)") from None

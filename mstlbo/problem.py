@@ -48,14 +48,14 @@ class Weights:
     altitude: float = 100.0
 
 
-def default_collision_weight(scenario: Scenario) -> float:
+def default_collision_weight(scenario: Scenario, prisms=None) -> float:
     """b2 such that pushing a segment 1 m into any safe range costs at least 10 m of length.
 
     J2 is normalised by L*K, so the penalty per metre of penetration into obstacle k is
     b2 / (r_S_k * L * K); a fixed b2 would let a long path through many obstacles cut corners.
     A prism's scale is margin + inradius (mstlbo.polygons); crossing a prism at its deepest point
     must also cost more than going round it, at most half its grown perimeter: a thin wall's
-    depth alone would not.
+    depth alone would not. ``prisms``: the scenario's polygon_arrays where the caller has them.
     """
     k = scenario.n_obstacles
     if k == 0:
@@ -63,7 +63,7 @@ def default_collision_weight(scenario: Scenario) -> float:
     lk = (scenario.n_waypoints + 1) * k
     if not scenario.polygons:
         return 10.0 * lk * float(scenario.safe_radii.max())
-    scale = max(scenario.safe_radii.max(initial=0.0), polygon_arrays(scenario).rho.max())
+    scale = max(scenario.safe_radii.max(initial=0.0), (prisms or polygon_arrays(scenario)).rho.max())
     return lk * max(10.0 * float(scale), float(half_perimeters(scenario).max()))
 
 
@@ -239,14 +239,14 @@ class PathProblem:
             raise ValueError(f"index must be one of {INDEXES}, got {self.index!r}")
         if self.backend == "numba" and not kernels.AVAILABLE:
             raise ValueError("backend 'numba' needs numba installed (pip install numba)")
-        if self.weights.collision is None:
-            w = Weights(self.weights.length, default_collision_weight(self.scenario), self.weights.altitude)
-            object.__setattr__(self, "weights", w)
         # The scenario's arrays, built once: the cost runs thousands of times a second.
+        object.__setattr__(self, "_prisms", polygon_arrays(self.scenario) if self.scenario.polygons else None)
+        if self.weights.collision is None:
+            w = Weights(self.weights.length, default_collision_weight(self.scenario, self._prisms), self.weights.altitude)
+            object.__setattr__(self, "weights", w)
         object.__setattr__(self, "_centers", self.scenario.centers)
         object.__setattr__(self, "_inv_safe", 1.0 / self.scenario.safe_radii)
         object.__setattr__(self, "_ceilings", self.ceilings)
-        object.__setattr__(self, "_prisms", polygon_arrays(self.scenario) if self.scenario.polygons else None)
         # The kernel computes the poles' terms (_pole_terms); prisms are added to them in terms(). cost()
         # takes the kernel's weighted sum whole only where there are no prisms.
         kernel = self.backend == "numba" or (self.backend == "auto" and kernels.AVAILABLE)

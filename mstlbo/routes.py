@@ -18,6 +18,8 @@ and the altitude goes linearly from start to goal. Costs nothing from the evalua
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from .optimum import _segments_free, indexed_available, shortest_round
@@ -115,8 +117,6 @@ def with_waypoints(scenario, value=None, grown=None):
     ``grown``, the scenario as it is planned, safe ranges grown by the flight allowance; default the
     scenario itself), or None: as the scenario says (its "waypoints": "auto" resolved). Raises
     ValueError for anything else."""
-    from .scenario import scenario_from_dict
-
     if value is None:
         if not scenario.auto_waypoints:
             return scenario
@@ -131,7 +131,7 @@ def with_waypoints(scenario, value=None, grown=None):
             raise ValueError(f"expected a number of waypoints or 'auto', got {value!r}") from None
         if not 1 <= n <= 100:
             raise ValueError(f"must be between 1 and 100, got {n}")
-    return scenario_from_dict({**scenario.to_dict(), "waypoints": n}, scenario.source)
+    return replace(scenario, n_waypoints=n, auto_waypoints=False)
 
 
 def _apexes(ctr, r, t0, dt) -> np.ndarray:

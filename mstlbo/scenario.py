@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -268,9 +268,6 @@ def scenario_from_dict(data, source: str = "<scenario>", base_dir: str | Path | 
             else:
                 polygons.append(_prism(item, where, file, frame))
                 prism_origin.append((file, where))
-    if polygons and margin <= 0:
-        raise ScenarioError(source, "safety_margin", "must be > 0 with polygon obstacles (the safe range rounds their corners)")
-
     s = np.array(frame.to_enu(*start), float)
     g = np.array(frame.to_enu(*goal), float)
     if np.linalg.norm(g - s) < SAME_POINT:
@@ -284,6 +281,34 @@ def scenario_from_dict(data, source: str = "<scenario>", base_dir: str | Path | 
         p[:2] = np.clip(p[:2], lower[:2], upper[:2])
         if not z_min <= p[2] <= z_max:
             raise ScenarioError(source, f"{key}.alt", f"{p[2]:.2f} m is outside the altitude band [{z_min}, {z_max}]")
+    _check_margin(source, margin, s, g, obstacles, polygons, pole_origin, prism_origin)
+
+    return Scenario(
+        name=name, description=description, source=source, frame=frame, corner_a=a, corner_b=b,
+        start_geo=start, goal_geo=goal, start=s, goal=g, lower=lower, upper=upper, z_min=z_min, z_max=z_max,
+        obstacles=tuple(obstacles), safety_margin=margin, n_waypoints=n_wp, polygons=tuple(polygons), auto_waypoints=auto,
+    )
+
+
+def with_safety_margin(scenario: Scenario, margin: float) -> Scenario:
+    """The scenario with another safety margin, refused as scenario_from_dict would refuse its file
+    with that margin (the same ScenarioError); everything else is the very same (its obstacles
+    included: rebuilding them from the file's form gave the same values, at 0.1 s a map)."""
+    if margin < 0:
+        raise ScenarioError(scenario.source, "safety_margin", f"must be >= 0, got {margin}")
+    _check_margin(scenario.source, margin, scenario.start, scenario.goal, scenario.obstacles, scenario.polygons)
+    return replace(scenario, safety_margin=margin)
+
+
+def _check_margin(source: str, margin: float, s, g, obstacles, polygons, pole_origin=None, prism_origin=None) -> None:
+    """What the safety margin must allow: polygons need one, and neither start (s) nor goal (g, ENU)
+    may lie inside a safe range. ``pole_origin``/``prism_origin``: per obstacle, (file, feature) for
+    imported ones, None for inline ones (the refusal names the file)."""
+    if polygons and margin <= 0:
+        raise ScenarioError(source, "safety_margin", "must be > 0 with polygon obstacles (the safe range rounds their corners)")
+    pole_origin = pole_origin or [None] * len(obstacles)
+    prism_origin = prism_origin or [None] * len(polygons)
+    for key, p in (("start", s), ("goal", g)):
         for i, o in enumerate(obstacles):
             # Whatever the obstacle's height: the take-off climbs and the landing descends vertically here.
             d = math.hypot(p[0] - o.east, p[1] - o.north)
@@ -304,12 +329,6 @@ def scenario_from_dict(data, source: str = "<scenario>", base_dir: str | Path | 
                 raise ScenarioError(
                     source, key, f"lies inside the safe range of polygon {q.name!r} ({_metres(d, margin)} m from its footprint, safety margin {margin:g} m)"
                 )
-
-    return Scenario(
-        name=name, description=description, source=source, frame=frame, corner_a=a, corner_b=b,
-        start_geo=start, goal_geo=goal, start=s, goal=g, lower=lower, upper=upper, z_min=z_min, z_max=z_max,
-        obstacles=tuple(obstacles), safety_margin=margin, n_waypoints=n_wp, polygons=tuple(polygons), auto_waypoints=auto,
-    )
 
 
 def _metres(x: float, other: float) -> str:

@@ -111,3 +111,33 @@ def test_street_grid_towns_are_valid_maps_of_about_the_size_asked():
     # Start and goal at opposite street corners, clear of every safe range (scenario_from_dict checks).
     assert sc.goal[0] > 0.9 * (sc.upper[0] - sc.lower[0]) - 20 and sc.goal[1] > 0.9 * (sc.upper[1] - sc.lower[1]) - 20
     assert street_grid_scenario(300, seed=2).to_dict() == sc.to_dict()  # seeded
+
+
+def _fields(s):
+    """Every field of a Scenario, arrays as lists: for comparing two scenarios value by value."""
+    import dataclasses
+
+    return {f.name: (v.tolist() if isinstance(v, np.ndarray) else v) for f in dataclasses.fields(s)
+            for v in [getattr(s, f.name)]}
+
+
+def test_another_safety_margin_is_the_file_with_that_margin():
+    """with_safety_margin (the flight allowance's grown scenario, without rebuilding a map's
+    obstacles) gives what the file with that margin gives, and refuses what it refuses, as it does."""
+    from mstlbo.generate import street_grid_dict
+    from mstlbo.scenario import with_safety_margin
+
+    for data in (street_grid_dict(100, 3), {**street_grid_dict(100, 3), "waypoints": "auto"},
+                 enu_dict(obstacles=[(10, 5, 1.0), (30, -4, 2.0, 3.0)])):
+        s = scenario_from_dict(data, "x")
+        for margin in (s.safety_margin + 0.5, 0.25):
+            assert _fields(with_safety_margin(s, margin)) == _fields(scenario_from_dict({**data, "safety_margin": margin}, "x"))
+    # A pole 3 m from the goal: a margin of 2.5 m puts the goal inside its safe range (radius 1).
+    data = enu_dict(obstacles=[(20, 3.0, 1.0)])
+    s = scenario_from_dict(data, "x")
+    for margin, field in ((2.5, "goal"), (-1.0, "safety_margin")):
+        with pytest.raises(ScenarioError) as from_file:
+            scenario_from_dict({**data, "safety_margin": margin}, "x")
+        with pytest.raises(ScenarioError) as changed:
+            with_safety_margin(s, margin)
+        assert str(changed.value) == str(from_file.value) and changed.value.field == field
