@@ -37,7 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-# The modules whose kernels the extension holds, in build order (polygons' kernels use kernels').
+# The modules whose kernels the extension holds, in build order (polygons' kernels use kernels'); each
+# names in AOT_ENTRIES the kernels that Python calls, the ones exported.
 SOURCES = ("mstlbo.kernels", "mstlbo.polygons")
 ENV = "PLAN_AND_FLY_AOT"
 BUILD_TIMEOUT_S = 900
@@ -108,12 +109,23 @@ class Kernels:
         return self._fns.get(f"{fn.__module__.split('.')[-1]}.{fn.__name__}", fn)
 
 
+_UNSET = object()
+_loaded = _UNSET
+
+
 def load() -> Kernels | None:
     """The built kernels for this source, numpy, Python and CPU; built first where there are none
     (once per machine). None: numba's JIT serves (turned off, not Linux, cannot be built, or being
-    built by another process now)."""
+    built by another process now). Tried once per process: every module of SOURCES gets the same."""
+    global _loaded
     if not enabled():
         return None
+    if _loaded is _UNSET:
+        _loaded = _load()
+    return _loaded
+
+
+def _load() -> Kernels | None:
     try:
         fp = fingerprint()
         so, described, failed = paths(fp)
@@ -175,26 +187,60 @@ def _symbol(key: str) -> str:
 
 
 def _guarded(fn, key: str, args: list):
-    """fn behind a check of each array argument's type, dtype, dimensions and C layout, generated
-    as one flat function (this runs on every call, ~3000 times a run)."""
+    """fn behind a check of each array argument's type, dtype, dimensions and C layout, and of each
+    tuple argument's type, length and elements (the same checks, element by element, nested; an
+    integer element must be an integer, a bool a bool, a float a real number), generated as one flat
+    function (this runs on every call, ~3000 times a run for the cost's kernels)."""
     names = [f"a{i}" for i in range(len(args))]
+    checks = []  # (the expression, its spec, where: "argument 3" / "argument 3 element 5")
+
+    def walk(expr, spec, where):
+        if spec is None:  # a scalar argument: the extension converts Python numbers itself
+            return
+        checks.append((expr, spec, where))
+        for i, sub in enumerate(spec.get("tuple", ())):
+            walk(f"{expr}[{i}]", sub, f"{where} element {i}")
+
+    for i, (name, spec) in enumerate(zip(names, args)):
+        walk(name, spec, f"argument {i}")
     body = []
-    for name, spec in zip(names, args):
-        if spec is not None:
-            body.append(f"    if {name}.__class__ is not ndarray or {name}.dtype is not {spec['dtype']} or {name}.ndim != {spec['ndim']} "
-                        f"or not {name}.flags.c_contiguous:\n        refuse({len(body)}, {name})")
+    for k, (expr, spec, _) in enumerate(checks):
+        if "tuple" in spec:
+            test = f"{expr}.__class__ is not tuple or len({expr}) != {len(spec['tuple'])}"
+        elif "scalar" in spec:
+            test = f"not isinstance({expr}, {spec['scalar']}_types)"
+            if spec["scalar"] != "bool":
+                test += f" or isinstance({expr}, bool_types)"  # a bool is an int to Python, not to the JIT
+        else:
+            # (the dtype by identity first, the fast path; by equality too: the arrays numba returns,
+            # the graph's, carry an equal dtype object of their own)
+            test = (f"{expr}.__class__ is not ndarray or ({expr}.dtype is not {spec['dtype']} and {expr}.dtype != {spec['dtype']}) "
+                    f"or {expr}.ndim != {spec['ndim']} or not {expr}.flags.c_contiguous")
+        body.append(f"    if {test}:\n        refuse({k}, {expr})")
     src = f"def {_symbol(key)}({', '.join(names)}):\n" + "\n".join(body) + f"\n    return fn({', '.join(names)})\n"
-    positions = [i for i, spec in enumerate(args) if spec is not None]
 
     def refuse(k, a):
-        want = args[positions[k]]
+        _, want, where = checks[k]
+        if "tuple" in want:
+            raise TypeError(f"{key} {where}: expected a tuple of {len(want['tuple'])}, got {type(a).__name__}"
+                            + (f" of {len(a)}" if isinstance(a, tuple) else ""))
+        if "scalar" in want:
+            raise TypeError(f"{key} {where}: expected {_SCALARS[want['scalar']][1]}, got {type(a).__name__} {a!r}")
         got = f"{type(a).__name__} {getattr(a, 'dtype', '')} {getattr(a, 'ndim', '')}-d"
-        raise TypeError(f"{key} argument {positions[k]}: expected a C-contiguous {want['ndim']}-d {want['dtype']} "
+        raise TypeError(f"{key} {where}: expected a C-contiguous {want['ndim']}-d {want['dtype']} "
                         f"ndarray, got {got}{'' if getattr(a, 'flags', None) is None or a.flags.c_contiguous else ' not C-contiguous'}")
 
-    ns = {"fn": fn, "ndarray": np.ndarray, "refuse": refuse, **{name: np.dtype(name) for name in GUARDED_DTYPES}}
+    ns = {"fn": fn, "ndarray": np.ndarray, "refuse": refuse, **{name: np.dtype(name) for name in GUARDED_DTYPES},
+          **{f"{kind}_types": types for kind, (types, _) in _SCALARS.items()}}
     exec(compile(src, f"<aot guard {key}>", "exec"), ns)  # noqa: S102 - our own generated source
     return ns[_symbol(key)]
+
+
+# A tuple's scalar elements by kind: (the types accepted, what a refusal says). The extension would
+# convert any number (a float to an integer by truncation, as for a scalar argument): here it does not.
+_SCALARS = {"int": ((int, np.integer), "an integer"),
+            "float": ((int, float, np.integer, np.floating), "a real number"),
+            "bool": ((bool, np.bool_), "a bool")}
 
 
 # ---------------------------------------------------------------- building (a child process, numba imported)
@@ -227,11 +273,12 @@ def build(fp: str, out_dir: Path | None = None, built_by: str = "import") -> Pat
     kernels, ns = {}, {}
     for m in modules:
         short = m.__name__.split(".")[-1]
-        for name, d in sorted(vars(m).items()):
-            if not isinstance(d, numba.core.dispatcher.Dispatcher) or d.py_func.__module__ != m.__name__:
-                continue
-            if not d.signatures:  # called by other kernels only, and loaded inside them from numba's cache
-                continue
+        # Only the module's AOT_ENTRIES, the kernels Python calls: the others are compiled inside them
+        # (and have signatures of their own only where numba's cache was cold).
+        for name in m.AOT_ENTRIES:
+            d = getattr(m, name)
+            if not isinstance(d, numba.core.dispatcher.Dispatcher):
+                raise RuntimeError(f"{m.__name__}.{name} (in its AOT_ENTRIES) is not a numba function")
             if len(d.signatures) != 1:
                 raise RuntimeError(f"{m.__name__}.{name} has {len(d.signatures)} compiled signatures after warm_up(); "
                                    "an ahead-of-time build needs exactly one")
@@ -262,13 +309,21 @@ def build(fp: str, out_dir: Path | None = None, built_by: str = "import") -> Pat
     return out_dir / so.name
 
 
-def _arg_spec(t, types):
+def _arg_spec(t, types, nested: bool = False):
+    """What the guard checks of an argument of numba type t (None: nothing, a scalar argument)."""
     if isinstance(t, types.Array):
         if t.layout != "C" or str(t.dtype) not in GUARDED_DTYPES:
             raise RuntimeError(f"a kernel argument {t}: only C-contiguous arrays of {', '.join(GUARDED_DTYPES)} are built")
         return {"dtype": str(t.dtype), "ndim": t.ndim}
-    if isinstance(t, (types.Float, types.Integer, types.Boolean)):
-        return None  # scalars: the extension converts Python numbers itself (and refuses what is not one)
+    if isinstance(t, types.BaseTuple) and not isinstance(t, types.BaseNamedTuple):
+        # numba.pycc's wrapper unboxes a tuple as the JIT's does, element by element, but reads
+        # whatever it is given as the built types: the guard checks every element.
+        return {"tuple": [_arg_spec(e, types, nested=True) for e in t.types]}
+    for kind, numba_type in (("bool", types.Boolean), ("int", types.Integer), ("float", types.Float)):
+        if isinstance(t, numba_type):
+            # scalars: the extension converts Python numbers itself (and refuses what is not one);
+            # inside a tuple the guard checks their kind too (a float is not truncated to an int).
+            return {"scalar": kind} if nested else None
     raise RuntimeError(f"a kernel argument of type {t}: not supported ahead of time")
 
 

@@ -83,6 +83,11 @@ FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 AVAILABLE = _AOT is not None or numba is not None
 SOURCE = "ahead of time" if _AOT is not None else "numba JIT" if numba is not None else "none (numpy only)"
 
+# The kernels Python calls (the others are called by these only): mstlbo.aot exports these, and
+# compiles the others inside them. tests/test_aot.py checks the list against the code.
+AOT_ENTRIES = ("_aco_samples", "_aco_sigma", "_best_unpenalised", "_cost", "_cost_grid", "_ga_children", "_learner_candidates",
+               "_logistic", "_mstlbo_step", "_pso_move", "_terms", "_terms_grid", "_tlbo_learner", "_tlbo_teacher")
+
 
 def compiled_for(problem) -> bool:
     """Whether the compiled kernels serve ``problem`` (its optimisers' operators, its Evaluator):

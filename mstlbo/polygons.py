@@ -22,6 +22,9 @@ import numpy as np
 from . import kernels
 from .kernels import _jit_exact
 
+# The kernels Python calls, exported by mstlbo.aot (the others are compiled inside them).
+AOT_ENTRIES = ("_penalty_kernel", "_penalty_kernel_grid")
+
 # Points sampled along a crossing segment to find its deepest point, besides the midpoints of its
 # chords inside the footprint (these catch thin walls that uniform samples step over).
 DEPTH_SAMPLES = 5

@@ -135,3 +135,22 @@ def test_a_build_keeps_the_newest_other_builds_and_removes_older_ones(tmp_path):
     left = sorted({p.name.split(".")[0][-16:] for p in tmp_path.glob("_mstlbo_kernels_*")})
     assert left == ["0" * 16, "1" * 16, "2" * 16, "4" * 16]
     assert (tmp_path / "_mstlbo_kernels.lock").exists()
+
+
+@pytest.mark.parametrize("module", aot.SOURCES)
+def test_the_exported_kernels_are_those_python_calls(module):
+    """Each module's AOT_ENTRIES are its jitted functions that its Python code (functions, classes)
+    calls: an entry missed would run as plain Python under the extension (its name is not in it),
+    and a callee listed would be compiled twice. The others are compiled inside their callers."""
+    import ast
+    import importlib
+
+    tree = ast.parse((ROOT / (module.replace(".", "/") + ".py")).read_text())
+    jitted = {node.name for node in tree.body if isinstance(node, ast.FunctionDef)
+              and any(isinstance(d, ast.Name) and d.id.startswith("_jit") for d in node.decorator_list)}
+    jitted |= {node.targets[0].id for node in tree.body if isinstance(node, ast.Assign) and isinstance(node.value, ast.Call)
+               and isinstance(node.value.func, ast.Name) and node.value.func.id.startswith("_jit")}
+    called = {n.id for node in tree.body if isinstance(node, (ast.FunctionDef, ast.ClassDef)) and node.name not in jitted
+              for n in ast.walk(node) if isinstance(n, ast.Name) and n.id in jitted}
+    assert len(jitted) > len(called) > 0
+    assert sorted(importlib.import_module(module).AOT_ENTRIES) == sorted(called)
