@@ -2,26 +2,37 @@
 
 Why: a process that loads the kernels from numba's cache still imports numba and initialises its
 compiler, about 0.5 s of every `plan-and-fly --plan-only` and of every worker of a sweep
-(docs/profile.md), for code that was compiled long ago. numba's own ahead-of-time compiler
-(``numba.pycc``) turns the same jitted functions into one CPython extension module, which imports
-in under a millisecond and needs only numpy.
+(docs/profile.md), for code that was compiled long ago; on a map, whose optimum, route seeds and
+``--waypoints auto`` use the indexed search of :mod:`mstlbo.visibility`, the same once more. numba's
+own ahead-of-time compiler (``numba.pycc``) turns the same jitted functions into one CPython
+extension module, which imports in under a millisecond and needs only numpy.
 
-How it stays the same code: the module exports, for every kernel of :data:`SOURCES`, a wrapper that
-only calls the jitted kernel, so each kernel is compiled with its own flags (fastmath or not) and
-with the signature the warm-up compiled; and it is built for this CPU's name and features, exactly
-what numba's JIT targets. The tests hold its results to the JIT's bit for bit.
+What it holds: for each module of :data:`SOURCES` (the cost's and optimisers' kernels, the prisms',
+the optimum's search), the functions its Python code calls, listed in its ``AOT_ENTRIES``; the
+functions only they call are compiled inside them (tests/test_aot.py checks the lists against the
+code). Arguments may be arrays, scalars and (nested) tuples of them: numba.pycc's wrappers unbox and
+box them with numba's ordinary boxing, as the JIT's dispatcher does, so the search's graph (a tuple
+of growing arrays) and grid cross the boundary as they are.
+
+How it stays the same code: the module exports, for every entry, a wrapper that only calls the
+jitted kernel, so each kernel is compiled with its own flags (fastmath or not) and with the signature
+the warm-up compiled; and it is built for this CPU's name and features, exactly what numba's JIT
+targets. The tests hold its results to the JIT's bit for bit.
 
 When: an editable install (`pip install -e .`) builds it (build_backend/aot_backend.py), so the first
 command does not wait; otherwise the first import of :mod:`mstlbo.kernels` on a machine builds it (a
-child process, under a minute on 2 cores, said on stderr) into the cache directory, keyed by the kernels' source, numpy,
-Python and the CPU; later imports load it. Where it cannot be built (no C compiler, no Python
-headers, not Linux) or while another process is building it, numba's JIT serves, as before.
-``PLAN_AND_FLY_AOT=0`` turns it off (the JIT only), ``PLAN_AND_FLY_AOT_DIR`` puts it elsewhere, and
-``python -m mstlbo.aot`` builds it (again, after a failure) and says how it went.
+child process, about a minute on 2 cores, said on stderr) into the cache directory, keyed by the
+sources of SOURCES and of this module, numpy, Python and the CPU; later imports load it (once per
+process, for every module of SOURCES). Where it cannot be built (no C compiler, no Python headers, not
+Linux) or while another process is building it, numba's JIT serves, as before. ``PLAN_AND_FLY_AOT=0``
+turns it off (the JIT only), ``PLAN_AND_FLY_AOT_DIR`` puts it elsewhere, and ``python -m mstlbo.aot``
+builds it (again, after a failure) and says how it went.
 
 The one thing the extension does not do that the JIT does: check its arguments' types (it reads any
-array as the type it was built for). So every call goes through a guard that refuses an array of
-another dtype, dimension or memory layout with TypeError (:func:`_guarded`).
+array as the type it was built for, and a tuple's elements likewise). So every call goes through a
+guard that refuses an array of another dtype, dimension or memory layout, a tuple of another length
+(or not a tuple) and, inside a tuple, any such element or a non-integer where an integer was built,
+with TypeError (:func:`_guarded`).
 """
 from __future__ import annotations
 
@@ -39,7 +50,7 @@ import numpy as np
 
 # The modules whose kernels the extension holds, in build order (polygons' kernels use kernels'); each
 # names in AOT_ENTRIES the kernels that Python calls, the ones exported.
-SOURCES = ("mstlbo.kernels", "mstlbo.polygons")
+SOURCES = ("mstlbo.kernels", "mstlbo.polygons", "mstlbo.visibility")
 ENV = "PLAN_AND_FLY_AOT"
 BUILD_TIMEOUT_S = 900
 GUARDED_DTYPES = ("float64", "int64", "bool")  # the array dtypes the kernels take (and the guards name)

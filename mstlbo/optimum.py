@@ -83,8 +83,9 @@ ARC_STEP = 0.1
 OVERFLY_CLEARANCE = 1.0e-2
 TWO_PI = 2.0 * math.pi
 # From this many circles (poles and buildings' convex corners) on, the 2D optimum is searched lazily
-# over a spatial index (mstlbo.visibility): compiled, it loads in a second, which a small scene would
-# not win back.
+# over a spatial index (mstlbo.visibility): compiled; served by numba's JIT it loads in a second, which
+# a small scene would not win back (ahead of time, mstlbo.aot, in a millisecond; the threshold is kept,
+# and with it the small scenes' optimum, computed by the numpy graph).
 INDEXED_FROM = 150
 # Segment-circle pairs checked at once: a few tens of MB of temporaries, whatever the scene.
 CHUNK = 2_000_000
@@ -268,7 +269,7 @@ def _searcher(scenario: Scenario, pole_ceil, prism_ceil, blocking, prisms_blocki
     if not (method == "indexed" or (method == "auto" and n_circles >= INDEXED_FROM and indexed_available())):
         return lambda t: _shortest_among(scenario, blocking | (pole_ceil > t), prisms_blocking | (prism_ceil > t),
                                          "dense" if method == "auto" else method)
-    from . import visibility  # numba is imported here, never for the small scenes
+    from . import visibility  # loaded here (numba's JIT where not built ahead of time), never for the small scenes
 
     m = scenario.safety_margin
     corners = [convex_corners(q) for q in scenario.polygons]
@@ -384,7 +385,7 @@ def _shortest_among(scenario: Scenario, poles: np.ndarray, prisms_kept: np.ndarr
         radii = np.concatenate([radii, np.full(len(corners), scenario.safety_margin)])
     box = (scenario.lower[:2], scenario.upper[:2])
     if method == "indexed" or (method == "auto" and len(radii) >= INDEXED_FROM and indexed_available()):
-        from . import visibility  # numba is imported here, never for the small scenes
+        from . import visibility  # loaded here (numba's JIT where not built ahead of time), never for the small scenes
 
         return visibility.shortest_indexed(scenario.start[:2], scenario.goal[:2], centers, radii, n_poles, box,
                                            [np.asarray(q.xy, float) for q in walls], scenario.safety_margin)
@@ -393,10 +394,13 @@ def _shortest_among(scenario: Scenario, poles: np.ndarray, prisms_kept: np.ndarr
 
 
 def indexed_available() -> bool:
-    """Whether the indexed search can run (numba installed), without importing numba."""
+    """Whether the indexed search can run (built ahead of time, mstlbo.aot, or numba installed), without
+    importing numba."""
     import importlib.util
 
-    return importlib.util.find_spec("numba") is not None
+    from . import kernels  # loaded already (PathProblem's): it says whether the extension serves
+
+    return kernels.SOURCE == "ahead of time" or importlib.util.find_spec("numba") is not None
 
 
 def _clears(path: np.ndarray, scenario: Scenario, which: np.ndarray, which_prisms=None) -> bool:

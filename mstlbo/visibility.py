@@ -33,7 +33,11 @@ takes K^2 tangents each tested against K obstacles. Here:
   kept at t but for tangent points of other levels on its circles, which only cut its arcs into
   pieces, so each search is exact, and what a circle's expansion made serves every later search. Only
   blockers that cannot be overflown occlude in the culling.
-* *Compiled*: all of it is numba functions (cached on disk after the first compile).
+* *Compiled*: all of it is numba functions. The three Python calls (``AOT_ENTRIES``: the start's and
+  goal's levels, the empty graph, the search) are served by the extension mstlbo.aot builds ahead of
+  time with the planner's kernels, the others compiled inside them, so a map's plan imports no numba;
+  where it is not built (or ``PLAN_AND_FLY_AOT=0``) numba's JIT serves, cached on disk after the first
+  compile, and without numba mstlbo.optimum keeps its dense graph in numpy.
 
 The tests hold it to :func:`mstlbo.optimum.shortest_2d` (the whole graph, numpy) on random maps of
 poles and buildings (tests/test_optimum.py).
@@ -45,10 +49,15 @@ import math
 
 import numpy as np
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a dependency; without it optimum uses the dense graph
-    njit = None
+from . import aot
+
+_AOT = aot.load()  # the extension mstlbo.kernels loads too (None: numba's JIT serves, as for the kernels)
+njit = None
+if _AOT is None:
+    try:
+        from numba import njit
+    except ImportError:  # pragma: no cover - numba is a dependency; without it optimum uses the dense graph
+        pass
 
 # Segments may touch their own circles; the same tolerance as mstlbo.optimum (m).
 TOLERANCE = 1.0e-7
@@ -56,11 +65,16 @@ TWO_PI = 2.0 * math.pi
 # Grid cell size: this many times the mean spacing of the blockers, within these bounds (m).
 CELL_SPACING, CELL_MIN, CELL_MAX = 1.5, 2.0, 50.0
 
-AVAILABLE = njit is not None
+AVAILABLE = _AOT is not None or njit is not None
+SOURCE = "ahead of time" if _AOT is not None else "numba JIT" if njit is not None else "none (numpy only)"
+# The functions Python calls (Levels): mstlbo.aot exports these; the others are compiled inside them.
+AOT_ENTRIES = ("_new_state", "_point_level", "_search")
 
 
 def _jit(fn):
-    return njit(cache=True, nogil=True)(fn) if AVAILABLE else fn
+    if _AOT is not None:
+        return _AOT.get(fn)  # an entry's compiled code behind its guard; fn itself for the others (never called)
+    return njit(cache=True, nogil=True)(fn) if njit is not None else fn
 
 
 # ---------------------------------------------------------------- primitives
@@ -783,9 +797,9 @@ def shortest_indexed(start, goal, centers, radii, pole_count, box, walls=(), mar
 
 def warm_up() -> None:
     """Compile (or load from numba's cache) the search with the types mstlbo.optimum calls it with:
-    a pole that can be overflown, one that cannot and a building, searched at two levels. An editable
-    install runs it (build_backend/aot_backend.py), so that the first large map does not wait for
-    the compiler."""
+    a pole that can be overflown, one that cannot and a building, searched at two levels. mstlbo.aot
+    builds what this compiles (at an editable install, build_backend/aot_backend.py), so that the
+    first large map neither waits for the compiler nor imports numba."""
     square = np.array([[4.0, -1.0], [6.0, -1.0], [6.0, 1.0], [4.0, 1.0]])
     centers = np.concatenate([[[2.0, 0.2], [8.0, -0.3]], square])
     radii = np.array([0.5, 0.6, 0.5, 0.5, 0.5, 0.5])

@@ -73,6 +73,107 @@ def test_the_ahead_of_time_kernels_are_the_jit_bit_for_bit():
         assert built[key] == jit[key], key
 
 
+# The optimum's indexed search (mstlbo.visibility) the same way: random maps of poles and buildings,
+# some overflyable (several levels), every level searched over one graph, falling then in a random
+# order; each search's length and pieces, and the whole graph it leaves (every array's bytes).
+SEARCH_WORK = r"""
+import hashlib, json, math, sys
+import numpy as np
+from mstlbo import visibility
+from mstlbo.generate import random_mixed_scenario_dict, random_scenario, street_grid_scenario
+from mstlbo.optimum import _searcher, optimum
+from mstlbo.scenario import scenario_from_dict
+
+def pieces_repr(pieces):
+    return [[p[0], *[repr(float(v)) for v in np.ravel(np.concatenate([np.ravel(np.asarray(x, float)) for x in p[1:]]))]] for p in pieces]
+
+out = {"source": visibility.SOURCE}
+maps = [("mixed", seed, scenario_from_dict(random_mixed_scenario_dict(seed, poles=40, buildings=10), "mixed")) for seed in range(6)]
+maps += [("poles", seed, random_scenario(seed)) for seed in (1, 3)] + [("town", 1, street_grid_scenario(200, 1))]
+for kind, seed, sc in maps:
+    m = sc.safety_margin
+    pole_ceil = sc.heights + m
+    prism_ceil = np.array([q.height + m for q in sc.polygons], float)
+    blocking, prisms_blocking = pole_ceil >= sc.z_max, prism_ceil >= sc.z_max
+    ts = [-math.inf, *sorted(set(pole_ceil[~blocking]) | set(prism_ceil[~prisms_blocking]))]
+    search = _searcher(sc, pole_ceil, prism_ceil, blocking, prisms_blocking, ts[-1], method="indexed")
+    got = []
+    for k in [*range(len(ts) - 1, -1, -1), *np.random.default_rng(seed).permutation(len(ts))]:
+        try:
+            length, pieces = search(ts[k])
+            got.append([repr(ts[k]), repr(length), pieces_repr(pieces)])
+        except ValueError as exc:
+            got.append([repr(ts[k]), str(exc)])
+    graph = search.__self__
+    n_nodes, n_edges = graph._state[14][:2]  # the arrays' used parts (past them: np.empty's, unread)
+    used = [a[:n_nodes] if k < 7 else a[:n_edges] if 9 <= k < 14 else a for k, a in enumerate(graph._state)]
+    state = hashlib.sha256(b"".join(a.tobytes() for a in used)).hexdigest()
+    out[f"{kind} {seed}"] = [len(ts), got, graph.counts, state]
+    try:
+        opt = optimum(sc, method="indexed")
+        out[f"{kind} {seed} optimum"] = [repr(opt.length), opt.exact, [repr(v) for v in np.ravel(opt.path)]]
+    except ValueError as exc:
+        out[f"{kind} {seed} optimum"] = str(exc)
+out["numba imported"] = "numba" in sys.modules
+print(json.dumps(out))
+"""
+
+
+@needs_build
+def test_the_ahead_of_time_search_is_the_jit_bit_for_bit():
+    """mstlbo.visibility's search served by the extension: every level's length and path, and the
+    graph it builds, are the JIT's, on maps of poles, buildings and overflyable ceilings."""
+    def run(**env):
+        done = subprocess.run([sys.executable, "-c", SEARCH_WORK], cwd=ROOT, env=dict(os.environ, **env), capture_output=True,
+                              text=True, timeout=600)
+        assert done.returncode == 0, done.stderr[-2000:]
+        return json.loads(done.stdout)
+
+    built, jit = run(), run(PLAN_AND_FLY_AOT="0")
+    assert (built.pop("source"), built.pop("numba imported")) == ("ahead of time", False)
+    assert (jit.pop("source"), jit.pop("numba imported")) == ("numba JIT", True)
+    assert sum(n > 2 for n, *_ in (v for k, v in built.items() if not k.endswith("optimum"))) >= 4  # several levels
+    assert built.keys() == jit.keys()
+    for key in built:
+        assert built[key] == jit[key], key
+
+
+@needs_build
+def test_a_tuple_element_of_another_type_is_refused_not_read():
+    """The search's tuples (the graph, the grid) are checked element by element: a wrong array, a
+    float for an integer, a tuple too short, a list for a tuple are refused with one TypeError."""
+    from mstlbo import visibility
+
+    if visibility.SOURCE != "ahead of time":
+        pytest.fail(f"the search comes from {visibility.SOURCE} here, where it can be built")
+    square = np.array([[4.0, -1.0], [6.0, -1.0], [6.0, 1.0], [4.0, 1.0]])
+    graph = visibility.Levels((0.0, 0.0), (10.0, 0.0), np.concatenate([[[2.0, 0.2]], square]), np.full(5, 0.5),
+                              np.array([3.0, np.inf, np.inf, np.inf, np.inf]), 1, ((-2.0, -5.0), (12.0, 5.0)), [square],
+                              np.array([np.inf]), 0.5, top=3.0)
+    length, _ = graph.search(-np.inf)
+    state, circles, args = graph._state, graph._circles, graph._args
+    grid = args[14]  # (g0x, g0y, cs, nx, ny, start, items, pstart, pitems): argument 20 of _search
+
+    def search(state=state, grid=grid):
+        return visibility._search(-np.inf, state, *circles, *args[:14], grid, *args[15:])
+
+    assert search()[1] == length
+    bad_state = tuple(a.astype(np.int32) if k == 4 else a for k, a in enumerate(state))
+    cases = [
+        (dict(state=bad_state), r"visibility._search argument 1 element 4: expected a C-contiguous 1-d int64 ndarray, "
+                                r"got ndarray int32 1-d$"),
+        (dict(state=state[:-1]), r"visibility._search argument 1: expected a tuple of 15, got tuple of 14$"),
+        (dict(state=list(state)), r"visibility._search argument 1: expected a tuple of 15, got list$"),
+        (dict(grid=(*grid[:3], float(grid[3]), *grid[4:])), r"visibility._search argument 20 element 3: expected an integer, "
+                                                            r"got float"),
+        (dict(grid=(*grid[:5], grid[5][::2], *grid[6:])), r"argument 20 element 5: expected a C-contiguous 1-d int64 .* "
+                                                           r"not C-contiguous$"),
+    ]
+    for kw, why in cases:
+        with pytest.raises(TypeError, match=why):
+            search(**kw)
+
+
 @needs_build
 def test_an_array_of_another_type_is_refused_not_read():
     """The extension reads any array as the type it was built for; the guard refuses the others."""
