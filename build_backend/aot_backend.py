@@ -4,7 +4,8 @@ Why: without it the first `plan-and-fly` on a fresh machine compiles the kernels
 (about a minute on 2 cores) before it plans. `pip install -e .` runs build_editable() here, in pip's
 build environment, which has numba and numpy (pyproject.toml's build-system.requires); the kernels
 are compiled there, for this interpreter, this numpy version and this CPU, into the cache that
-`mstlbo.kernels` loads from (mstlbo/aot.py), so the first command finds them built.
+`mstlbo.kernels` loads from (mstlbo/aot.py), so the first command finds them built. The optimum's map-scale search (mstlbo/visibility.py) is in the
+same extension; only where it could not be built is that search compiled into numba's cache instead.
 
 A build that cannot compile (no C compiler, not Linux) does not fail the install: it says so, and
 the first import tries again or numba's JIT serves, as without this step. A wheel (`pip install .`,
@@ -25,13 +26,15 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def build_editable(wheel_directory, config_settings=None, metadata_directory=None):
     name = _setuptools.build_editable(wheel_directory, config_settings, metadata_directory)
-    build_kernels()
-    warm_visibility()
+    if not build_kernels():  # the extension holds the optimum's search too; else warm the JIT's cache for it
+        warm_visibility()
     return name
 
 
 def build_kernels() -> bool:
-    """Compile the kernels with this (the build environment's) numba; True where they were built."""
+    """Compile the kernels with this (the build environment's) numba; True where they were built. The
+    build compiles them with numba's JIT first (each module's warm_up(), cache=True), so numba's cache
+    beside the sources is warm too, for PLAN_AND_FLY_AOT=0."""
     if os.environ.get("PLAN_AND_FLY_AOT", "1") == "0" or not sys.platform.startswith("linux"):
         return False
     path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
@@ -46,10 +49,11 @@ def build_kernels() -> bool:
 
 
 def warm_visibility() -> bool:
-    """Compile the reference optimum's map-scale search (mstlbo/visibility.py, numba's JIT, 15-60 s on
-    2 cores) into numba's on-disk cache next to the source, where the first large map's import finds
-    it (the same interpreter and numba; with another numba it compiles again then, as without this
-    step). True where it was compiled; a failure does not fail the install."""
+    """Where the extension was not built: compile the reference optimum's map-scale search
+    (mstlbo/visibility.py, numba's JIT, 15-60 s on 2 cores) into numba's on-disk cache next to the
+    source, where the first large map's import finds it (the same interpreter and numba; with another
+    numba it compiles again then, as without this step). True where it was compiled; a failure does
+    not fail the install."""
     if os.environ.get("PLAN_AND_FLY_AOT", "1") == "0":
         return False
     path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)

@@ -34,9 +34,12 @@ def test_an_editable_install_builds_the_kernels_and_the_first_plan_does_not_comp
     assert install.returncode == 0, install.stderr[-3000:]
     built = sorted((checkout / "mstlbo" / "__pycache__").glob("_mstlbo_kernels_*.json"))
     assert len(built) == 1, install.stderr[-3000:]
-    assert json.loads(built[0].read_text())["built_by"] == "install"
+    described = json.loads(built[0].read_text())
+    assert described["built_by"] == "install"
     assert built[0].with_name(built[0].stem + sysconfig.get_config_var("EXT_SUFFIX")).exists()
-    # and the reference optimum's map-scale search (numba's JIT) is in numba's cache beside its source
+    # the reference optimum's map-scale search is in the extension, and (compiled by the build's JIT
+    # first) in numba's cache beside its source, for PLAN_AND_FLY_AOT=0
+    assert "visibility._search" in described["kernels"]
     assert list((checkout / "mstlbo" / "__pycache__").glob("visibility._search-*.nbi")), install.stderr[-3000:]
 
     first = subprocess.run([str(bin_dir / "plan-and-fly"), "--plan-only", "--no-progress", "--out", str(tmp_path / "run")],
