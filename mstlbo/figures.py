@@ -14,6 +14,8 @@ from .scenario import Scenario
 # Scenes with fewer obstacles are drawn patch by patch with the legend where it hides least (matplotlib's
 # "best"); maps, from this many on, as one collection with the legend upper left.
 BEST_LEGEND_UP_TO = 60
+POLE_COLOUR, PRISM_COLOUR = "#3b6e3b", "#8c6d4f"
+LOW_ALPHA = 0.3  # a map's obstacles that can be flown over (draw_top_view)
 
 
 def draw_top_view(ax, scenario: Scenario, paths: dict[str, np.ndarray], optimum_path=None, optimum_exact=True) -> None:
@@ -28,15 +30,30 @@ def draw_top_view(ax, scenario: Scenario, paths: dict[str, np.ndarray], optimum_
     many = scenario.n_obstacles >= BEST_LEGEND_UP_TO
     patches = [] if many else None
     add = patches.append if many else ax.add_patch
+    # On a map, an obstacle a flight can pass over (its top plus the margin below the band's top) is
+    # drawn lighter, and no footprint is labelled with its height: hundreds of labels at a map's scale
+    # were unreadable clutter (and 0.58 s of a town's 0.9 s drawing).
+    ceiling = scenario.z_max - scenario.safety_margin
+    low_poles = low_prisms = False
     for o in scenario.obstacles:
-        add(_circle((o.east, o.north), o.radius, fill=True, color="#3b6e3b", alpha=0.8))
-        add(_circle((o.east, o.north), o.radius + scenario.safety_margin, fill=False, ls="--", color="#3b6e3b"))
+        low = many and o.height < ceiling
+        low_poles |= low
+        add(_circle((o.east, o.north), o.radius, fill=True, color=POLE_COLOUR, alpha=LOW_ALPHA if low else 0.8))
+        add(_circle((o.east, o.north), o.radius + scenario.safety_margin, fill=False, ls="--", color=POLE_COLOUR,
+                    alpha=LOW_ALPHA if low else None))
     for q in scenario.polygons:
-        draw_prism(ax, q, scenario.safety_margin, patches)
+        low = many and q.height < ceiling
+        low_prisms |= low
+        draw_prism(ax, q, scenario.safety_margin, patches, label=not many, low=low)
     if many:
         from matplotlib.collections import PatchCollection
+        from matplotlib.patches import Patch
 
         ax.add_collection(PatchCollection(patches, match_original=True), autolim=False)
+        keys = [Patch(color=colour, alpha=LOW_ALPHA, label=f"{kind} lower than {ceiling:g} m: can be flown over")
+                for kind, colour, shown in (("poles", POLE_COLOUR, low_poles), ("footprints", PRISM_COLOUR, low_prisms)) if shown]
+    else:
+        keys = []
     if optimum_path is not None:
         ax.plot(optimum_path[:, 0], optimum_path[:, 1], color="0.55", lw=1, ls=":", label=optimum_label(optimum_exact))
     for (label, p), colour in zip(paths.items(), ("#d4a017", "#7b2d8e", "#1f77b4", "#d62728")):
@@ -53,22 +70,28 @@ def draw_top_view(ax, scenario: Scenario, paths: dict[str, np.ndarray], optimum_
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     # "best" tries every place against every artist: 5.8 s of a 913-obstacle town's 10 s drawing.
-    ax.legend(loc="best" if scenario.n_obstacles < BEST_LEGEND_UP_TO else "upper left", fontsize=7)
+    loc = "best" if scenario.n_obstacles < BEST_LEGEND_UP_TO else "upper left"
+    if keys:  # the lighter obstacles' entries (legend keys alone: the obstacles are in the collection)
+        handles, labels = ax.get_legend_handles_labels()
+        ax.legend([*handles, *keys], [*labels, *(k.get_label() for k in keys)], loc=loc, fontsize=7)
+    else:
+        ax.legend(loc=loc, fontsize=7)
 
 
-def draw_prism(ax, prism, margin: float, patches: list | None = None) -> None:
-    """A footprint (filled, grey-brown like a roof) and its safe range (dashed: the footprint grown
-    by the margin), labelled with its height; the two patches into ``patches`` where given (a
-    collection the caller adds), else onto ax."""
+def draw_prism(ax, prism, margin: float, patches: list | None = None, label: bool = True, low: bool = False) -> None:
+    """A footprint (filled, grey-brown like a roof) and its safe range (dashed: the footprint grown by
+    the margin), labelled with its height where ``label``, both lighter where ``low`` (it can be flown
+    over); the two patches into ``patches`` where given (a collection the caller adds), else onto ax."""
     import math
 
     from matplotlib.patches import Polygon
 
     add = ax.add_patch if patches is None else patches.append
-    add(Polygon(np.asarray(prism.xy), closed=True, fill=True, color="#8c6d4f", alpha=0.8))
+    add(Polygon(np.asarray(prism.xy), closed=True, fill=True, color=PRISM_COLOUR, alpha=LOW_ALPHA if low else 0.8))
     grown = prism.shape.buffer(margin, quad_segs=16)
-    add(Polygon(np.asarray(grown.exterior.coords), closed=True, fill=False, ls="--", color="#8c6d4f"))
-    if math.isfinite(prism.height):
+    add(Polygon(np.asarray(grown.exterior.coords), closed=True, fill=False, ls="--", color=PRISM_COLOUR,
+                alpha=LOW_ALPHA if low else None))
+    if label and math.isfinite(prism.height):
         c = prism.shape.representative_point()
         ax.annotate(f"{prism.height:g} m", (c.x, c.y), ha="center", va="center", fontsize=6, color="w")
 

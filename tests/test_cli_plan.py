@@ -276,6 +276,41 @@ def test_a_map_s_top_view_is_one_collection_of_every_obstacle_and_safe_range():
         assert ax.get_legend()._loc == (2 if many else 0)  # 2: upper left, 0: best
 
 
+def test_a_map_s_footprints_carry_no_height_labels_and_what_can_be_flown_over_is_lighter():
+    """On a map no footprint is labelled with its height (hundreds of overlapping labels); an obstacle
+    whose height plus the margin is below the band's top is drawn lighter, with a legend entry per kind.
+    A small scene keeps its labels and colours."""
+    from matplotlib.figure import Figure
+
+    from mstlbo import figures
+    from mstlbo.generate import street_grid_scenario
+    from mstlbo.scenario import scenario_from_dict
+    from scenario_factory import geo
+
+    town = street_grid_scenario(200, 1)
+    town = scenario_from_dict({**town.to_dict(), "altitude": {"min": town.z_min, "max": 40.0}}, "taller band")  # low buildings too
+    ceiling = town.z_max - town.safety_margin
+    low = [o.height < ceiling for o in town.obstacles] + [q.height < ceiling for q in town.polygons]
+    assert any(low[len(town.obstacles):]) and not all(low[len(town.obstacles):])
+    ax = Figure().subplots()
+    figures.draw_top_view(ax, town, {"plan": np.array([town.start, town.goal])})
+    assert not ax.texts
+    fills = ax.collections[0].get_facecolors()[0::2, 3]  # each obstacle's filled patch, then its safe range
+    assert list(np.isclose(fills, figures.LOW_ALPHA)) == low
+    labels = ax.get_legend().get_texts()
+    kinds = {t.get_text().split()[0] for t in labels if "can be flown over" in t.get_text()}
+    assert kinds == {k for k, shown in (("poles", any(low[:len(town.obstacles)])), ("footprints", any(low[len(town.obstacles):])))
+                     if shown}
+    d = enu_dict(goal=(40, 0, 5), box=((-10, -20), (50, 20)), obstacles=[(10, 3, 1.0, 8.0)], waypoints=2)
+    d["polygons"] = [{"name": "hall", "outline": [geo(e, n) for e, n in ((25, -5), (30, -5), (30, 5), (25, 5))], "height": 12.0}]
+    small = scenario_from_dict(d, "small")
+    ax = Figure().subplots()
+    figures.draw_top_view(ax, small, {"plan": np.array([small.start, small.goal])})
+    assert [t.get_text() for t in ax.texts] == ["12 m"]
+    assert all(p.get_alpha() in (None, 0.8) for p in ax.patches)
+    assert not any("flown over" in t.get_text() for t in ax.get_legend().get_texts())
+
+
 def test_a_plan_s_own_figure_is_copied_not_drawn_again(tmp_path, monkeypatch):
     """plan_figure_of: the plan.png beside a plan.json, where at least as new; a stale one is drawn again."""
     import os
