@@ -10,6 +10,7 @@ skipped on import. KML is written with fastkml; altitudes are relative to the gr
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -89,35 +90,47 @@ def _line(points_geo) -> list[list[float]]:
 def scenario_geojson(scenario: Scenario, planned: list[dict] | None = None, flown=None) -> dict:
     """A FeatureCollection: area, obstacles (re-importable), safe ranges, start, goal, the planned
     path ([{lat, lon, alt}]) and the flown track ((M, 4) t, lat, lon, alt)."""
-    feats = []
+    return {"type": "FeatureCollection", "name": scenario.name,
+            "features": [*_scenario_features(scenario), *_track_features(planned, flown)]}
 
-    def add(geometry, **props):
-        feats.append({"type": "Feature", "geometry": geometry, "properties": props})
 
-    add({"type": "Polygon", "coordinates": [_ring(scenario, _area_ring(scenario))]}, role="area", name=scenario.name,
-        altitude_min=scenario.z_min, altitude_max=scenario.z_max)
+def _feature(geometry, **props) -> dict:
+    return {"type": "Feature", "geometry": geometry, "properties": props}
+
+
+def _scenario_features(scenario: Scenario) -> list[dict]:
+    """The features that depend on the scenario alone: area, obstacles, safe ranges, start, goal."""
+    feats = [_feature({"type": "Polygon", "coordinates": [_ring(scenario, _area_ring(scenario))]}, role="area", name=scenario.name,
+                      altitude_min=scenario.z_min, altitude_max=scenario.z_max)]
     for k, o in enumerate(scenario.obstacles):
         props = {"role": "obstacle", "name": f"obstacle {k}", "radius": o.radius}
         if math.isfinite(o.height):
             props["height"] = o.height
-        add({"type": "Point", "coordinates": [o.lon, o.lat]}, **props)
+        feats.append(_feature({"type": "Point", "coordinates": [o.lon, o.lat]}, **props))
     for q in scenario.polygons:
         ring = [[lo, la] for la, lo in q.outline]
         props = {"role": "obstacle", "name": q.name}
         if math.isfinite(q.height):
             props["height"] = q.height
-        add({"type": "Polygon", "coordinates": [ring + ring[:1]]}, **props)
+        feats.append(_feature({"type": "Polygon", "coordinates": [ring + ring[:1]]}, **props))
     for label, ring in _safe_rings(scenario):
-        add({"type": "Polygon", "coordinates": [ring]}, role="safe_range", name=label, safety_margin=scenario.safety_margin)
+        feats.append(_feature({"type": "Polygon", "coordinates": [ring]}, role="safe_range", name=label,
+                              safety_margin=scenario.safety_margin))
     for role, (lat, lon, alt) in (("start", scenario.start_geo), ("goal", scenario.goal_geo)):
-        add({"type": "Point", "coordinates": [lon, lat, alt]}, role=role)
+        feats.append(_feature({"type": "Point", "coordinates": [lon, lat, alt]}, role=role))
+    return feats
+
+
+def _track_features(planned: list[dict] | None = None, flown=None) -> list[dict]:
+    """The planned path's and the flown track's features (after the scenario's)."""
+    feats = []
     if planned:
-        add({"type": "LineString", "coordinates": _line(planned)}, role="planned_path")
+        feats.append(_feature({"type": "LineString", "coordinates": _line(planned)}, role="planned_path"))
     if flown is not None and len(flown) > 1:
         f = np.asarray(flown, float)
-        add({"type": "LineString", "coordinates": [[float(o), float(a), float(h)] for _, a, o, h in f]}, role="flown_track",
-            t_start=float(f[0, 0]), t_end=float(f[-1, 0]))
-    return {"type": "FeatureCollection", "name": scenario.name, "features": feats}
+        feats.append(_feature({"type": "LineString", "coordinates": [[float(o), float(a), float(h)] for _, a, o, h in f]},
+                              role="flown_track", t_start=float(f[0, 0]), t_end=float(f[-1, 0])))
+    return feats
 
 
 def scenario_kml(scenario: Scenario, planned: list[dict] | None = None, flown=None, flown_start=None) -> str:
@@ -253,21 +266,88 @@ def _scenario_kml(scenario: Scenario, planned=None, flown=None, flown_start=None
 def geojson_text(collection: dict) -> str:
     """A FeatureCollection as JSON text, one feature a line (json's C encoder writes each; with indent=1
     the whole document went through its Python one: 1 s for a 913-obstacle town's 5 MB)."""
+    head = {k: v for k, v in collection.items() if k != "features"}
+    return _collection_text(head, _feature_lines(collection.get("features", [])))
+
+
+def _feature_lines(features) -> str:
     import json
 
-    head = json.dumps({k: v for k, v in collection.items() if k != "features"}, allow_nan=False)
-    features = ",\n".join(json.dumps(f, allow_nan=False) for f in collection.get("features", []))
-    return f'{head[:-1]}{", " if len(head) > 2 else ""}"features": [\n{features}\n]}}\n'
+    return ",\n".join(json.dumps(f, allow_nan=False) for f in features)
 
 
-def write_geo_files(out_dir, scenario: Scenario, planned: list[dict], flown=None, flown_start=None) -> list:
-    """plan.geojson and plan.kml in out_dir (with the flown track when given); returns the paths."""
+def _collection_text(head: dict, lines: str) -> str:
+    """geojson_text's document from its head (the collection less its features) and its features' lines."""
     import json
+
+    head = json.dumps(head, allow_nan=False)
+    return f'{head[:-1]}{", " if len(head) > 2 else ""}"features": [\n{lines}\n]}}\n'
+
+
+@dataclass(frozen=True)
+class GeoParts:
+    """What plan.geojson and plan.kml hold of the scenario alone, nearly all of a map's files: computed
+    ahead, in plan.png's process while this one plans (mission/cli/figure_process.py), and used by
+    write_geo_files only for the scenario they were computed from (``key``, geo_key)."""
+
+    key: tuple
+    geojson: str  # the scenario's features (_scenario_features) as plan.geojson's lines, joined by ",\n"
+    kml: str  # scenario_kml(scenario): the document with no path
+
+
+def geo_key(scenario: Scenario) -> tuple:
+    """Everything of the scenario that its geo files depend on (not its waypoint count, source or
+    description): equal keys, the same files."""
+    return (scenario.name, scenario.frame, tuple(scenario.corner_a), tuple(scenario.corner_b), tuple(scenario.lower.tolist()),
+            tuple(scenario.upper.tolist()), scenario.z_min, scenario.z_max, scenario.safety_margin, scenario.obstacles,
+            scenario.polygons, tuple(scenario.start_geo), tuple(scenario.goal_geo))
+
+
+def scenario_parts(scenario: Scenario) -> GeoParts:
+    """The scenario's GeoParts."""
+    return GeoParts(geo_key(scenario), _feature_lines(_scenario_features(scenario)), scenario_kml(scenario))
+
+
+_KML_END = "  </Document>\n</kml>\n"
+
+
+def _planned_placemark_text(planned: list[dict]) -> str:
+    """The planned path's placemark, as fastkml writes it at the end of the Document (_scenario_kml)."""
+    coords = " ".join(f"{x},{y},{z}" for x, y, z in _line(planned))
+    return ("    <Placemark>\n      <name>planned path</name>\n      <styleUrl>#planned</styleUrl>\n      <ExtendedData>\n"
+            '        <Data name="role">\n          <value>planned_path</value>\n        </Data>\n      </ExtendedData>\n'
+            "      <LineString>\n        <altitudeMode>relativeToGround</altitudeMode>\n"
+            f"        <coordinates>{coords}</coordinates>\n      </LineString>\n    </Placemark>\n")
+
+
+def _texts_from_parts(parts: GeoParts | None, scenario: Scenario, planned, flown) -> tuple[str | None, str | None]:
+    """plan.geojson's and plan.kml's text from ``parts`` where they are this scenario's (None for a file
+    they cannot give: other parts, or, for the kml, a flown track or a path of fewer than two points)."""
+    if parts is None or parts.key != geo_key(scenario):
+        return None, None
+    tracks = _feature_lines(_track_features(planned, flown))
+    geojson = _collection_text({"type": "FeatureCollection", "name": scenario.name},
+                               parts.geojson + (",\n" + tracks if tracks else ""))
+    kml = None
+    if (flown is None or len(flown) <= 1) and parts.kml.endswith(_KML_END):
+        if not planned:
+            kml = parts.kml
+        elif len(planned) >= 2:
+            kml = parts.kml[:-len(_KML_END)] + _planned_placemark_text(planned) + _KML_END
+    return geojson, kml
+
+
+def write_geo_files(out_dir, scenario: Scenario, planned: list[dict], flown=None, flown_start=None,
+                    parts: GeoParts | None = None) -> list:
+    """plan.geojson and plan.kml in out_dir (with the flown track when given); returns the paths.
+    ``parts``: the scenario's GeoParts computed ahead (scenario_parts), used where they are this
+    scenario's; the files are the same either way."""
     from pathlib import Path
 
     from .export import atomic_write
 
     out = Path(out_dir)
-    atomic_write(out / "plan.geojson", geojson_text(scenario_geojson(scenario, planned, flown)))
-    atomic_write(out / "plan.kml", scenario_kml(scenario, planned, flown, flown_start))
+    geojson, kml = _texts_from_parts(parts, scenario, planned, flown)
+    atomic_write(out / "plan.geojson", geojson if geojson is not None else geojson_text(scenario_geojson(scenario, planned, flown)))
+    atomic_write(out / "plan.kml", kml if kml is not None else scenario_kml(scenario, planned, flown, flown_start))
     return [out / "plan.geojson", out / "plan.kml"]

@@ -292,3 +292,43 @@ def test_plan_geojson_text_is_the_collection_one_feature_a_line():
         text = geojson_text(collection)
         assert json.loads(text) == collection
         assert len(text.splitlines()) == len(collection["features"]) + 2 + (not collection["features"])
+
+
+def test_geo_parts_computed_ahead_give_the_same_files_and_only_for_their_own_scenario(tmp_path, monkeypatch):
+    """write_geo_files(parts=scenario_parts(s)): the same plan.geojson and plan.kml as without them, for
+    s or s with another waypoint count (--waypoints auto changes nothing else); for any other scenario
+    (an obstacle moved, another margin, name or band) the parts are ignored and the files computed."""
+    import pickle
+
+    from mstlbo import geofiles
+    from mstlbo.generate import street_grid_scenario
+
+    town = street_grid_scenario(120, 2)
+    parts = pickle.loads(pickle.dumps(geofiles.scenario_parts(pickle.loads(pickle.dumps(town)))))  # as it comes back
+    d = town.to_dict()
+    moved = [dict(o) for o in d["obstacles"]]
+    moved[5]["lat"] += 1e-6
+    others = [scenario_from_dict({**d, **change}, "t") for change in (
+        {"obstacles": moved}, {"safety_margin": d["safety_margin"] + 0.5}, {"name": "another town"},
+        {"altitude": {"min": town.z_min, "max": town.z_max + 1}})]
+    two = [{"lat": town.start_geo[0], "lon": town.start_geo[1], "alt": 5.0}, {"lat": town.goal_geo[0], "lon": town.goal_geo[1], "alt": 6.5}]
+    three = [two[0], {"lat": town.start_geo[0] + 1e-4, "lon": town.goal_geo[1], "alt": 7.25}, two[1]]
+    flown = np.array([[0.0, *town.start_geo], [1.5, *town.goal_geo]])
+
+    def files(scenario, planned, flown=None, parts=None):
+        out = tmp_path / "out"
+        geofiles.write_geo_files(out, scenario, planned, flown, parts=parts)
+        return (out / "plan.geojson").read_bytes(), (out / "plan.kml").read_bytes()
+
+    for scenario in (town, scenario_from_dict({**d, "waypoints": 7}, "t")):
+        assert geofiles.geo_key(scenario) == parts.key
+        for planned in (two, three, []):
+            want = files(scenario, planned)
+            with monkeypatch.context() as m:  # the parts are used: nothing of the scenario is computed again
+                m.setattr(geofiles, "_scenario_features", None)
+                m.setattr(geofiles, "_scenario_kml", None)
+                assert files(scenario, planned, parts=parts) == want
+        assert files(scenario, three, flown, parts) == files(scenario, three, flown)  # a flown track: the kml computed
+    for other in others:
+        assert geofiles.geo_key(other) != parts.key
+        assert files(other, three, parts=parts) == files(other, three)
