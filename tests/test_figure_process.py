@@ -84,3 +84,85 @@ def test_the_command_draws_plan_png_in_the_process_it_forked_first(tmp_path):
     r = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert r.stdout.split()[-3:] == ["0", "True", "False"], r.stdout + r.stderr
     assert (tmp_path / "plan.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_geo_parts_come_from_the_second_process_for_the_scenario_handed_over(tmp_path, planned):
+    """prepare(scenario): the second process computes its geo parts while this one plans; they are the
+    ones computed here, and the drawing after them is the same as ever."""
+    from mstlbo.geofiles import scenario_parts
+
+    scenario, doc = planned
+    with FigureProcess() as figure:
+        figure.prepare(scenario)
+        figure.draw(tmp_path / "aside.png", scenario, doc)  # before the parts are read: the answers queue in order
+        parts = figure.geo_parts()
+        figure.finish()
+    assert parts == scenario_parts(scenario)
+    plan_figure(tmp_path / "here.png", scenario, doc)
+    assert (tmp_path / "aside.png").read_bytes() == (tmp_path / "here.png").read_bytes()
+    assert no_children_left()
+
+
+def test_a_second_process_that_dies_early_leaves_the_work_here_and_nothing_running(tmp_path, planned):
+    """Killed before its answers (or cut off in the middle of one, or answering nonsense), the second
+    process gives no parts and no figure: the files are computed and drawn here, and nothing is left."""
+    from mission.cli import figure_process as fp
+
+    scenario, doc = planned
+    with FigureProcess() as figure:  # dead before the scenario goes over
+        os.kill(figure.pid, signal.SIGKILL)
+        figure.prepare(scenario)
+        assert figure.geo_parts() is None
+        figure.draw(tmp_path / "a.png", scenario, doc)
+        figure.finish()
+    assert (tmp_path / "a.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with FigureProcess() as figure:  # dead after the scenario went over
+        figure.prepare(scenario)
+        os.kill(figure.pid, signal.SIGKILL)
+        assert figure.geo_parts() is None
+        figure.draw(tmp_path / "b.png", scenario, doc)
+        figure.finish()
+    assert (tmp_path / "b.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    import pickle
+
+    for broken, error in ((fp._HEADER.pack(1000) + b"\x80\x05short", EOFError), (fp._HEADER.pack(4) + b"junk", pickle.UnpicklingError),
+                          (fp._HEADER.pack(1000)[:3], EOFError)):
+        r, w = os.pipe()
+        os.write(w, broken)
+        os.close(w)
+        with pytest.raises(error):  # a message cut off, or not a pickle (FigureProcess._answer: no answer)
+            fp._recv(r)
+        os.close(r)
+    r, w = os.pipe()
+    os.close(w)
+    assert fp._recv(r) is None  # the pipe's end between messages: no more jobs
+    os.close(r)
+    assert no_children_left()
+
+
+def test_a_plan_that_fails_after_the_scenario_went_over_leaves_no_process(tmp_path):
+    """plan_only hands the scenario over before planning; a plan refused after that (--max-fes 0) ends
+    the second process with the command, files or not."""
+    from mission.cli import main
+
+    assert main(["--plan-only", "--no-progress", "--max-fes", "0", "--out", str(tmp_path)]) == 2
+    assert no_children_left()
+    assert not tmp_path.exists() or not list(tmp_path.iterdir())
+
+
+def test_the_command_s_geo_files_are_the_ones_computed_here(tmp_path):
+    """As a command, plan.geojson and plan.kml (their scenario part computed in the second process) are the
+    files write_geo_files writes from plan.json's scenario and waypoints alone."""
+    import json
+
+    from mstlbo.geofiles import write_geo_files
+    from mstlbo.scenario import scenario_from_dict
+
+    r = subprocess.run([sys.executable, "-m", "mission.cli", "--plan-only", "--no-progress", "--max-fes", "3000", "--out",
+                        str(tmp_path / "cmd")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "cmd" / "plan.json").read_text())
+    write_geo_files(tmp_path / "here", load_scenario(None), doc["waypoints"])
+    assert scenario_from_dict(doc["scenario"], "plan.json").n_waypoints == load_scenario(None).n_waypoints
+    for name in ("plan.geojson", "plan.kml"):
+        assert (tmp_path / "cmd" / name).read_bytes() == (tmp_path / "here" / name).read_bytes()

@@ -56,12 +56,16 @@ def default_run_dir(name: str) -> Path:
     return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{name}"
 
 
-def plan_from_args(args):
+def plan_from_args(args, loaded=None):
     """Load the scenario and plan it as the command line says: (scenario, plan document, result, the
-    reference Optimum the plan was measured against, for write_plan_files)."""
+    reference Optimum the plan was measured against, for write_plan_files). ``loaded``: --scenario's
+    file already loaded (plan_only hands it to plan.png's process first), with its waypoints still to
+    resolve."""
     from mstlbo.planning import plan_with_reference
 
-    scenario = with_waypoints(load_scenario(args.scenario), getattr(args, "waypoints", None), getattr(args, "flight_allowance", 0.0))
+    if loaded is None:
+        loaded = load_scenario(args.scenario)
+    scenario = with_waypoints(loaded, getattr(args, "waypoints", None), getattr(args, "flight_allowance", 0.0))
     if args.max_fes < 1:
         raise UsageError(f"--max-fes must be >= 1, got {args.max_fes}")
     if args.flight_allowance < 0:
@@ -114,7 +118,8 @@ def write_plan_files(out: Path, doc, scenario, items: list[Item], result=None, r
     """plan.json and plan.png (mstlbo); mission.waypoints and mission.plan (QGroundControl) written
     from the items that are uploaded; plan.geojson and plan.kml (the flown track is added to both
     after a flight, by the analysis). ``reference``: plan_from_args' Optimum (else computed again).
-    ``figure``: a figure_process.FigureProcess to draw plan.png while the rest is written;
+    ``figure``: a figure_process.FigureProcess to draw plan.png while the rest is written (and whose
+    geo parts, computed ahead from the scenario, go into the geo files where they are this scenario's);
     ``figure_source``: the plan's own plan.png, copied instead (plan_figure_of)."""
     from mstlbo.geofiles import write_geo_files
     from mstlbo.planning import write_outputs
@@ -122,7 +127,7 @@ def write_plan_files(out: Path, doc, scenario, items: list[Item], result=None, r
     try:
         files = write_outputs(out, doc, scenario, result, reference, draw=figure and figure.draw, figure_source=figure_source)
         missions = write_mission_files(out, scenario, items)
-        geo = write_geo_files(out, scenario, doc["waypoints"])
+        geo = write_geo_files(out, scenario, doc["waypoints"], parts=None if figure is None else figure.geo_parts())
         if figure is not None:
             figure.finish()
         return [*files, *missions, *geo]

@@ -1,16 +1,23 @@
-"""plan.png drawn by a second process, started before the plan and ready when the plan is.
+"""plan.png drawn, and the geo files' scenario part computed, by a second process started before the plan.
 
 Why: importing matplotlib (0.3-0.5 s) and drawing plan.png (0.25 s) were half of `plan-and-fly
 --plan-only`'s time (docs/profile.md), and neither needs the plan until the drawing itself. With a
 second core, a process forked at the start imports matplotlib while this one plans, then draws
-while this one writes the other files.
+while this one writes the other files. On a map, nearly all of plan.geojson and plan.kml (the area,
+obstacles and safe ranges: 5 MB, 0.5-0.7 s for a town of a thousand obstacles) depends on the
+scenario alone: ``prepare(scenario)`` hands the loaded scenario over as soon as it is loaded, and
+the second process computes those parts (mstlbo.geofiles.scenario_parts) while this one resolves
+``--waypoints auto`` and plans; ``geo_parts()`` gives them to write_geo_files, which uses them only
+for the very scenario they were computed from.
 
 The command line forks it first thing (``prestart``, from mission/cli/__init__.py), before its own
 imports, so that the two processes import side by side; called from Python, ``plan_only`` forks it.
 Only on Linux (fork) with two or more cores; elsewhere, and whenever the second process fails for
-any reason but the disk's, plan.png is drawn here, as before. A disk error comes back as the
-OSError it was, so the command reports it as it always has. The second process never outlives the
-command: it reads its one job from a pipe and exits at the pipe's end, whether a job came or not.
+any reason but the disk's, plan.png is drawn here and the geo files computed here, as before. A disk
+error comes back as the OSError it was, so the command reports it as it always has (this process
+writes the geo files itself). The second process never outlives the command: it reads its jobs
+(length-prefixed pickles: the scenario, then the drawing) from a pipe and exits at the pipe's end,
+whether jobs came or not; its answers come back the same way on a second pipe.
 """
 from __future__ import annotations
 
@@ -20,11 +27,15 @@ import os
 import pickle
 import select
 import signal
+import struct
 import sys
+import threading
 
 # How long to wait for the drawing before drawing here instead (a few seconds is normal).
 ANSWER_TIMEOUT_S = 60.0
 _prestarted = None  # the command line's FigureProcess, until plan_only takes it
+JOB_PIPE_BYTES = 1 << 20  # room for a map's scenario (176 kB for 913 obstacles) while the second process still imports
+_HEADER = struct.Struct("<Q")  # each message: its pickle's length, then the pickle
 
 
 def _worth() -> bool:
@@ -49,14 +60,20 @@ def _end_unclaimed() -> None:
 
 
 class FigureProcess:
-    """``draw(path, scenario, document, optimum_path)`` hands plan.png to the second process;
-    ``finish()`` waits for it. Use as a context manager (``start()``), which ends the process."""
+    """``prepare(scenario)`` hands the loaded scenario over (its geo parts are computed there);
+    ``geo_parts()`` waits for them (None where they did not come); ``draw(path, scenario, document,
+    optimum_path)`` hands plan.png over; ``finish()`` waits for it. Use as a context manager
+    (``start()``), which ends the process."""
 
     def __init__(self):
         self._job = None
+        self._parts_due = False  # a scenario went over and its parts' answer is still in the pipe
+        self._parts = None
+        self._broken = False  # the second process failed or was ended: nothing more comes from it
         sys.stdout.flush()
         sys.stderr.flush()  # a forked process would write what is buffered a second time
         job_r, self._job_w = os.pipe()
+        _grow(self._job_w)
         self._answer_r, answer_w = os.pipe()
         self.pid = os.fork()
         if self.pid == 0:
@@ -76,21 +93,44 @@ class FigureProcess:
             return figure
         return cls() if _worth() else _Here()
 
+    def prepare(self, scenario) -> None:
+        """Hand the loaded scenario over: the second process computes its geo parts meanwhile."""
+        if self._job_w is None or self._parts_due:
+            return
+        try:
+            _send(self._job_w, ("scenario", scenario))
+            self._parts_due = True
+        except OSError:  # the process is gone: the geo files are computed here
+            pass
+
+    def geo_parts(self):
+        """The prepared scenario's mstlbo.geofiles.GeoParts, or None (none prepared, or the second
+        process failed at them: write_geo_files then computes the files here)."""
+        if self._parts_due:
+            self._parts_due = False
+            answer = self._answer()
+            if answer and answer[0] == "parts":
+                self._parts = answer[1]
+            elif not answer or answer[0] != "parts-error":
+                self._broken = True
+        return self._parts
+
     def draw(self, path, scenario, document, optimum_path=None) -> None:
         self._job = (path, scenario, document, optimum_path)
-        try:
-            with os.fdopen(self._job_w, "wb") as job:
-                pickle.dump(self._job, job, protocol=pickle.HIGHEST_PROTOCOL)
-        except OSError:  # the process is gone: finish() draws here
-            pass
-        self._job_w = None
+        if self._job_w is not None:
+            try:
+                _send(self._job_w, ("draw", self._job))
+            except OSError:  # the process is gone: finish() draws here
+                pass
+        self._close_jobs()
 
     def finish(self) -> None:
         """Wait for plan.png; raise the OSError the second process met writing it; draw it here if
         the process failed in any other way (its error, if it is ours, then shows here as usual)."""
         if self._job is None:
             return
-        answer = self._answer()
+        self.geo_parts()  # the answers come in order: the parts' first
+        answer = None if self._broken else self._answer()
         if answer and answer[0] == "ok":
             return
         if answer and answer[0] == "oserror":
@@ -100,20 +140,29 @@ class FigureProcess:
         plan_figure(*self._job)
 
     def _answer(self):
+        """The next answer, or None where none comes (the process ended, failed or is stuck)."""
+        if self._broken:
+            return None
         ready, _, _ = select.select([self._answer_r], [], [], ANSWER_TIMEOUT_S)
-        if not ready:  # stuck: end it, and draw here
+        if not ready:  # stuck: end it, and do its work here
             os.kill(self.pid, signal.SIGKILL)
+            self._broken = True
             return None
-        data = _read_all(self._answer_r)
         try:
-            return pickle.loads(data) if data else None
-        except (pickle.UnpicklingError, EOFError):
-            return None
+            answer = _recv(self._answer_r)
+        except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ImportError, IndexError):
+            answer = None
+        if answer is None:
+            self._broken = True
+        return answer
 
-    def close(self) -> None:
-        if self._job_w is not None:  # no job came (the plan failed): the pipe's end tells it to go
+    def _close_jobs(self) -> None:
+        if self._job_w is not None:  # the pipe's end tells it there are no more jobs
             os.close(self._job_w)
             self._job_w = None
+
+    def close(self) -> None:
+        self._close_jobs()
         if self._answer_r is not None:
             os.close(self._answer_r)
             self._answer_r = None
@@ -126,14 +175,20 @@ class FigureProcess:
         return self
 
     def __exit__(self, *exc):
-        if exc[0] is not None and self._job is not None:
-            os.kill(self.pid, signal.SIGTERM)  # this command failed: its figure is not wanted
+        if exc[0] is not None and (self._job is not None or self._parts_due):
+            os.kill(self.pid, signal.SIGTERM)  # this command failed: its figure and parts are not wanted
         self.close()
         return False
 
 
 class _Here:
-    """The same interface, drawing in this process."""
+    """The same interface, drawing in this process (and no geo parts ahead: the files are computed here)."""
+
+    def prepare(self, scenario) -> None:
+        pass
+
+    def geo_parts(self):
+        return None
 
     def draw(self, path, scenario, document, optimum_path=None) -> None:
         from mstlbo.figures import plan_figure
@@ -150,34 +205,100 @@ class _Here:
         return False
 
 
-def _read_all(fd: int) -> bytes:
-    """Everything written to the pipe until its write end closes."""
-    chunks = []
-    while chunk := os.read(fd, 1 << 16):
+def _grow(fd: int) -> None:
+    """Make the pipe JOB_PIPE_BYTES deep where Linux allows it (else it stays as it is: a write then
+    waits for the reader, no more)."""
+    import fcntl
+
+    try:
+        fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, JOB_PIPE_BYTES)
+    except (OSError, AttributeError):
+        pass
+
+
+def _send(fd: int, message) -> None:
+    """One message: the pickle's length, then the pickle, all of it."""
+    data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    view = memoryview(_HEADER.pack(len(data)) + data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def _read_exactly(fd: int, n: int) -> bytes | None:
+    """n bytes from the pipe; None at its end before the first; EOFError at its end after some."""
+    chunks, left = [], n
+    while left:
+        chunk = os.read(fd, min(left, 1 << 20))
+        if not chunk:
+            if left == n:
+                return None
+            raise EOFError(f"the pipe ended {left} bytes short of a message")
         chunks.append(chunk)
+        left -= len(chunk)
     return b"".join(chunks)
 
 
+def _recv(fd: int):
+    """The next message, or None at the pipe's end (between messages)."""
+    header = _read_exactly(fd, _HEADER.size)
+    if header is None:
+        return None
+    (n,) = _HEADER.unpack(header)
+    data = _read_exactly(fd, n)
+    if data is None and n:
+        raise EOFError("the pipe ended after a message's length")
+    return pickle.loads(data or b"")
+
+
 def _serve(job_r: int, answer_w: int) -> None:
-    """The second process: import matplotlib, wait for the job, draw, answer, exit."""
+    """The second process: import matplotlib; then, job by job until the pipe's end, compute a
+    scenario's geo parts or draw plan.png and answer; exit."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C ends it at once; the command reports it
     gc.disable()  # a short job making no cycles worth collecting (as mission.cli's own imports)
-    answer = None
+    parts_sent = None  # the thread writing a map's parts (megabytes: the command reads them only when it writes the files)
     try:
         from mstlbo.figures import plan_figure, warm_up
 
-        if not select.select([job_r], [], [], 0)[0]:
-            warm_up()  # the job is not here yet: load the fonts meanwhile
-        job = _read_all(job_r)
-        if job:
-            plan_figure(*pickle.loads(job))
-            answer = ("ok",)
-    except OSError as exc:
-        answer = ("oserror", exc.errno, exc.strerror, exc.filename)
-    except BaseException as exc:  # noqa: BLE001 - the command draws here instead, where its error shows
-        answer = ("error", repr(exc))
-    try:
-        if answer is not None:
-            os.write(answer_w, pickle.dumps(answer))
+        warmed = False
+        while True:
+            if not warmed and not select.select([job_r], [], [], 0)[0]:
+                warm_up()  # no job here yet: load the fonts meanwhile
+                warmed = True
+            message = _recv(job_r)
+            if message is None:
+                break
+            kind, body = message
+            if kind == "scenario":
+                try:
+                    from mstlbo.geofiles import scenario_parts
+
+                    answer = ("parts", scenario_parts(body))
+                except BaseException as exc:  # noqa: BLE001 - the command computes them itself
+                    answer = ("parts-error", repr(exc))
+                parts_sent = threading.Thread(target=_send_quietly, args=(answer_w, answer), daemon=True)
+                parts_sent.start()
+            elif kind == "draw":
+                try:
+                    plan_figure(*body)
+                    answer = ("ok",)
+                except OSError as exc:
+                    answer = ("oserror", exc.errno, exc.strerror, exc.filename)
+                except BaseException as exc:  # noqa: BLE001 - the command draws here instead, where its error shows
+                    answer = ("error", repr(exc))
+                if parts_sent is not None:
+                    parts_sent.join()  # the answers go in order
+                    parts_sent = None
+                _send(answer_w, answer)
+    except BaseException:  # noqa: BLE001 - a broken pipe or message: the command, finding no answer, does the work itself
+        pass
     finally:
+        if parts_sent is not None:
+            parts_sent.join()  # the command reads them, or closes its end
         os._exit(0)  # not sys.exit: the command's own exit handlers and buffers are not this process's
+
+
+def _send_quietly(fd: int, message) -> None:
+    try:
+        _send(fd, message)
+    except OSError:  # the command closed its end (it failed, or ended without the files)
+        pass

@@ -26,7 +26,7 @@ from mstlbo.algorithms import ALGORITHMS
 from mstlbo.budget import DEFAULT_MAX_FES
 from mstlbo.planning import DEFAULT_FLIGHT_ALLOWANCE, DEFAULT_POLISH, DEFAULT_RESTARTS
 from mstlbo.problem import COLLISION_MODELS
-from mstlbo.scenario import ScenarioError
+from mstlbo.scenario import ScenarioError, load_scenario
 
 from ..items import DEFAULT_END, DEFAULT_SPEED_M_S, END_ACTIONS, build_mission
 from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UsageError, die, plan_from_args, run_dir_for, stdout_to_devnull,
@@ -123,7 +123,9 @@ def plan_only(args) -> int:
     from .figure_process import FigureProcess
 
     with FigureProcess.start() as figure:  # plan.png's process imports matplotlib while this one plans
-        scenario, doc, result, reference = plan_from_args(args)
+        loaded = load_scenario(args.scenario)
+        figure.prepare(loaded)  # and computes the geo files' scenario part while --waypoints auto is resolved here
+        scenario, doc, result, reference = plan_from_args(args, loaded)
         out = run_dir_for(args, scenario.name)
         files = write_plan_files(out, doc, scenario, build_mission(doc["waypoints"], args.speed, args.end), result, reference,
                                  figure)
