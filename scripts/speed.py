@@ -131,7 +131,8 @@ def main(argv=None) -> int:
         out, _, _ = _child((ROOT, {"PLAN_AND_FLY_AOT": "0"}), [sys.executable, "-c", AOT_VS_JIT, str(args.aot_vs_jit)])
         print(out.stdout.strip())
     for k in range(args.timeline):
-        out, wall, _ = _child((ROOT, {}), [sys.executable, "-c", TIMELINE, str(k + 1)])
+        scenario = [] if args.scenario is None or args.scenario.startswith("random:") else [str(Path(args.scenario).resolve())]
+        out, wall, _ = _child((ROOT, {}), [sys.executable, "-c", TIMELINE, str(k + 1), *scenario])
         print(f"plan-only timeline, s from the start (process exit {wall:.2f}):", out.stdout.strip())
     return 0
 
@@ -262,16 +263,22 @@ def traced(job_r, answer_w):
         mark("plan.png", "job here"); draw(*a); mark("plan.png", "drawn")
         os.write(w, repr(marks).encode())
     mstlbo.figures.plan_figure = timed
+    import mstlbo.geofiles
+    parts = mstlbo.geofiles.scenario_parts
+    def parted(*a):
+        mark("plan.png", "scenario here"); got = parts(*a); mark("plan.png", "geo parts computed"); return got
+    mstlbo.geofiles.scenario_parts = parted
     serve(job_r, answer_w)
 fp._serve = traced
 out = tempfile.mkdtemp()
-sys.argv = ["plan-and-fly", "--plan-only", "--no-progress", "--seed", sys.argv[1], "--out", out]
+sys.argv = ["plan-and-fly", "--plan-only", "--no-progress", "--seed", sys.argv[1], "--out", out,
+            *(["--scenario", sys.argv[2]] if len(sys.argv) > 2 else [])]
 import mission.cli
 mark("planner", "imported")
 main = sys.modules["mission.cli.main"]
 plan_from_args, finish = main.plan_from_args, fp.FigureProcess.finish
-def planned(args):
-    mark("planner", "planning"); got = plan_from_args(args); mark("planner", "planned"); return got
+def planned(*a):
+    mark("planner", "planning"); got = plan_from_args(*a); mark("planner", "planned"); return got
 def finished(self):
     mark("planner", "other files written"); finish(self); mark("planner", "plan.png written")
 main.plan_from_args, fp.FigureProcess.finish = planned, finished
