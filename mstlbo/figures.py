@@ -25,35 +25,16 @@ def draw_top_view(ax, scenario: Scenario, paths: dict[str, np.ndarray], optimum_
 
     lo, hi = scenario.lower, scenario.upper
     ax.add_patch(_rect(lo, hi))
-    # A map's thousands of patches go in as one collection, drawn the same: one by one, add_patch
-    # measured each one's Bezier extent for the data limits (set below anyway), 4-5 s on a town.
     many = scenario.n_obstacles >= BEST_LEGEND_UP_TO
-    patches = [] if many else None
-    add = patches.append if many else ax.add_patch
-    # On a map, an obstacle a flight can pass over (its top plus the margin below the band's top) is
-    # drawn lighter, and no footprint is labelled with its height: hundreds of labels at a map's scale
-    # were unreadable clutter (and 0.58 s of a town's 0.9 s drawing).
-    ceiling = scenario.z_max - scenario.safety_margin
-    low_poles = low_prisms = False
-    for o in scenario.obstacles:
-        low = many and o.height < ceiling
-        low_poles |= low
-        add(_circle((o.east, o.north), o.radius, fill=True, color=POLE_COLOUR, alpha=LOW_ALPHA if low else 0.8))
-        add(_circle((o.east, o.north), o.radius + scenario.safety_margin, fill=False, ls="--", color=POLE_COLOUR,
-                    alpha=LOW_ALPHA if low else None))
-    for q in scenario.polygons:
-        low = many and q.height < ceiling
-        low_prisms |= low
-        draw_prism(ax, q, scenario.safety_margin, patches, label=not many, low=low)
     if many:
-        from matplotlib.collections import PatchCollection
-        from matplotlib.patches import Patch
-
-        ax.add_collection(PatchCollection(patches, match_original=True), autolim=False)
-        keys = [Patch(color=colour, alpha=LOW_ALPHA, label=f"{kind} lower than {ceiling:g} m: can be flown over")
-                for kind, colour, shown in (("poles", POLE_COLOUR, low_poles), ("footprints", PRISM_COLOUR, low_prisms)) if shown]
+        keys = _draw_map_obstacles(ax, scenario)
     else:
         keys = []
+        for o in scenario.obstacles:
+            ax.add_patch(_circle((o.east, o.north), o.radius, fill=True, color=POLE_COLOUR, alpha=0.8))
+            ax.add_patch(_circle((o.east, o.north), o.radius + scenario.safety_margin, fill=False, ls="--", color=POLE_COLOUR))
+        for q in scenario.polygons:
+            draw_prism(ax, q, scenario.safety_margin)
     if optimum_path is not None:
         ax.plot(optimum_path[:, 0], optimum_path[:, 1], color="0.55", lw=1, ls=":", label=optimum_label(optimum_exact))
     for (label, p), colour in zip(paths.items(), ("#d4a017", "#7b2d8e", "#1f77b4", "#d62728")):
@@ -76,6 +57,49 @@ def draw_top_view(ax, scenario: Scenario, paths: dict[str, np.ndarray], optimum_
         ax.legend([*handles, *keys], [*labels, *(k.get_label() for k in keys)], loc=loc, fontsize=7)
     else:
         ax.legend(loc=loc, fontsize=7)
+
+
+def _draw_map_obstacles(ax, scenario: Scenario) -> list:
+    """A map's obstacles and safe ranges as four collections built from the outlines' vertices (no patch
+    objects: making a town's 3,000 patches and their collection was half of its drawing); an obstacle
+    a flight can pass over (its top plus the margin below the band's top) lighter, and no footprint
+    labelled with its height (hundreds of labels at a map's scale were unreadable clutter, and 0.58 s
+    of a town's 0.9 s drawing). Returns the legend keys of the lighter kinds drawn."""
+    import shapely
+    from matplotlib.collections import EllipseCollection, PolyCollection
+    from matplotlib.colors import to_rgba
+    from matplotlib.patches import Patch
+
+    ceiling = scenario.z_max - scenario.safety_margin
+    margin = scenario.safety_margin
+    keys = []
+
+    def colours(colour, low, alpha):
+        return [to_rgba(colour, LOW_ALPHA if k else alpha) for k in low]
+
+    if scenario.obstacles:
+        low = scenario.heights < ceiling
+        xy, r = scenario.centers, scenario.radii
+        for widths, fill in ((2 * r, True), (2 * (r + margin), False)):
+            faces = colours(POLE_COLOUR, low, 0.8) if fill else "none"
+            edges = colours(POLE_COLOUR, low, 0.8) if fill else colours(POLE_COLOUR, low, 1.0)
+            ax.add_collection(EllipseCollection(widths, widths, np.zeros(len(r)), units="xy", offsets=xy,
+                                                offset_transform=ax.transData, facecolors=faces, edgecolors=edges,
+                                                linestyles="solid" if fill else "--", linewidths=1.0), autolim=False)
+        if low.any():
+            keys.append(Patch(color=POLE_COLOUR, alpha=LOW_ALPHA, label=f"poles lower than {ceiling:g} m: can be flown over"))
+    if scenario.polygons:
+        low = np.array([q.height < ceiling for q in scenario.polygons])
+        grown = shapely.buffer(np.array([q.shape for q in scenario.polygons], dtype=object), margin, quad_segs=16)
+        footprints = [np.asarray(q.xy) for q in scenario.polygons]
+        ranges = [np.asarray(g.exterior.coords) for g in grown]
+        ax.add_collection(PolyCollection(footprints, closed=True, facecolors=colours(PRISM_COLOUR, low, 0.8),
+                                         edgecolors=colours(PRISM_COLOUR, low, 0.8), linewidths=1.0), autolim=False)
+        ax.add_collection(PolyCollection(ranges, closed=True, facecolors="none", edgecolors=colours(PRISM_COLOUR, low, 1.0),
+                                         linestyles="--", linewidths=1.0), autolim=False)
+        if low.any():
+            keys.append(Patch(color=PRISM_COLOUR, alpha=LOW_ALPHA, label=f"footprints lower than {ceiling:g} m: can be flown over"))
+    return keys
 
 
 def draw_prism(ax, prism, margin: float, patches: list | None = None, label: bool = True, low: bool = False) -> None:

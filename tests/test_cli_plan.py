@@ -255,10 +255,11 @@ def test_waypoints_auto_takes_one_per_turn_of_the_way_round(tmp_path):
     assert r.returncode == 2 and "three.json: waypoints: must be an integer" in r.stderr and r.stderr.count("\n") == 1
 
 
-def test_a_map_s_top_view_is_one_collection_of_every_obstacle_and_safe_range():
-    """From figures.BEST_LEGEND_UP_TO obstacles on, the obstacles and safe ranges are one collection (two
-    paths per obstacle) and the legend sits upper left; a small scene keeps its patches and "best"."""
-    from matplotlib.collections import PatchCollection
+def test_a_map_s_top_view_is_four_collections_of_every_obstacle_and_safe_range():
+    """From figures.BEST_LEGEND_UP_TO obstacles on, the poles, their safe ranges, the footprints and
+    theirs are four collections (one item per obstacle each, no patches) and the legend sits upper
+    left; a small scene keeps its patches and "best"."""
+    from matplotlib.collections import EllipseCollection, PolyCollection
     from matplotlib.figure import Figure
 
     from mstlbo import figures
@@ -266,12 +267,13 @@ def test_a_map_s_top_view_is_one_collection_of_every_obstacle_and_safe_range():
     from mstlbo.scenario import load_scenario
 
     town = street_grid_scenario(100, 1)
-    assert town.n_obstacles >= figures.BEST_LEGEND_UP_TO
+    assert town.n_obstacles >= figures.BEST_LEGEND_UP_TO and town.obstacles and town.polygons
     for sc, many in ((town, True), (load_scenario(None), False)):
         ax = Figure().subplots()
         figures.draw_top_view(ax, sc, {"plan": np.array([sc.start, sc.goal])})
-        cols = [c for c in ax.collections if isinstance(c, PatchCollection)]
-        assert len(cols) == many and (not many or len(cols[0].get_paths()) == 2 * sc.n_obstacles)
+        circles = [len(c.get_offsets()) for c in ax.collections if isinstance(c, EllipseCollection)]
+        outlines = [len(c.get_paths()) for c in ax.collections if type(c) is PolyCollection]  # (a Quiver is one too)
+        assert (circles, outlines) == (([len(sc.obstacles)] * 2, [len(sc.polygons)] * 2) if many else ([], []))
         assert len(ax.patches) == 1 + (0 if many else 2 * sc.n_obstacles)  # the area's rectangle
         assert ax.get_legend()._loc == (2 if many else 0)  # 2: upper left, 0: best
 
@@ -295,8 +297,10 @@ def test_a_map_s_footprints_carry_no_height_labels_and_what_can_be_flown_over_is
     ax = Figure().subplots()
     figures.draw_top_view(ax, town, {"plan": np.array([town.start, town.goal])})
     assert not ax.texts
-    fills = ax.collections[0].get_facecolors()[0::2, 3]  # each obstacle's filled patch, then its safe range
-    assert list(np.isclose(fills, figures.LOW_ALPHA)) == low
+    # The poles' discs, their safe ranges, the footprints, theirs: each obstacle's fill, and its safe range's line.
+    fills = np.concatenate([ax.collections[0].get_facecolors()[:, 3], ax.collections[2].get_facecolors()[:, 3]])
+    lines = np.concatenate([ax.collections[1].get_edgecolors()[:, 3], ax.collections[3].get_edgecolors()[:, 3]])
+    assert list(np.isclose(fills, figures.LOW_ALPHA)) == low and list(np.isclose(lines, figures.LOW_ALPHA)) == low
     labels = ax.get_legend().get_texts()
     kinds = {t.get_text().split()[0] for t in labels if "can be flown over" in t.get_text()}
     assert kinds == {k for k, shown in (("poles", any(low[:len(town.obstacles)])), ("footprints", any(low[len(town.obstacles):])))
