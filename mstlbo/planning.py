@@ -9,7 +9,7 @@ from .budget import DEFAULT_MAX_FES, OptimizeResult
 from .export import plan_document, write_plan
 from .optimum import optimum as reference_optimum
 from .problem import PathProblem, Weights
-from .restarts import explore_then_polish
+from .restarts import Alongside, explore_then_polish
 from .scenario import Scenario, ScenarioError, with_safety_margin
 
 
@@ -59,9 +59,10 @@ def polish_share(restarts: int, max_fes: int, polish: float | None = None) -> fl
 
 def run_strategy(problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, seed=None, algorithm: str = "mstlbo",
                  restarts: int = DEFAULT_RESTARTS, polish: float | None = None, progress=None,
-                 routes: bool | None = None, workers: int = 1) -> OptimizeResult:
+                 routes: bool | None = None, workers: int = 1, alongside=None) -> OptimizeResult:
     """R runs of ``algorithm`` then a polish of the best (polish_share), all within ``max_fes``;
-    ``workers`` runs at once (mstlbo.restarts: the same result).
+    ``workers`` runs at once (mstlbo.restarts: the same result); ``alongside``: a restarts.Alongside
+    for a worker beside the polish.
 
     routes: start the first ROUTE_RUNS_SHARE of the runs from the roadmap's diverse routes
     (mstlbo.routes); default: with restarts, not for the paper's single run."""
@@ -73,19 +74,21 @@ def run_strategy(problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, seed=None
 
         seeds = route_seeds(problem, max(1, int(restarts * ROUTE_RUNS_SHARE)))
     return explore_then_polish(ALGORITHMS[algorithm], problem, max_fes, seed, restarts, share, progress=progress,
-                               routes=seeds, polish_top=DEFAULT_POLISH_TOP if seeds else 1, workers=workers, **options)
+                               routes=seeds, polish_top=DEFAULT_POLISH_TOP if seeds else 1, workers=workers, alongside=alongside,
+                               **options)
 
 
 def optimise(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_fes: int = DEFAULT_MAX_FES,
              collision: str = "segment", weights: Weights | None = None, progress: bool = False,
              restarts: int = 1, polish: float | None = None, routes: bool | None = None,
-             workers: int = 1) -> tuple[PathProblem, OptimizeResult]:
+             workers: int = 1, alongside=None) -> tuple[PathProblem, OptimizeResult]:
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algorithm!r}; choose from {', '.join(ALGORITHMS)}")
     problem = PathProblem(scenario, collision=collision, weights=weights or Weights())
     bar = TqdmProgress(f"{algorithm} seed {seed}", max_fes, enabled=progress)
     try:
-        result = run_strategy(problem, max_fes, seed, algorithm, restarts, polish, progress=bar, routes=routes, workers=workers)
+        result = run_strategy(problem, max_fes, seed, algorithm, restarts, polish, progress=bar, routes=routes, workers=workers,
+                              alongside=alongside)
     finally:
         bar.close()
     return problem, result
@@ -137,10 +140,13 @@ def plan_with_reference(scenario: Scenario, algorithm: str = "mstlbo", seed: int
 
         scenario = with_waypoints(scenario, None, with_allowance(scenario, allowance))
     planning = with_allowance(scenario, allowance)
+    # The reference optimum (it does not depend on the plan) is computed by a worker beside the polish
+    # runs, where they run side by side (the slower polish leaves a core waiting); else here, after.
+    reference = Alongside(lambda: reference_optimum(planning))
     problem, result = optimise(planning, algorithm, seed, max_fes, collision, progress=progress, restarts=restarts,
-                               polish=polish, routes=routes, workers=workers)
+                               polish=polish, routes=routes, workers=workers, alongside=reference)
     try:
-        opt = reference_optimum(planning)
+        opt = reference.value()
     except ValueError:
         opt = None  # no collision-free path exists at all; the plan will say feasible: false
     doc = plan_document(scenario, result, opt, collision, problem.weights)

@@ -58,10 +58,37 @@ def _independent_runs(algorithm, problem, max_fes, seed, runs, progress, routes,
     return _placed_runs(algorithm, jobs, 0, 0, float("inf"), progress, max_fes, workers)
 
 
-def _placed_runs(algorithm, jobs, offset: int, iterations: int, best: float, progress, max_fes: int, workers: int):
+class Alongside:
+    """fn() computed by a forked worker beside the polish runs, where one core would otherwise wait for
+    the slower of them (explore_then_polish; mstlbo.planning's reference optimum, 0.1 s of a town's
+    plan); where no worker computed it (the runs one after another), ``value()`` computes it here.
+    ``value()`` returns what fn returned, or raises what it raised."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self._outcome = None
+
+    def run(self):
+        try:
+            return ("value", self.fn())
+        except Exception as exc:  # noqa: BLE001 - handed to value()'s caller, as if fn had run there
+            return ("error", exc)
+
+    def value(self):
+        if self._outcome is None:
+            self._outcome = self.run()
+        kind, value = self._outcome
+        if kind == "error":
+            raise value
+        return value
+
+
+def _placed_runs(algorithm, jobs, offset: int, iterations: int, best: float, progress, max_fes: int, workers: int,
+                 alongside: Alongside | None = None):
     """The runs ``jobs`` ((problem, max_fes, seed, options) each) one after another, each placed after
     the ones before it in the budget (from ``offset`` evaluations and ``iterations`` iterations, the
-    best so far ``best``); ``workers`` of them at once where side_by_side can (the same results)."""
+    best so far ``best``); ``workers`` of them at once where side_by_side can (the same results), and
+    then ``alongside`` too, by the first worker free."""
     results = []
     forked = side_by_side(workers, len(jobs))
 
@@ -78,14 +105,22 @@ def _placed_runs(algorithm, jobs, offset: int, iterations: int, best: float, pro
         return algorithm(problem, max_fes=share, seed=seed, progress=tick, **opts)
 
     if forked:
-        for r in _forked_map(run, jobs, workers):
-            placed(r)
+        tasks = [(run, *job) for job in jobs] + ([(alongside.run,)] if alongside is not None else [])
+        for k, r in enumerate(_forked_map(_call, tasks, workers)):
+            if k < len(jobs):
+                placed(r)
+            else:
+                alongside._outcome = r
         return results
     for job in jobs:
         off = offset
         tick = None if progress is None else (lambda f, m, b, off=off, top=best: progress(off + f, max_fes, min(b, top)))
         placed(run(*job, tick))
     return results
+
+
+def _call(fn, *args):
+    return fn(*args)
 
 
 def side_by_side(workers: int, runs: int) -> bool:
@@ -144,7 +179,7 @@ def _combined(results: list[OptimizeResult], max_fes: int, seed) -> OptimizeResu
 
 def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int = 10, polish: float = 0.3,
                         polish_noise: float = 0.005, progress=None, polish_options=None, routes=(), polish_top: int = 1,
-                        workers: int = 1, **options) -> OptimizeResult:
+                        workers: int = 1, alongside: Alongside | None = None, **options) -> OptimizeResult:
     """``runs`` short independent runs share ``1 - polish`` of the budget (each finds one way round
     the trees); then the best ``polish_top`` of them are refined, one after another, each by one run
     with an equal part of the remaining ``polish`` share, started from it (its population: that path
@@ -152,7 +187,8 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
     counts against the one ``max_fes``. The best run of either stage is the result.
 
     polish_options: options for the polish runs only (e.g. a smaller mutation_scale). workers: runs at
-    once, in each stage (with_restarts).
+    once, in each stage (with_restarts). alongside: an Alongside that a forked worker computes beside
+    the polish runs (where they are forked; else its value() computes it when asked).
     """
     if polish <= 0:
         return with_restarts(algorithm, problem, max_fes, seed, runs, progress, routes, workers, **options)
@@ -180,7 +216,7 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
         target = replace(problem, feasibility_first=True) if start.fallback else problem
         jobs.append((target, share, stream, {**popts, "init": x0}))
     polished = _placed_runs(algorithm, jobs, explore_fes, sum(r.iterations for r in explored), ranked[0].cost, progress,
-                            max_fes, workers)
+                            max_fes, workers, alongside)
     result = _combined(explored + polished, max_fes, seed)
     return replace(result, initial_cost=min(r.initial_cost for r in explored), wall_time=time.perf_counter() - t0)
 

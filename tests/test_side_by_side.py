@@ -83,3 +83,46 @@ def test_cli_refuses_a_bad_workers_count_in_one_line(tmp_path, value):
     assert r.returncode != 0 and "Traceback" not in r.stderr
     assert "--workers" in r.stderr and len(r.stderr.strip().splitlines()) <= 3
     assert not (tmp_path / "x").exists()
+
+
+# The reference optimum computed by a worker beside the polish runs (restarts.Alongside) is the one
+# computed here, after them; an Alongside's exception comes back as itself.
+ALONGSIDE = textwrap.dedent("""
+    import json
+    import numpy as np
+    from mstlbo import restarts
+    from mstlbo.generate import street_grid_scenario
+    from mstlbo.planning import plan_with_reference
+    from mstlbo.algorithms import ALGORITHMS
+
+    forks = []
+    real = restarts._forked_map
+    restarts._forked_map = lambda fn, jobs, workers: forks.append(len(jobs)) or real(fn, jobs, workers)
+    sc = street_grid_scenario(100, 2)
+    refs = [plan_with_reference(sc, seed=3, max_fes=8000, restarts=6, allowance=0.5, workers=w)[2] for w in (1, 2)]
+    same = all(np.array_equal(getattr(refs[0], f), getattr(refs[1], f)) for f in ("length", "exact", "path", "upper", "upper_path"))
+
+    def no_way():
+        raise ValueError("no collision-free path: the test's")
+
+    failing = restarts.Alongside(no_way)
+    problem = __import__("mstlbo.problem", fromlist=["PathProblem"]).PathProblem(sc)
+    restarts.explore_then_polish(ALGORITHMS["mstlbo"], problem, 4000, 1, runs=4, polish=0.3, polish_top=2, workers=2,
+                                 alongside=failing)
+    computed_there = failing._outcome is not None
+    try:
+        failing.value()
+        raised = None
+    except ValueError as exc:
+        raised = str(exc)
+    print(json.dumps({"forks": forks, "same": bool(same), "there": computed_there, "raised": raised}))
+""")
+
+
+def test_the_reference_computed_beside_the_polish_is_the_one_computed_after_it():
+    done = subprocess.run([sys.executable, "-c", ALONGSIDE], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out["forks"] == [6, 3, 4, 3]  # the 2 polishes and the reference beside them; then the failing one
+    assert out["same"] and out["there"]
+    assert out["raised"] == "no collision-free path: the test's"
