@@ -268,6 +268,7 @@ def scenario_from_dict(data, source: str = "<scenario>", base_dir: str | Path | 
             else:
                 polygons.append(_prism(item, where, file, frame))
                 prism_origin.append((file, where))
+    obstacles = _placed(obstacles, frame)
     s = np.array(frame.to_enu(*start), float)
     g = np.array(frame.to_enu(*goal), float)
     if np.linalg.norm(g - s) < SAME_POINT:
@@ -320,8 +321,8 @@ def _check_margin(source: str, margin: float, s, g, obstacles, polygons, pole_or
                 raise ScenarioError(
                     source, key, f"lies inside the safe range of obstacles[{i}] ({_metres(d, r)} m from its axis, safe range {_metres(r, d)} m)"
                 )
-        for i, q in enumerate(polygons):
-            d = _footprint_distance(q, p)
+        for i, d in enumerate(_footprint_distances(polygons, p)):
+            q = polygons[i]
             if d < margin - EDGE_TOLERANCE and prism_origin[i] is not None:
                 raise ScenarioError(*prism_origin[i], f"its safe range covers the {key} ({_metres(d, margin)} m from its "
                                     f"footprint, safety margin {margin:g} m)")
@@ -339,6 +340,15 @@ def _metres(x: float, other: float) -> str:
     return f"{x:.{digits}f}"
 
 
+def _placed(obstacles: list[Obstacle], frame: LocalFrame) -> list[Obstacle]:
+    """The obstacles with their axes in the frame's metres, converted in one call (one per obstacle was
+    most of a map's loading; PROJ converts each point alone, so the values are the same)."""
+    if not obstacles:
+        return obstacles
+    e, n, _ = frame.to_enu(np.array([o.lat for o in obstacles]), np.array([o.lon for o in obstacles]), np.zeros(len(obstacles)))
+    return [replace(o, east=float(x), north=float(y)) for o, x, y in zip(obstacles, np.atleast_1d(e).tolist(), np.atleast_1d(n).tolist())]
+
+
 def _pole(item, where: str, source: str, frame: LocalFrame) -> Obstacle:
     if not isinstance(item, dict):
         raise ScenarioError(source, where, "must be a JSON object")
@@ -352,8 +362,7 @@ def _pole(item, where: str, source: str, frame: LocalFrame) -> Obstacle:
     height = _get(item, "height", f"{where}.height", source, required=False, default=math.inf)
     if height <= 0:
         raise ScenarioError(source, f"{where}.height", f"must be > 0, got {height}")
-    e, n, _ = frame.to_enu(lat, lon, 0.0)
-    return Obstacle(lat, lon, float(e), float(n), radius, height)
+    return Obstacle(lat, lon, math.nan, math.nan, radius, height)  # east, north: _placed, all at once
 
 
 def _prism(item, where: str, source: str, frame: LocalFrame) -> Prism:
@@ -398,8 +407,11 @@ def _prism(item, where: str, source: str, frame: LocalFrame) -> Prism:
     return Prism(name, tuple(zip(lat.tolist(), lon.tolist())), tuple(zip(e.tolist(), n.tolist())), height)
 
 
-def _footprint_distance(prism: Prism, p) -> float:
-    """Horizontal distance from point p (ENU) to the prism's footprint (0 inside)."""
+def _footprint_distances(polygons, p) -> list[float]:
+    """Each prism's horizontal distance from point p (ENU) to its footprint (0 inside), in one call of shapely's."""
     import shapely
 
-    return float(prism.shape.distance(shapely.Point(float(p[0]), float(p[1]))))
+    if not polygons:
+        return []
+    shapes = np.array([q.shape for q in polygons], dtype=object)
+    return shapely.distance(shapes, shapely.Point(float(p[0]), float(p[1]))).tolist()
