@@ -23,6 +23,19 @@ def planned():
     return scenario, doc
 
 
+def map_file(tmp_path):
+    """A town of about 100 obstacles, "waypoints": "auto", as a scenario file."""
+    import json
+
+    from mission.cli.main import GEO_PARTS_FROM
+    from mstlbo.generate import street_grid_dict
+
+    path = tmp_path / "town.json"
+    path.write_text(json.dumps({**street_grid_dict(100, 1), "waypoints": "auto"}))
+    assert load_scenario(path).n_obstacles >= GEO_PARTS_FROM
+    return path
+
+
 def no_children_left():
     try:
         os.waitpid(-1, os.WNOHANG)
@@ -72,7 +85,7 @@ def test_a_command_that_fails_before_the_figure_leaves_no_process(tmp_path):
 
     assert main(["--plan-only", "--no-progress", "--restarts", "0", "--out", str(tmp_path)]) == 2
     assert no_children_left()
-    assert not tmp_path.exists() or not list(tmp_path.iterdir())
+    assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
 
 
 def test_the_command_draws_plan_png_in_the_process_it_forked_first(tmp_path):
@@ -145,9 +158,10 @@ def test_a_plan_that_fails_after_the_scenario_went_over_leaves_no_process(tmp_pa
     the second process with the command, files or not."""
     from mission.cli import main
 
-    assert main(["--plan-only", "--no-progress", "--max-fes", "0", "--out", str(tmp_path)]) == 2
+    town = map_file(tmp_path)
+    assert main(["--plan-only", "--no-progress", "--max-fes", "0", "--scenario", str(town), "--out", str(tmp_path / "out")]) == 2
     assert no_children_left()
-    assert not tmp_path.exists() or not list(tmp_path.iterdir())
+    assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
 
 
 def test_the_command_s_geo_files_are_the_ones_computed_here(tmp_path):
@@ -158,11 +172,26 @@ def test_the_command_s_geo_files_are_the_ones_computed_here(tmp_path):
     from mstlbo.geofiles import write_geo_files
     from mstlbo.scenario import scenario_from_dict
 
-    r = subprocess.run([sys.executable, "-m", "mission.cli", "--plan-only", "--no-progress", "--max-fes", "3000", "--out",
-                        str(tmp_path / "cmd")], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
+    town = map_file(tmp_path)  # a map: its scenario goes to the second process (main.GEO_PARTS_FROM)
+    r = subprocess.run([sys.executable, "-m", "mission.cli", "--plan-only", "--no-progress", "--max-fes", "3000", "--scenario",
+                        str(town), "--out", str(tmp_path / "cmd")], capture_output=True, text=True, timeout=120)
+    assert r.returncode in (0, 1), r.stderr  # (1: no feasible plan in 3000 evaluations; the files are written)
     doc = json.loads((tmp_path / "cmd" / "plan.json").read_text())
-    write_geo_files(tmp_path / "here", load_scenario(None), doc["waypoints"])
-    assert scenario_from_dict(doc["scenario"], "plan.json").n_waypoints == load_scenario(None).n_waypoints
+    write_geo_files(tmp_path / "here", load_scenario(town), doc["waypoints"])
+    assert scenario_from_dict(doc["scenario"], "plan.json").n_waypoints != load_scenario(town).n_waypoints  # auto resolved
     for name in ("plan.geojson", "plan.kml"):
         assert (tmp_path / "cmd" / name).read_bytes() == (tmp_path / "here" / name).read_bytes()
+
+
+def test_only_a_map_s_scenario_goes_to_the_second_process(tmp_path, monkeypatch):
+    """plan_only hands the scenario over from main.GEO_PARTS_FROM obstacles on: on a small scene the second
+    process finishes last already, and its geo parts would only make the command later."""
+    from mission.cli import main
+
+    handed = []
+    monkeypatch.setattr(FigureProcess, "prepare", lambda self, scenario: handed.append(scenario.n_obstacles))
+    assert main(["--plan-only", "--no-progress", "--max-fes", "2000", "--out", str(tmp_path / "builtin")]) == 0
+    town = map_file(tmp_path)
+    main(["--plan-only", "--no-progress", "--max-fes", "2000", "--scenario", str(town), "--out", str(tmp_path / "town")])
+    assert handed == [load_scenario(town).n_obstacles]
+    assert no_children_left()

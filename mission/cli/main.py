@@ -117,6 +117,13 @@ def main_parser() -> argparse.ArgumentParser:
     return p
 
 
+# From this many obstacles plan_only has plan.png's process compute the geo files' scenario part (a map's
+# takes 0.5-0.7 s, and that process waits idle while the map is planned). Below, it would lengthen what
+# finishes last: on the built-in scenario that process's matplotlib and drawing outlast the plan, and
+# the parts (0.01 s here, with 0.1 s of imports there) made the command 0.1 s slower (docs/benchmarks.md).
+GEO_PARTS_FROM = 60
+
+
 def plan_only(args) -> int:
     from mstlbo.optimum import optimum_label
 
@@ -124,7 +131,8 @@ def plan_only(args) -> int:
 
     with FigureProcess.start() as figure:  # plan.png's process imports matplotlib while this one plans
         loaded = load_scenario(args.scenario)
-        figure.prepare(loaded)  # and computes the geo files' scenario part while --waypoints auto is resolved here
+        if loaded.n_obstacles >= GEO_PARTS_FROM:
+            figure.prepare(loaded)  # and computes the geo files' scenario part while --waypoints auto is resolved here
         scenario, doc, result, reference = plan_from_args(args, loaded)
         out = run_dir_for(args, scenario.name)
         files = write_plan_files(out, doc, scenario, build_mission(doc["waypoints"], args.speed, args.end), result, reference,
