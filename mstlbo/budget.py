@@ -24,11 +24,16 @@ class Evaluator:
     for crossing two safe ranges where they overlap (a tree line) can be less than the detour round
     them, so the least J is then a collision however long the optimiser runs."""
 
-    def __init__(self, problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, progress=None):
+    def __init__(self, problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, progress=None, give_up: float | None = None):
         if max_fes < 1:
             raise ValueError(f"max_fes must be >= 1, got {max_fes}")
+        if give_up is not None and not 0 < give_up <= 1:
+            raise ValueError(f"give_up must be in (0, 1], got {give_up}")
         self.problem = problem
         self.max_fes = int(max_fes)
+        # give_up: the share of max_fes after which a run that has evaluated no penalty-free row stops
+        # (remaining is 0 from then on; mstlbo.restarts' exploring runs from random paths)
+        self.give_up_at = None if give_up is None else int(math.ceil(give_up * self.max_fes))
         self.fes = 0
         self.iterations = 0
         self.best_x: np.ndarray | None = None
@@ -41,7 +46,14 @@ class Evaluator:
 
     @property
     def remaining(self) -> int:
+        if self.gave_up:
+            return 0
         return self.max_fes - self.fes
+
+    @property
+    def gave_up(self) -> bool:
+        """Whether the run stopped at give_up: that share of its budget spent, no penalty-free row evaluated."""
+        return self.give_up_at is not None and self.fes >= self.give_up_at and self.unpenalised_x is None
 
     def __call__(self, x) -> np.ndarray:
         """Costs of the rows of x, (N,); rows beyond the remaining budget are +inf, not evaluated."""
@@ -51,7 +63,7 @@ class Evaluator:
         if x.ndim == 1:
             x = x[None]
         m = len(x)
-        n = min(m, self.max_fes - self.fes)
+        n = min(m, self.remaining)
         if n == m:
             out, violation = self.problem.evaluate(x)
         else:

@@ -18,6 +18,7 @@ from dataclasses import replace
 import numpy as np
 
 from .budget import OptimizeResult
+from .problem import check_path
 
 
 def budget_shares(max_fes: int, runs: int) -> list[int]:
@@ -46,14 +47,27 @@ def with_restarts(algorithm, problem, max_fes: int, seed=None, runs: int = 1, pr
     return replace(result, wall_time=time.perf_counter() - t0)
 
 
-def _independent_runs(algorithm, problem, max_fes, seed, runs, progress, routes, options, workers=1) -> list[OptimizeResult]:
-    """The ``runs`` runs of with_restarts (its callers check ``runs``), each with its history placed."""
+# An exploring run from random paths stops once it has spent this share of its budget without evaluating
+# one penalty-free path, where a route-seeded run of the plan starts from one (explore_then_polish). On a
+# map such runs never find one (every random way crosses buildings) and were half of a town's planning
+# time; on the paper's open scenes every run finds one within the first 5 % of its share, so the rule
+# never fires there (docs/planning.md, "The default plan"). Its unspent evaluations are not spent.
+GIVE_UP_SHARE = 0.5
+
+
+def _independent_runs(algorithm, problem, max_fes, seed, runs, progress, routes, options, workers=1,
+                      give_up: float | None = None) -> list[OptimizeResult]:
+    """The ``runs`` runs of with_restarts (its callers check ``runs``), each with its history placed;
+    ``give_up``: the runs from random paths stop after that share of theirs without a penalty-free path
+    (budget.Evaluator)."""
     jobs = []
     for j, share in enumerate(budget_shares(max_fes, runs)):
         opts = options
         if j < len(routes):
             opts = {**options, "init": _seeded_population(algorithm, problem, routes[j], None if seed is None else [seed, j, 1],
                                                            options)}
+        elif give_up is not None:
+            opts = {**options, "give_up": give_up}
         jobs.append((problem, share, None if seed is None else [seed, j], opts))
     return _placed_runs(algorithm, jobs, 0, 0, float("inf"), progress, max_fes, workers)
 
@@ -200,7 +214,10 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
     if runs < 1 or runs > explore_fes or polish_fes < polish_top:
         raise ValueError(f"{runs} runs and a polish share of {polish} do not fit a budget of {max_fes}")
     t0 = time.perf_counter()
-    explored = _independent_runs(algorithm, problem, explore_fes, seed, runs, progress, routes, options, workers)
+    # Where a route starts a run from a collision-free path, the runs from random paths that evaluate no
+    # penalty-free one in GIVE_UP_SHARE of theirs stop: they could only matter by beating a run that has one.
+    give_up = GIVE_UP_SHARE if any(check_path(problem.scenario, problem.paths(r[None])[0]).feasible for r in routes) else None
+    explored = _independent_runs(algorithm, problem, explore_fes, seed, runs, progress, routes, options, workers, give_up)
     popts = {**options, **(polish_options or {})}
     n = _population(algorithm, popts)
     ranked = _ranked(explored)

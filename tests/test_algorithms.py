@@ -234,3 +234,74 @@ def test_restarts_say_the_least_cost_collided_only_where_it_beat_the_plan(builti
     assert not _combined([good, dear], 4000, 1).fallback
     combined = _combined([good, cheap], 4000, 1)
     assert combined.fallback and combined.cost == 100.0
+
+
+def test_a_run_that_evaluates_no_penalty_free_path_gives_up_at_its_share():
+    """Evaluator(give_up=s): once s of the budget is spent with no penalty-free row evaluated, nothing is
+    left (remaining 0, rows past it +inf and not evaluated); a run that has evaluated one goes on to
+    the whole budget; no give_up: the whole budget whatever was evaluated."""
+    s = enu_scenario(obstacles=[(10.0, 0.0, 1.0)], waypoints=1)
+    p = PathProblem(s)
+    colliding, clear = np.array([[10.0, 0.5, 5.0]]), np.array([[10.0, 9.0, 5.0]])
+    ev = Evaluator(p, max_fes=10, give_up=0.5)
+    assert ev.give_up_at == 5
+    for k in range(4):
+        ev(colliding)
+    assert ev.remaining == 6 and not ev.gave_up
+    ev(colliding)
+    assert ev.gave_up and ev.remaining == 0
+    assert np.isinf(ev(colliding)).all() and ev.fes == 5  # refused, not evaluated
+    ev = Evaluator(p, max_fes=10, give_up=0.5)
+    ev(clear)
+    for k in range(6):
+        ev(colliding)
+    assert not ev.gave_up and ev.remaining == 3
+    ev = Evaluator(p, max_fes=10)
+    for k in range(9):
+        ev(colliding)
+    assert ev.remaining == 1
+    with pytest.raises(ValueError, match="give_up"):
+        Evaluator(p, max_fes=10, give_up=0.0)
+    # Every optimiser stops there: a box that every path crosses (a wall of poles from edge to edge).
+    wall = enu_scenario(goal=(40, 0, 5), box=((-10, -12), (50, 12)), obstacles=[(20.0, float(y), 1.2) for y in range(-12, 13, 2)],
+                        waypoints=2)
+    for name, algorithm in ALGORITHMS.items():
+        r = algorithm(PathProblem(wall), max_fes=4000, seed=1, give_up=0.25)
+        assert not r.feasible and 1000 <= r.fes < 1200, name
+
+
+def test_the_default_plan_s_random_runs_give_up_only_beside_a_collision_free_route():
+    """explore_then_polish: where a route seed is collision-free, an exploring run from random paths
+    that evaluates no penalty-free path in restarts.GIVE_UP_SHARE of its share stops there (on a town,
+    where every random way crosses buildings); the route-seeded runs and the polish spend their whole
+    shares; without routes, and on the built-in scenario (every run finds one at once), nothing stops."""
+    from mstlbo import restarts
+    from mstlbo.generate import street_grid_scenario
+    from mstlbo.planning import run_strategy
+
+    from mstlbo.routes import with_waypoints
+
+    town = with_waypoints(street_grid_scenario(100, 3), "auto")  # 159 obstacles (with 10 waypoints no route clears it)
+    runs = []
+    real = restarts._placed
+
+    def placed(r, *a):
+        runs.append(r.fes)
+        return real(r, *a)
+
+    restarts._placed = placed
+    try:
+        with_routes = run_strategy(PathProblem(town), 60_000, seed=2, restarts=10)
+        explore = runs[:10]
+        runs.clear()
+        without = run_strategy(PathProblem(town), 60_000, seed=2, restarts=10, routes=False)
+        runs.clear()
+        builtin = run_strategy(PathProblem(load_scenario(None)), 60_000, seed=2, restarts=10)
+    finally:
+        restarts._placed = real
+    share = restarts.budget_shares(42_000, 10)[0]
+    gave_up = [f for f in explore if f < share]
+    assert gave_up and all(share * restarts.GIVE_UP_SHARE <= f < share * restarts.GIVE_UP_SHARE + 100 for f in gave_up)
+    assert explore[0] == share  # the first run starts from the route
+    assert with_routes.feasible and with_routes.fes == 60_000 - sum(share - f for f in gave_up)
+    assert without.fes == 60_000 and builtin.fes == 60_000

@@ -8,9 +8,10 @@ from .. import kernels
 from .common import DEFAULT_MAX_FES, OptimizeResult, Run, compiled_operators
 
 
-def ga(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, init: str = "via", pop_size: int = 100,
+def ga(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, init: str = "via",
+       give_up: float | None = None, pop_size: int = 100,
        p_cross: float = 0.9, eta_cross: float = 15.0, eta_mut: float = 20.0, elites: int = 2) -> OptimizeResult:
-    run = Run("ga", problem, max_fes, seed, progress)
+    run = Run("ga", problem, max_fes, seed, progress, give_up)
     rng, ev = run.rng, run.ev
     n, d = pop_size, problem.dim
     x, f = run.initial_population(n, init)

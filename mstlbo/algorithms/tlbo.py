@@ -7,8 +7,9 @@ from .. import kernels
 from .common import DEFAULT_MAX_FES, OptimizeResult, Run, compiled_operators
 
 
-def tlbo(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, init: str = "via", pop_size: int = 50) -> OptimizeResult:
-    run = Run("tlbo", problem, max_fes, seed, progress)
+def tlbo(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, init: str = "via",
+         give_up: float | None = None, pop_size: int = 50) -> OptimizeResult:
+    run = Run("tlbo", problem, max_fes, seed, progress, give_up)
     rng, ev = run.rng, run.ev
     n, d = pop_size, problem.dim
     x, f = run.initial_population(n, init)
