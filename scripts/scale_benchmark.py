@@ -125,7 +125,7 @@ def blocking_only(scenario):
 def plot(path: Path, rows: list[dict]) -> None:
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(7, 4.5))
+    fig = Figure(figsize=(7, 5.2))
     ax = fig.subplots()
     n = [r["obstacles"] for r in rows]
     ax.loglog(n, [r["optimum_wall_s"] for r in rows], "o-", label="reference optimum (wall)")
@@ -145,9 +145,10 @@ def plot(path: Path, rows: list[dict]) -> None:
     ax.grid(alpha=0.3, which="both")
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
+    # Below the axes: inside, it hid the small towns' points (the peer's among them).
+    fig.legend(h1 + h2, l1 + l2, fontsize=7, loc="lower center", ncol=2)
     ax.set_title("street-grid towns: time against obstacle count")
-    fig.subplots_adjust(left=0.1, right=0.88, bottom=0.12, top=0.92)
+    fig.subplots_adjust(left=0.1, right=0.88, bottom=0.25, top=0.93)
     fig.savefig(path, dpi=110)
 
 
