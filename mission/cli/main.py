@@ -147,8 +147,12 @@ def plan_only(args) -> int:
         upper = doc["optimum"].get("upper_bound")
         if not doc["optimum"]["exact"] and upper is not None:
             gap_txt += f", {doc['gap_upper_percent']:+.2f}% vs a feasible 3D path of {upper:.2f} m"
+    fes = f"{doc['fes_used']} evaluations"
+    if doc["fes_used"] < doc["max_fes"]:  # (mstlbo.restarts.GIVE_UP_SHARE)
+        fes = (f"{doc['fes_used']} of {doc['max_fes']} evaluations (runs from random paths that found no collision-free "
+               "path in half their share stopped there)")
     print(f"{args.algorithm} seed {args.seed}: cost {doc['cost']['total']:.3f}, length {doc['cost']['length']:.2f} m ({gap_txt}), "
-          f"{'feasible' if doc['feasible'] else 'NOT FEASIBLE'}, {doc['fes_used']} evaluations, {result.wall_time:.2f} s")
+          f"{'feasible' if doc['feasible'] else 'NOT FEASIBLE'}, {fes}, {result.wall_time:.2f} s")
     if doc["least_cost_collides"]:
         print("the least cost found cut through a safe range (overlapping safe ranges make that cheaper than "
               "the detour): this plan is the best collision-free path evaluated")
