@@ -12,7 +12,7 @@ from .scenario import Scenario
 
 
 # Scenes with fewer obstacles are drawn patch by patch with the legend where it hides least (matplotlib's
-# "best"); maps, from this many on, as one collection with the legend upper left.
+# "best"); maps, from this many on, as collections (_draw_map_obstacles) with the legend upper left.
 BEST_LEGEND_UP_TO = 60
 POLE_COLOUR, PRISM_COLOUR = "#3b6e3b", "#8c6d4f"
 LOW_ALPHA = 0.3  # a map's obstacles that can be flown over (draw_top_view)
@@ -81,11 +81,11 @@ def _draw_map_obstacles(ax, scenario: Scenario) -> list:
         low = scenario.heights < ceiling
         xy, r = scenario.centers, scenario.radii
         for widths, fill in ((2 * r, True), (2 * (r + margin), False)):
-            faces = colours(POLE_COLOUR, low, 0.8) if fill else "none"
-            edges = colours(POLE_COLOUR, low, 0.8) if fill else colours(POLE_COLOUR, low, 1.0)
+            edges = colours(POLE_COLOUR, low, 0.8 if fill else 1.0)
             ax.add_collection(EllipseCollection(widths, widths, np.zeros(len(r)), units="xy", offsets=xy,
-                                                offset_transform=ax.transData, facecolors=faces, edgecolors=edges,
-                                                linestyles="solid" if fill else "--", linewidths=1.0), autolim=False)
+                                                offset_transform=ax.transData, facecolors=edges if fill else "none",
+                                                edgecolors=edges, linestyles="solid" if fill else "--", linewidths=1.0),
+                              autolim=False)
         if low.any():
             keys.append(Patch(color=POLE_COLOUR, alpha=LOW_ALPHA, label=f"poles lower than {ceiling:g} m: can be flown over"))
     if scenario.polygons:
@@ -102,20 +102,17 @@ def _draw_map_obstacles(ax, scenario: Scenario) -> list:
     return keys
 
 
-def draw_prism(ax, prism, margin: float, patches: list | None = None, label: bool = True, low: bool = False) -> None:
-    """A footprint (filled, grey-brown like a roof) and its safe range (dashed: the footprint grown by
-    the margin), labelled with its height where ``label``, both lighter where ``low`` (it can be flown
-    over); the two patches into ``patches`` where given (a collection the caller adds), else onto ax."""
+def draw_prism(ax, prism, margin: float) -> None:
+    """A footprint (filled, grey-brown like a roof) and its safe range (dashed: the footprint grown
+    by the margin), labelled with its height (a small scene's; a map's: _draw_map_obstacles)."""
     import math
 
     from matplotlib.patches import Polygon
 
-    add = ax.add_patch if patches is None else patches.append
-    add(Polygon(np.asarray(prism.xy), closed=True, fill=True, color=PRISM_COLOUR, alpha=LOW_ALPHA if low else 0.8))
+    ax.add_patch(Polygon(np.asarray(prism.xy), closed=True, fill=True, color=PRISM_COLOUR, alpha=0.8))
     grown = prism.shape.buffer(margin, quad_segs=16)
-    add(Polygon(np.asarray(grown.exterior.coords), closed=True, fill=False, ls="--", color=PRISM_COLOUR,
-                alpha=LOW_ALPHA if low else None))
-    if label and math.isfinite(prism.height):
+    ax.add_patch(Polygon(np.asarray(grown.exterior.coords), closed=True, fill=False, ls="--", color=PRISM_COLOUR))
+    if math.isfinite(prism.height):
         c = prism.shape.representative_point()
         ax.annotate(f"{prism.height:g} m", (c.x, c.y), ha="center", va="center", fontsize=6, color="w")
 
