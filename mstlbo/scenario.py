@@ -252,7 +252,7 @@ def scenario_from_dict(data, source: str = "<scenario>", base_dir: str | Path | 
 
     raw_obstacles = list(_get(data, "obstacles", "obstacles", source, list, required=False, default=[]))
     raw_polygons = list(_get(data, "polygons", "polygons", source, list, required=False, default=[]))
-    obstacles = [_pole(item, f"obstacles[{i}]", source, frame) for i, item in enumerate(raw_obstacles)]
+    obstacles = [_pole(item, f"obstacles[{i}]", source) for i, item in enumerate(raw_obstacles)]
     polygons = [_prism(item, f"polygons[{i}]", source, frame) for i, item in enumerate(raw_polygons)]
     # Where each came from, for refusals: (file, feature) for imported ones, None for inline ones.
     pole_origin: list = [None] * len(obstacles)
@@ -263,7 +263,7 @@ def scenario_from_dict(data, source: str = "<scenario>", base_dir: str | Path | 
 
         for kind, item, where, file in import_entry(entry, f"obstacle_files[{i}]", source, base_dir):
             if kind == "pole":
-                obstacles.append(_pole(item, where, file, frame))
+                obstacles.append(_pole(item, where, file))
                 pole_origin.append((file, where))
             else:
                 polygons.append(_prism(item, where, file, frame))
@@ -321,8 +321,7 @@ def _check_margin(source: str, margin: float, s, g, obstacles, polygons, pole_or
                 raise ScenarioError(
                     source, key, f"lies inside the safe range of obstacles[{i}] ({_metres(d, r)} m from its axis, safe range {_metres(r, d)} m)"
                 )
-        for i, d in enumerate(_footprint_distances(polygons, p)):
-            q = polygons[i]
+        for i, (q, d) in enumerate(zip(polygons, _footprint_distances(polygons, p))):
             if d < margin - EDGE_TOLERANCE and prism_origin[i] is not None:
                 raise ScenarioError(*prism_origin[i], f"its safe range covers the {key} ({_metres(d, margin)} m from its "
                                     f"footprint, safety margin {margin:g} m)")
@@ -349,7 +348,7 @@ def _placed(obstacles: list[Obstacle], frame: LocalFrame) -> list[Obstacle]:
     return [replace(o, east=float(x), north=float(y)) for o, x, y in zip(obstacles, np.atleast_1d(e).tolist(), np.atleast_1d(n).tolist())]
 
 
-def _pole(item, where: str, source: str, frame: LocalFrame) -> Obstacle:
+def _pole(item, where: str, source: str) -> Obstacle:
     if not isinstance(item, dict):
         raise ScenarioError(source, where, "must be a JSON object")
     lat = _get(item, "lat", f"{where}.lat", source)
