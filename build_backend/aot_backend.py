@@ -4,8 +4,9 @@ Why: without it the first `plan-and-fly` on a fresh machine compiles the kernels
 (about a minute on 2 cores) before it plans. `pip install -e .` runs build_editable() here, in pip's
 build environment, which has numba and numpy (pyproject.toml's build-system.requires); the kernels
 are compiled there, for this interpreter, this numpy version and this CPU, into the cache that
-`mstlbo.kernels` loads from (mstlbo/aot.py), so the first command finds them built. The optimum's map-scale search (mstlbo/visibility.py) is in the
-same extension; only where it could not be built is that search compiled into numba's cache instead.
+`mstlbo.kernels` loads from (mstlbo/aot.py), so the first command finds them built. The optimum's
+map-scale search (mstlbo/visibility.py) is in the same extension; only where it could not be built is
+that search compiled into numba's cache instead.
 
 A build that cannot compile (no C compiler, not Linux) does not fail the install: it says so, and
 the first import tries again or numba's JIT serves, as without this step. A wheel (`pip install .`,
