@@ -5,7 +5,8 @@ telemetry to UDP 14550 (and drops what is framed as MAVLink 2).
 The relay is a TCP client of SITL's SERIAL0 and sends every MAVLink 1 frame it reads to
 127.0.0.1:DEST from its own UDP port; frames that come back to that port go into SITL's TCP
 stream if they are MAVLink 1, and are counted and dropped if not. ``cut`` drops everything both ways
-(a link cut); ``inject`` writes a frame into SITL's stream as a second MAVLink client would.
+(a link cut); ``inject`` writes a frame into SITL's stream as a second MAVLink client would. The relay is
+sitl.linkloss.LossyRelay: ``down`` and ``up`` channels give it the burst loss and latency of a Solo at range.
 
 SITL runs with the firmware's OWN default parameters, as a user's vehicle has its own: ArduPilot's
 Tools/autotest/default_params/copter.parm of the tree the binary was built in (found from the binary's
@@ -17,90 +18,31 @@ generation names them (``gps_off``, ``low_battery``).
 from __future__ import annotations
 
 import contextlib
-import select
-import socket
-import threading
 import time
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from sitl.linkloss import Channel, LossyRelay
+
 SOLO_PARM = "SERIAL0_PROTOCOL 1\n"  # MAVLink 1 on SITL's first port, as CubeSolo's SERIAL1 is
 
 
-def split_frames(buf: bytearray) -> list[tuple[int, bytes]]:
-    """Complete frames from the front of ``buf`` as (version, bytes); consumes them (and junk)."""
-    out = []
-    while buf:
-        start = next((i for i, b in enumerate(buf) if b in (0xFE, 0xFD)), None)
-        if start is None:
-            buf.clear()
-            break
-        del buf[:start]
-        if len(buf) < 3:
-            break
-        if buf[0] == 0xFE:
-            n = buf[1] + 8
-        else:
-            n = buf[1] + 12 + (13 if buf[2] & 0x01 else 0)
-        if len(buf) < n:
-            break
-        out.append((1 if buf[0] == 0xFE else 2, bytes(buf[:n])))
-        del buf[:n]
-    return out
+class SoloLinkRelay(LossyRelay):
+    """SITL's TCP port to UDP ``dest_port``, MAVLink 1 only; ``down`` / ``up`` make the link lossy and latent
+    (sitl.linkloss.Channel, delays in vehicle time: ``time_scale`` is SITL's speed-up)."""
 
-
-class SoloLinkRelay:
-    def __init__(self, sitl_port: int, dest_port: int = 14550):
-        self.sitl_port, self.dest = sitl_port, ("127.0.0.1", dest_port)
-        self.cut = False
-        self.to_gcs = self.to_vehicle = 0
-        self.dropped_v2_from_vehicle = self.dropped_v2_from_gcs = 0
-        self._tcp = socket.create_connection(("127.0.0.1", sitl_port), timeout=10)
-        self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._udp.bind(("127.0.0.1", 0))
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
+    def __init__(self, sitl_port: int, dest_port: int = 14550, down: Channel | None = None, up: Channel | None = None,
+                 time_scale: float = 1.0):
+        super().__init__(dest_port, down, up, tcp_port=sitl_port, time_scale=time_scale, mavlink1_only=True)
+        self.dest = self.gcs
         self._second = mavlink.MAVLink(None, srcSystem=200, srcComponent=190)  # a second GCS
-        self._thread = threading.Thread(target=self._run, name="sololink", daemon=True)
-        self._thread.start()
-
-    @property
-    def port(self) -> int:
-        return self._udp.getsockname()[1]
-
-    def _run(self) -> None:
-        from_vehicle, from_gcs = bytearray(), bytearray()
-        while not self._stop.is_set():
-            ready, _, _ = select.select([self._tcp, self._udp], [], [], 0.05)
-            if self._tcp in ready:
-                data = self._tcp.recv(65536)
-                if not data:
-                    return
-                from_vehicle.extend(data)
-                for version, frame in split_frames(from_vehicle):
-                    if version != 1:
-                        self.dropped_v2_from_vehicle += 1
-                    elif not self.cut:
-                        self._udp.sendto(frame, self.dest)
-                        self.to_gcs += 1
-            if self._udp in ready:
-                data, _ = self._udp.recvfrom(65536)
-                from_gcs.extend(data)
-                for version, frame in split_frames(from_gcs):
-                    if version != 1:
-                        self.dropped_v2_from_gcs += 1
-                    elif not self.cut:
-                        with self._lock:
-                            self._tcp.sendall(frame)
-                        self.to_vehicle += 1
 
     def inject(self, msg) -> None:
         """A message from a second MAVLink client (system 200) straight into the vehicle's stream."""
         data = msg.pack(self._second, force_mavlink1=True)
         self._second.seq = (self._second.seq + 1) % 256
-        with self._lock:
-            self._tcp.sendall(data)
+        super().inject(data)
 
     def set_param(self, name: str, value: float) -> None:
         self.inject(self._second.param_set_encode(1, 1, name.encode(), float(value), mavlink.MAV_PARAM_TYPE_REAL32))
@@ -111,12 +53,6 @@ class SoloLinkRelay:
             self.inject(self._second.set_mode_encode(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode))
             return
         self.inject(self._second.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, custom_mode, 0, 0, 0, 0, 0))
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-        for s in (self._tcp, self._udp):
-            s.close()
 
 
 def own_defaults(binary) -> Path | None:
@@ -148,8 +84,10 @@ def low_battery(binary, volts: float = 13.5) -> list[tuple[str, float]]:
 
 
 @contextlib.contextmanager
-def solo_stand_in(binary, workdir: Path, instance: int, home, dest_port: int = 14550, speedup: float = 5.0):
-    """SITL (SERIAL0 MAVLink 1) at ``home`` behind a :class:`SoloLinkRelay`; both stopped on exit."""
+def solo_stand_in(binary, workdir: Path, instance: int, home, dest_port: int = 14550, speedup: float = 5.0,
+                  down: Channel | None = None, up: Channel | None = None):
+    """SITL (SERIAL0 MAVLink 1) at ``home`` behind a :class:`SoloLinkRelay` (lossy and latent with ``down`` /
+    ``up``: vehicle to GCS and back, delays in vehicle time); both stopped on exit."""
     from sitl import SitlProcess
     from sitl.process import default_params
 
@@ -165,7 +103,7 @@ def solo_stand_in(binary, workdir: Path, instance: int, home, dest_port: int = 1
         deadline = time.monotonic() + 20
         while relay is None:
             try:
-                relay = SoloLinkRelay(proc.port, dest_port)
+                relay = SoloLinkRelay(proc.port, dest_port, down, up, time_scale=speedup)
             except OSError:
                 if time.monotonic() > deadline:
                     raise
