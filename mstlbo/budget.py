@@ -15,6 +15,8 @@ from . import kernels
 from .problem import PathProblem, check_path
 
 DEFAULT_MAX_FES = 150_000  # the paper's termination criterion (Section 4.1)
+# A stall (Evaluator(stall=)): the best cost improved by no more than this (relative) over the iterations.
+STALL_TOLERANCE = 1.0e-6
 
 
 class Evaluator:
@@ -24,11 +26,18 @@ class Evaluator:
     for crossing two safe ranges where they overlap (a tree line) can be less than the detour round
     them, so the least J is then a collision however long the optimiser runs."""
 
-    def __init__(self, problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, progress=None, give_up: float | None = None):
+    def __init__(self, problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, progress=None, give_up: float | None = None,
+                 stall: int | None = None):
         if max_fes < 1:
             raise ValueError(f"max_fes must be >= 1, got {max_fes}")
         if give_up is not None and not 0 < give_up <= 1:
             raise ValueError(f"give_up must be in (0, 1], got {give_up}")
+        if stall is not None and stall < 1:
+            raise ValueError(f"stall must be >= 1 iterations, got {stall}")
+        # stall: the run stops once its best cost has improved by no more than STALL_TOLERANCE (relative) over
+        # that many iterations (the default plan's runs on a map's corridor, mstlbo.planning)
+        self.stall = stall
+        self.stalled = False
         self.problem = problem
         self.max_fes = int(max_fes)
         # give_up: the share of max_fes after which a run that has evaluated no penalty-free row stops
@@ -46,7 +55,7 @@ class Evaluator:
 
     @property
     def remaining(self) -> int:
-        if self.gave_up:
+        if self.gave_up or self.stalled:
             return 0
         return self.max_fes - self.fes
 
@@ -101,6 +110,9 @@ class Evaluator:
         """Called once per generation by the optimiser: the history gets one point per iteration."""
         self.iterations += 1
         self.history.append((self.fes, self.iterations, self.best_f))
+        if self.stall is not None and len(self.history) > self.stall:
+            before = self.history[-1 - self.stall][2]
+            self.stalled = before - self.best_f <= STALL_TOLERANCE * max(1.0, abs(self.best_f))
 
 
 @dataclass

@@ -17,6 +17,10 @@ import numpy as np
 from .scenario import Scenario
 
 SAFE_RANGE_SEGMENTS = 16  # shapely quad_segs for the drawn safe ranges: 64 vertices per circle
+# On a map (this many obstacles or more, as figures.BEST_LEGEND_UP_TO) 16 vertices per circle (their sides
+# within 2 % of the radius, centimetres, of the circle): a town of 10,000 obstacles' safe ranges were 3 of
+# its files' 3.5 million numbers, 3.4 s of the 4.7 s that plan.geojson and plan.kml took to write.
+MAP_SAFE_RANGE_SEGMENTS, MAP_FROM = 4, 60
 
 
 def _ring(scenario: Scenario, xy) -> list[list[float]]:
@@ -65,11 +69,12 @@ def _safe_shapes(scenario: Scenario):
     buffered in one call of shapely's: the same polygons as one by one)."""
     import shapely
 
+    segments = MAP_SAFE_RANGE_SEGMENTS if scenario.n_obstacles >= MAP_FROM else SAFE_RANGE_SEGMENTS
     if scenario.obstacles:
-        discs = shapely.buffer(shapely.points(scenario.centers), scenario.safe_radii, quad_segs=SAFE_RANGE_SEGMENTS)
+        discs = shapely.buffer(shapely.points(scenario.centers), scenario.safe_radii, quad_segs=segments)
         yield from ((f"obstacle {k}", d) for k, d in enumerate(discs))
     for q in scenario.polygons:
-        yield q.name, q.shape.buffer(scenario.safety_margin, quad_segs=SAFE_RANGE_SEGMENTS)
+        yield q.name, q.shape.buffer(scenario.safety_margin, quad_segs=segments)
 
 
 def _safe_rings(scenario: Scenario) -> list[tuple[str, list[list[float]]]]:
@@ -98,8 +103,9 @@ def _feature(geometry, **props) -> dict:
     return {"type": "Feature", "geometry": geometry, "properties": props}
 
 
-def _scenario_features(scenario: Scenario) -> list[dict]:
-    """The features that depend on the scenario alone: area, obstacles, safe ranges, start, goal."""
+def _scenario_features(scenario: Scenario, safe=None) -> list[dict]:
+    """The features that depend on the scenario alone: area, obstacles, safe ranges, start, goal
+    (``safe``: its _safe_rings where the caller has them)."""
     feats = [_feature({"type": "Polygon", "coordinates": [_ring(scenario, _area_ring(scenario))]}, role="area", name=scenario.name,
                       altitude_min=scenario.z_min, altitude_max=scenario.z_max)]
     for k, o in enumerate(scenario.obstacles):
@@ -113,7 +119,7 @@ def _scenario_features(scenario: Scenario) -> list[dict]:
         if math.isfinite(q.height):
             props["height"] = q.height
         feats.append(_feature({"type": "Polygon", "coordinates": [ring + ring[:1]]}, **props))
-    for label, ring in _safe_rings(scenario):
+    for label, ring in _safe_rings(scenario) if safe is None else safe:
         feats.append(_feature({"type": "Polygon", "coordinates": [ring]}, role="safe_range", name=label,
                               safety_margin=scenario.safety_margin))
     for role, (lat, lon, alt) in (("start", scenario.start_geo), ("goal", scenario.goal_geo)):
@@ -133,7 +139,7 @@ def _track_features(planned: list[dict] | None = None, flown=None) -> list[dict]
     return feats
 
 
-def scenario_kml(scenario: Scenario, planned: list[dict] | None = None, flown=None, flown_start=None) -> str:
+def scenario_kml(scenario: Scenario, planned: list[dict] | None = None, flown=None, flown_start=None, safe=None) -> str:
     """KML for Google Earth: area, obstacles (poles as extruded 16-gons, prisms extruded to their
     height), safe ranges on the ground, start, goal, the planned path and the flown track as a
     timestamped gx:Track (``flown``: (M, 4) t, lat, lon, alt; ``flown_start`` a datetime for t = 0,
@@ -142,9 +148,9 @@ def scenario_kml(scenario: Scenario, planned: list[dict] | None = None, flown=No
     fastkml builds the document; the obstacles' and safe ranges' placemarks, all but a few of a map's
     thousands of elements, are written as the text fastkml writes for them (_placemarks_text; the same
     document to the character, tests/test_exports.py): on a town of 913 obstacles fastkml's objects took
-    2.6 s of the command's time."""
+    2.6 s of the command's time. ``safe``: the scenario's _safe_rings where the caller has them."""
     text = _scenario_kml(scenario, planned, flown, flown_start, folders=False)
-    for name, marks in (("obstacles", _obstacle_marks(scenario)), ("safe ranges", _safe_marks(scenario))):
+    for name, marks in (("obstacles", _obstacle_marks(scenario)), ("safe ranges", _safe_marks(scenario, safe))):
         empty = f"    <Folder>\n      <name>{name}</name>\n    </Folder>\n"
         full = f"    <Folder>\n      <name>{name}</name>\n" + "".join(_placemark_text(*m) for m in marks) + "    </Folder>\n"
         assert text.count(empty) == 1, name  # (the area's own name is escaped, a folder's never)
@@ -168,8 +174,8 @@ def _obstacle_marks(scenario: Scenario):
         yield q.name, "building", {"role": "obstacle", **extra}, True, [(lo, la, h) for la, lo in (*q.outline, q.outline[0])]
 
 
-def _safe_marks(scenario: Scenario):
-    for label, ring in _safe_rings(scenario):
+def _safe_marks(scenario: Scenario, safe=None):
+    for label, ring in _safe_rings(scenario) if safe is None else safe:
         yield label, "safe", {"role": "safe_range"}, False, [(lo, la, 0.0) for lo, la in ring]
 
 
@@ -185,11 +191,19 @@ def _placemark_text(name, style, data, extrude, ring) -> str:
     out.append("        </ExtendedData>\n        <Polygon>\n")
     if extrude:
         out.append("          <extrude>1</extrude>\n")
-    coords = " ".join(f"{float(x)},{float(y)},{float(z)}" for x, y, z in ring)
     out.append("          <altitudeMode>relativeToGround</altitudeMode>\n          <outerBoundaryIs>\n            <LinearRing>\n"
-               f"              <coordinates>{coords}</coordinates>\n            </LinearRing>\n          </outerBoundaryIs>\n"
+               f"              <coordinates>{_coordinates(ring)}</coordinates>\n            </LinearRing>\n          </outerBoundaryIs>\n"
                "        </Polygon>\n      </Placemark>\n")
     return "".join(out)
+
+
+def _coordinates(ring) -> str:
+    """KML's "x,y,z x,y,z ..." of a ring of (x, y, z) floats, each as repr writes it (what f"{x}" writes),
+    through json's C encoder: a town's 10,000 obstacles and safe ranges are two million numbers."""
+    import json
+
+    text = json.dumps([[float(x), float(y), float(z)] for x, y, z in ring], separators=(",", ":"), allow_nan=False)
+    return text[2:-2].replace("],[", " ")
 
 
 def _scenario_kml(scenario: Scenario, planned=None, flown=None, flown_start=None, folders: bool = True) -> str:
@@ -304,8 +318,9 @@ def geo_key(scenario: Scenario) -> tuple:
 
 
 def scenario_parts(scenario: Scenario) -> GeoParts:
-    """The scenario's GeoParts."""
-    return GeoParts(geo_key(scenario), _feature_lines(_scenario_features(scenario)), scenario_kml(scenario))
+    """The scenario's GeoParts (its safe ranges' rings made once for both files)."""
+    safe = _safe_rings(scenario)
+    return GeoParts(geo_key(scenario), _feature_lines(_scenario_features(scenario, safe)), scenario_kml(scenario, safe=safe))
 
 
 _KML_END = "  </Document>\n</kml>\n"

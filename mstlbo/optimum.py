@@ -100,6 +100,11 @@ class Optimum:
     # polyline and length): the optimum lies between the two (see _upper_bound). None: none found.
     upper: float | None = None
     upper_path: np.ndarray | None = None
+    # How upper_path was made, for the plan's waypoints (mstlbo.known): the 2D pieces it follows and the
+    # level they were searched at (it climbs over the obstacles of ceilings up to there that it crosses;
+    # -inf: it climbs over none, its altitude linear from start to goal).
+    upper_pieces: tuple | None = None
+    upper_level: float = -math.inf
 
 
 def optimum_label(exact: bool) -> str:
@@ -107,20 +112,21 @@ def optimum_label(exact: bool) -> str:
     return "exact optimum" if exact else "lower-bound optimum"
 
 
-def optimum(scenario: Scenario, method: str = "auto") -> Optimum:
+def optimum(scenario: Scenario, method: str = "auto", bound: float = math.inf) -> Optimum:
     """The shortest collision-free start-goal path of ``scenario`` (see the module docstring);
-    ``method``: how the 2D optima are searched (_searcher)."""
+    ``method``: how the 2D optima are searched (_searcher); ``bound``: paths longer than this (2D) may be
+    missed (mstlbo.corridor checks what was found against it: searched())."""
     pole_ceil, prism_ceil = _ceilings(scenario)
     blocking, prisms_blocking = pole_ceil >= scenario.z_max, prism_ceil >= scenario.z_max
     start, goal = scenario.start, scenario.goal
     dz = float(goal[2] - start[2])
     ts = _levels(scenario)
-    search = shared_search(scenario, method)
+    search = shared_search(scenario, method, bound)
     # The lower bound: the blocking obstacles alone. Where its path clears the others, it is the optimum.
     length2d, pieces = search(ts[-1])
     path = _polyline(pieces, start, goal)
     if (blocking.all() and prisms_blocking.all()) or _clears(path, scenario, ~blocking, ~prisms_blocking):
-        return Optimum(math.hypot(length2d, dz), True, path, math.hypot(length2d, dz), path)
+        return Optimum(math.hypot(length2d, dz), True, path, math.hypot(length2d, dz), path, tuple(pieces))
 
     def climb(k):
         t = ts[k]
@@ -176,18 +182,18 @@ def optimum(scenario: Scenario, method: str = "auto") -> Optimum:
     # The least found (the candidates never settled are bounded at or above it); ties to -inf, the exact one.
     best_j = min((j for j in range(len(ts)) if known[j] is not None), key=lambda j: (value(j), j))
     best = value(best_j)
-    upper, upper_path = None, None  # the shortest feasible 3D path over the 2D paths found
-    for length_k, _, dense, enter, top in found.values():
+    upper, upper_path, upper_pieces, upper_level = None, None, None, -math.inf  # the shortest feasible 3D path
+    for k, (length_k, pcs, dense, enter, top) in found.items():  # over the 2D paths found
         if dense is not None:
             u = _upper_bound(scenario, dense, enter, top)
             if upper is None or u[0] < upper:
-                upper, upper_path = u
+                (upper, upper_path), upper_pieces, upper_level = u, tuple(pcs), ts[k]
     if not math.isfinite(best):  # no candidate has a way round: the lower bound's own answer
-        return Optimum(math.hypot(length2d, dz), False, path, upper, upper_path)
+        return Optimum(math.hypot(length2d, dz), False, path, upper, upper_path, upper_pieces, upper_level)
     best_path = _polyline(found[known[best_j]][1], start, goal)
     if best_j == 0:
-        upper, upper_path = best, best_path
-    return Optimum(best, best_j == 0, best_path, upper, upper_path)
+        upper, upper_path, upper_pieces, upper_level = best, best_path, tuple(found[known[0]][1]), -math.inf
+    return Optimum(best, best_j == 0, best_path, upper, upper_path, upper_pieces, upper_level)
 
 
 def _ceilings(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -227,14 +233,15 @@ def geometry_key(sc: Scenario) -> str:
     return h.hexdigest()
 
 
-def shared_search(scenario: Scenario, method: str = "auto"):
-    """search(t) -> (L2(t), pieces) of _searcher for ``scenario``, one per geometry and method for the last
-    _SEARCHES_KEEP of them, each level's answer (or its ValueError) remembered."""
-    key = (geometry_key(scenario), method)
+def shared_search(scenario: Scenario, method: str = "auto", bound: float = math.inf):
+    """search(t) -> (L2(t), pieces) of _searcher for ``scenario``, one per geometry, method and bound for the
+    last _SEARCHES_KEEP of them, each level's answer (or its ValueError) remembered."""
+    key = (geometry_key(scenario), method, bound)
     if key not in _SEARCHES:
         pole_ceil, prism_ceil = _ceilings(scenario)
         blocking, prisms_blocking = pole_ceil >= scenario.z_max, prism_ceil >= scenario.z_max
-        _SEARCHES[key] = (_searcher(scenario, pole_ceil, prism_ceil, blocking, prisms_blocking, _levels(scenario)[-1], method), {})
+        _SEARCHES[key] = (_searcher(scenario, pole_ceil, prism_ceil, blocking, prisms_blocking, _levels(scenario)[-1], method,
+                                    bound), {})
         while len(_SEARCHES) > _SEARCHES_KEEP:
             _SEARCHES.pop(next(iter(_SEARCHES)))
     search, answered = _SEARCHES[key]
@@ -253,13 +260,21 @@ def shared_search(scenario: Scenario, method: str = "auto"):
     return remembered
 
 
-def shortest_round(scenario: Scenario, which: str, method: str = "auto"):
+def searched(scenario: Scenario, method: str = "auto", bound: float = math.inf) -> dict:
+    """The levels shared_search has searched for ``scenario``'s geometry: t -> (L2(t), pieces), or the
+    ValueError it raised (mstlbo.corridor checks every one against its bound)."""
+    entry = _SEARCHES.get((geometry_key(scenario), method, bound))
+    return {} if entry is None else dict(entry[1])
+
+
+def shortest_round(scenario: Scenario, which: str, method: str = "auto", bound: float = math.inf):
     """(length, pieces) of the 2D optimum round every obstacle (``which`` 'all') or round those that cannot
     be overflown ('blocking'), from the scene's shared search; raises ValueError where there is none."""
-    return shared_search(scenario, method)(-math.inf if which == "all" else _levels(scenario)[-1])
+    return shared_search(scenario, method, bound)(-math.inf if which == "all" else _levels(scenario)[-1])
 
 
-def _searcher(scenario: Scenario, pole_ceil, prism_ceil, blocking, prisms_blocking, top: float, method: str = "auto"):
+def _searcher(scenario: Scenario, pole_ceil, prism_ceil, blocking, prisms_blocking, top: float, method: str = "auto",
+              bound: float = math.inf):
     """search(t) -> (L2(t), pieces): the 2D optimum round the blocking obstacles and those whose
     ceiling is above t (t <= top), or ValueError where there is none. Where there are INDEXED_FROM
     circles or more (``method`` 'auto'), or asked ('indexed'), one lazily built graph over a spatial
@@ -279,7 +294,7 @@ def _searcher(scenario: Scenario, pole_ceil, prism_ceil, blocking, prisms_blocki
     circle_ceil = np.concatenate([np.where(blocking, np.inf, pole_ceil), np.repeat(wall_ceil, [len(c) for c in corners])])
     graph = visibility.Levels(scenario.start[:2], scenario.goal[:2], centers, radii, circle_ceil, len(scenario.obstacles),
                               (scenario.lower[:2], scenario.upper[:2]), [np.asarray(q.xy, float) for q in scenario.polygons],
-                              wall_ceil, m, top=top)
+                              wall_ceil, m, top=top, bound=bound)
     return graph.search
 
 

@@ -2,13 +2,15 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
+from . import corridor
 from .algorithms import ALGORITHMS
 from .budget import DEFAULT_MAX_FES, OptimizeResult
 from .export import plan_document, write_plan
 from .optimum import optimum as reference_optimum
-from .problem import PathProblem, Weights
+from .problem import PathProblem, Weights, check_path
 from .restarts import Alongside, explore_then_polish
 from .scenario import Scenario, ScenarioError, with_safety_margin
 
@@ -59,40 +61,60 @@ def polish_share(restarts: int, max_fes: int, polish: float | None = None) -> fl
 
 def run_strategy(problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, seed=None, algorithm: str = "mstlbo",
                  restarts: int = DEFAULT_RESTARTS, polish: float | None = None, progress=None,
-                 routes: bool | None = None, workers: int = 1, alongside=None) -> OptimizeResult:
+                 routes: bool | None = None, workers: int = 1, alongside=None, seeds=None, stall: int | None = None,
+                 random_runs: bool = True) -> OptimizeResult:
     """R runs of ``algorithm`` then a polish of the best (polish_share), all within ``max_fes``;
     ``workers`` runs at once (mstlbo.restarts: the same result); ``alongside``: a restarts.Alongside
     for a worker beside the polish.
 
     routes: start the first ROUTE_RUNS_SHARE of the runs from the roadmap's diverse routes
-    (mstlbo.routes); default: with restarts, not for the paper's single run."""
+    (mstlbo.routes); default: with restarts, not for the paper's single run. seeds: the routes' decision
+    vectors where the caller has them (a map's corridor: the best feasible path known first), else found here.
+    stall: every run stops after that many iterations without a better cost (budget.Evaluator); random_runs
+    False: only the runs from routes explore (restarts.explore_then_polish)."""
     share = polish_share(restarts, max_fes, polish)
     options = RESTART_OPTIONS.get(algorithm, {}) if restarts > 1 else {}
-    seeds = ()
-    if routes if routes is not None else restarts > 1:
+    if stall is not None:
+        options = {**options, "stall": stall}
+    wanted = max(1, int(restarts * ROUTE_RUNS_SHARE))
+    if not (routes if routes is not None else restarts > 1):
+        seeds = ()
+    elif seeds is not None:
+        seeds = list(seeds)[:wanted]
+    else:
         from .routes import route_seeds
 
-        seeds = route_seeds(problem, max(1, int(restarts * ROUTE_RUNS_SHARE)))
+        seeds = route_seeds(problem, wanted)
     return explore_then_polish(ALGORITHMS[algorithm], problem, max_fes, seed, restarts, share, progress=progress,
                                routes=seeds, polish_top=DEFAULT_POLISH_TOP if seeds else 1, workers=workers, alongside=alongside,
-                               **options)
+                               random_runs=random_runs or not seeds, **options)
 
 
 def optimise(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_fes: int = DEFAULT_MAX_FES,
              collision: str = "segment", weights: Weights | None = None, progress: bool = False,
              restarts: int = 1, polish: float | None = None, routes: bool | None = None,
-             workers: int = 1, alongside=None) -> tuple[PathProblem, OptimizeResult]:
+             workers: int = 1, alongside=None, seeds=None, stall: int | None = None,
+             random_runs: bool = True) -> tuple[PathProblem, OptimizeResult]:
+    """``seeds``: a callable problem -> the routes' decision vectors (run_strategy), or None; stall,
+    random_runs: run_strategy's."""
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algorithm!r}; choose from {', '.join(ALGORITHMS)}")
     problem = PathProblem(scenario, collision=collision, weights=weights or Weights())
     bar = TqdmProgress(f"{algorithm} seed {seed}", max_fes, enabled=progress)
     try:
         result = run_strategy(problem, max_fes, seed, algorithm, restarts, polish, progress=bar, routes=routes, workers=workers,
-                              alongside=alongside)
+                              alongside=alongside, seeds=None if seeds is None else seeds(problem), stall=stall,
+                              random_runs=random_runs)
     finally:
         bar.close()
     return problem, result
 
+
+# On a map's corridor (mstlbo.corridor) the default plan's runs start from the best feasible path known, and
+# each stops once its best cost has not improved for this many iterations (budget.STALL_TOLERANCE): on the
+# street-grid towns no run ever improved on that path, and 150,000 evaluations of a 100-waypoint path across
+# 10,000 obstacles are half a minute of CPU (docs/planning.md, "Maps at their real size").
+MAP_STALL = 20
 
 DEFAULT_FLIGHT_ALLOWANCE = 0.5  # metres; see with_allowance
 
@@ -140,16 +162,32 @@ def plan_with_reference(scenario: Scenario, algorithm: str = "mstlbo", seed: int
 
         scenario = with_waypoints(scenario, None, with_allowance(scenario, allowance))
     planning = with_allowance(scenario, allowance)
-    # The reference optimum (it does not depend on the plan) is computed by a worker beside the polish
-    # runs, where they run side by side (the slower polish leaves a core waiting); else here, after.
-    reference = Alongside(lambda: reference_optimum(planning))
-    problem, result = optimise(planning, algorithm, seed, max_fes, collision, progress=progress, restarts=restarts,
-                               polish=polish, routes=routes, workers=workers, alongside=reference)
-    try:
-        opt = reference.value()
-    except ValueError:
-        opt = None  # no collision-free path exists at all; the plan will say feasible: false
+    seeded = routes if routes is not None else restarts > 1
+    if seeded and corridor.applies(planning):
+        # A map: searched and planned in the corridor the flight needs, the runs started from the best
+        # feasible path known (mstlbo.corridor, mstlbo.known); the verdict on the whole map.
+        lane = corridor.corridor(planning)
+        problem, result = optimise(corridor.with_waypoints(lane.planning, planning.n_waypoints), algorithm, seed, max_fes,
+                                   collision, progress=progress, restarts=restarts, polish=polish, routes=routes,
+                                   workers=workers, seeds=lambda p: corridor.seeds(lane, p), stall=MAP_STALL,
+                                   random_runs=not corridor.certified(lane))
+        feas = check_path(planning, result.path)
+        result = replace(result, feasible=feas.feasible, min_clearance=feas.min_clearance)
+        opt = lane.optimum
+    else:
+        lane = None
+        # The reference optimum (it does not depend on the plan) is computed by a worker beside the polish
+        # runs, where they run side by side (the slower polish leaves a core waiting); else here, after.
+        reference = Alongside(lambda: reference_optimum(planning))
+        problem, result = optimise(planning, algorithm, seed, max_fes, collision, progress=progress, restarts=restarts,
+                                   polish=polish, routes=routes, workers=workers, alongside=reference)
+        try:
+            opt = reference.value()
+        except ValueError:
+            opt = None  # no collision-free path exists at all; the plan will say feasible: false
     doc = plan_document(scenario, result, opt, collision, problem.weights)
+    if lane is not None:
+        doc["known_path"] = corridor.describe(lane, problem, result, MAP_STALL)
     doc["flight_allowance_m"] = allowance
     doc["restarts"] = restarts
     doc["polish"] = polish_share(restarts, max_fes, polish)

@@ -56,13 +56,16 @@ GIVE_UP_SHARE = 0.5
 
 
 def _independent_runs(algorithm, problem, max_fes, seed, runs, progress, routes, options, workers=1,
-                      give_up: float | None = None) -> list[OptimizeResult]:
+                      give_up: float | None = None, random_runs: bool = True) -> list[OptimizeResult]:
     """The ``runs`` runs of with_restarts (its callers check ``runs``), each with its history placed;
     ``give_up``: the runs from random paths stop after that share of theirs without a penalty-free path
-    (budget.Evaluator)."""
+    (budget.Evaluator); ``random_runs`` False: only the runs started from ``routes`` run (the others' shares
+    are not spent)."""
     jobs = []
     for j, share in enumerate(budget_shares(max_fes, runs)):
         opts = options
+        if j >= len(routes) and not random_runs:
+            break
         if j < len(routes):
             opts = {**options, "init": _seeded_population(algorithm, problem, routes[j], None if seed is None else [seed, j, 1],
                                                            options)}
@@ -193,7 +196,8 @@ def _combined(results: list[OptimizeResult], max_fes: int, seed) -> OptimizeResu
 
 def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int = 10, polish: float = 0.3,
                         polish_noise: float = 0.005, progress=None, polish_options=None, routes=(), polish_top: int = 1,
-                        workers: int = 1, alongside: Alongside | None = None, **options) -> OptimizeResult:
+                        workers: int = 1, alongside: Alongside | None = None, random_runs: bool = True,
+                        **options) -> OptimizeResult:
     """``runs`` short independent runs share ``1 - polish`` of the budget (each finds one way round
     the trees); then the best ``polish_top`` of them are refined, one after another, each by one run
     with an equal part of the remaining ``polish`` share, started from it (its population: that path
@@ -202,7 +206,9 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
 
     polish_options: options for the polish runs only (e.g. a smaller mutation_scale). workers: runs at
     once, in each stage (with_restarts). alongside: an Alongside that a forked worker computes beside
-    the polish runs (where they are forked; else its value() computes it when asked).
+    the polish runs (where they are forked; else its value() computes it when asked). random_runs False:
+    of the exploring runs only those started from ``routes`` run (a map whose best known path is
+    certified near the optimum, mstlbo.planning); their shares are those of ``runs`` runs all the same.
     """
     if polish <= 0:
         return with_restarts(algorithm, problem, max_fes, seed, runs, progress, routes, workers, **options)
@@ -217,7 +223,10 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
     # Where a route starts a run from a collision-free path, the runs from random paths that evaluate no
     # penalty-free one in GIVE_UP_SHARE of theirs stop: they could only matter by beating a run that has one.
     give_up = GIVE_UP_SHARE if any(check_path(problem.scenario, problem.paths(r[None])[0]).feasible for r in routes) else None
-    explored = _independent_runs(algorithm, problem, explore_fes, seed, runs, progress, routes, options, workers, give_up)
+    if not random_runs and not routes:
+        raise ValueError("random_runs=False needs routes to start from")
+    explored = _independent_runs(algorithm, problem, explore_fes, seed, runs, progress, routes, options, workers, give_up,
+                                 random_runs)
     popts = {**options, **(polish_options or {})}
     n = _population(algorithm, popts)
     ranked = _ranked(explored)

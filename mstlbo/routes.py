@@ -103,7 +103,14 @@ def auto_waypoints(scenario, limit: int = 100) -> int | None:
     """``--waypoints auto``: one waypoint per turn of the exact 2D path round every obstacle (an
     apex per quarter turn of each arc, _apexes), so that the plan can follow the way the optimum goes
     (10 waypoints cannot follow a 1.2 km route through a town: +28 % against +0.4 % with its 84
-    turns, docs). At least 1, at most ``limit``; None where no way round exists."""
+    turns, docs). At least 1, at most ``limit``; None where no way round exists. On a map
+    (mstlbo.corridor.applies) the corners of the best feasible path the reference knows instead
+    (mstlbo.known: the apexes that keep it within known.TOLERANCE of its length, and its climb's bends)."""
+    from . import corridor
+
+    if corridor.applies(scenario):
+        known = corridor.corridor(scenario).known
+        return None if known is None else int(min(max(known.corners, 1), limit))
     try:
         _, pieces = shortest_round(scenario, "all")
     except ValueError:

@@ -494,11 +494,14 @@ def _add_node(state, x, y, ang, level, circ):
 
 @_jit
 def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid,
-            tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, far_small, far_big):
+            tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, bound, sdist, gdist, far_small, far_big):
     """Every edge of circle c, for every level: its tangents to each circle not expanded yet (the
     others made theirs with c) and the arcs between angularly consecutive tangent points of c, each
     with its level; those whose level is at or above ``top_cap`` or the ceiling of one of their
-    circles (never part of a graph searched) are left out."""
+    circles (never part of a graph searched) are left out, and so are the tangents to the circles d
+    that no path of length ``bound`` or less can use: one through a point of c and one of d is at
+    least min(|s c| + |d g|, |s d| + |c g|) + |c d| - 2 (r_c + r_d) long (``sdist``, ``gdist``: each
+    circle's centre's distance to start and goal)."""
     n_circ = len(ccr)
     K = n_circ - 2
     counts = state[14]
@@ -516,6 +519,9 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
         if d == c or state[8][d]:
             continue
         bx0, by0 = ccx[d] - ccx[c], ccy[d] - ccy[c]
+        if bound < np.inf and (min(sdist[c] + gdist[d], sdist[d] + gdist[c]) + math.sqrt(bx0 * bx0 + by0 * by0)
+                               - 2.0 * (ccr[c] + ccr[d]) > bound):
+            continue
         bearing = math.atan2(by0, bx0)
         if bearing < 0.0:
             bearing += TWO_PI
@@ -547,17 +553,19 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
                 n2x, n2y = (-nx_, -ny_) if inner else (nx_, ny_)
                 ax_, ay_ = ccx[c] + r1 * nx_, ccy[c] + r1 * ny_
                 bx_, by_ = ccx[d] + r2 * n2x, ccy[d] + r2 * n2y
-                counts[6] += 1
                 counts[4] += 1
-                level = _segment_level(ax_, ay_, bx_, by_, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, box, grid,
-                                       stamp, counts[6], cap)
-                if level >= cap:
-                    continue
+                # The ends first: a test of one grid cell each, where the segment's walks many (a tangent
+                # point inside a footprint or another safe range rules the tangent out before its walk).
                 la = _point_level(ax_, ay_, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid, cap)
                 if la >= cap:
                     continue
                 lb = _point_level(bx_, by_, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid, cap)
                 if lb >= cap:
+                    continue
+                counts[6] += 1
+                level = _segment_level(ax_, ay_, bx_, by_, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, box, grid,
+                                       stamp, counts[6], cap)
+                if level >= cap:
                     continue
                 level = max(level, max(la, lb))
                 counts[5] += 1
@@ -611,7 +619,7 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
 
 @_jit
 def _search(t, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid,
-            tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp):
+            tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, bound, sdist, gdist):
     """A* at level t (the blockers with a ceiling above t kept: the edges of level <= t among the
     circles whose ceiling is above t) over the lazily built graph ``state``, which it extends and
     returns. Circles 0..K-1, K = start (a point), K + 1 = goal. Returns (state, length, pred node,
@@ -637,7 +645,8 @@ def _search(t, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
         c = state[4][u]
         if not state[8][c]:
             state = _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil,
-                            box, grid, tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, far_small, far_big)
+                            box, grid, tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, bound, sdist, gdist, far_small,
+                            far_big)
             if len(state[0]) > len(dist):
                 m = len(dist)
                 dist, pred, pedge = _grow_f(dist, m, np.inf), _grow_i(pred, m), _grow_i(pedge, m)
@@ -655,8 +664,10 @@ def _search(t, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
                 if cact[pcirc[v]] > t:
                     nd = dist[u] + e_w[e]
                     if nd < dist[v]:
-                        dist[v], pred[v], pedge[v] = nd, u, e
-                        heapq.heappush(heap, (nd + math.hypot(px[v] - gx, py[v] - gy), v))
+                        f = nd + math.hypot(px[v] - gx, py[v] - gy)
+                        if f <= bound:  # (a path through v is at least f long)
+                            dist[v], pred[v], pedge[v] = nd, u, e
+                            heapq.heappush(heap, (f, v))
             e = e_next[e]
     n_nodes = state[14][0]
     return state, dist[1], pred[:n_nodes].copy(), pedge[:n_nodes].copy()
@@ -697,7 +708,9 @@ class Levels:
     (blockers), the rest the corner circles of ``walls`` (footprints as (V, 2) counter-clockwise
     arrays, grown by ``margin``); ``circle_ceil``, ``pole_ceil`` (the first pole_count of
     circle_ceil) and ``wall_ceil``: their ceilings, inf for those that cannot be overflown.
-    ``top``: the highest level that will be searched (edges above it are never made).
+    ``top``: the highest level that will be searched (edges above it are never made). ``bound``: only
+    paths no longer than this are searched for (the tangents and nodes no such path can use are never
+    made, _expand): a search that finds none says there is no path.
 
     Why one graph serves every level: a tangent, arc or tangent point is made once, with its level,
     the highest ceiling among the blockers it enters (inf: one that cannot be overflown, or the box
@@ -707,7 +720,7 @@ class Levels:
     and what a circle's expansion makes (all its edges, every level) holds for every later search."""
 
     def __init__(self, start, goal, centers, radii, circle_ceil, pole_count, box, walls=(), wall_ceil=(), margin=0.0,
-                 top=-math.inf):
+                 top=-math.inf, bound=math.inf):
         centers = np.asarray(centers, float).reshape(-1, 2)
         radii = np.asarray(radii, float)
         self.start, self.goal = np.asarray(start, float), np.asarray(goal, float)
@@ -747,8 +760,9 @@ class Levels:
         self._start_level, self._goal_level = (
             _point_level(p[0], p[1], *args, np.inf) for p in (self.start, self.goal))
         self._circles = (ccx, ccy, ccr, cact)
+        sdist, gdist = np.hypot(ccx - self.start[0], ccy - self.start[1]), np.hypot(ccx - self.goal[0], ccy - self.goal[1])
         self._args = args + (tri, tri_in, tri_rho, ostart, oitems.astype(np.int64), float(np.nextafter(top, np.inf)),
-                             np.zeros(len(dr) + len(ex0), np.int64))
+                             np.zeros(len(dr) + len(ex0), np.int64), float(bound), sdist, gdist)
         self._state = _new_state(ccx, ccy, self._start_level, self._goal_level)
 
     @property

@@ -345,17 +345,20 @@ def test_a_plan_s_own_figure_is_copied_not_drawn_again(tmp_path, monkeypatch):
 
 def test_the_summary_says_when_runs_gave_up_and_plan_json_counts_what_was_spent(tmp_path):
     """On a town whose runs from random paths find no collision-free path in half their share, the plan
-    spends less than --max-fes (mstlbo.restarts.GIVE_UP_SHARE): plan.json's fes_used says how much, and
-    the summary says why; on the built-in scenario the whole budget, said as before."""
+    spends less than --max-fes (mstlbo.restarts.GIVE_UP_SHARE), and on a map every run stops once it has
+    not improved for planning.MAP_STALL iterations: plan.json's fes_used says how much was spent, and the
+    summary says why; on the built-in scenario the whole budget, said as before."""
     from mstlbo.generate import street_grid_dict
+    from mstlbo.planning import MAP_STALL
 
     f = tmp_path / "town.json"
     f.write_text(json.dumps({**street_grid_dict(100, 3), "waypoints": "auto"}))
     r = run("--plan-only", "--scenario", str(f), "--max-fes", "60000", "--no-progress", "--out", str(tmp_path / "town"))
     assert r.returncode == 0, r.stderr
     doc = json.loads((tmp_path / "town" / "plan.json").read_text())
-    assert doc["max_fes"] == 60000 and 30000 < doc["fes_used"] < 60000
+    assert doc["max_fes"] == 60000 and 0 < doc["fes_used"] < 60000
+    assert doc["known_path"]["random_runs"] and doc["known_path"]["stall_iterations"] == MAP_STALL
     assert (f"{doc['fes_used']} of 60000 evaluations (runs from random paths that found no collision-free path in half "
-            "their share stopped there)") in r.stdout
+            f"their share stopped there; each run stopped after {MAP_STALL} iterations without a better cost)") in r.stdout
     r = run("--plan-only", "--max-fes", "20000", "--no-progress", "--out", str(tmp_path / "builtin"))
     assert r.returncode == 0 and ", 20000 evaluations, " in r.stdout, r.stdout + r.stderr

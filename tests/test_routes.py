@@ -135,12 +135,11 @@ def test_map_routes_follow_the_exact_2d_optima():
 
 
 def test_auto_waypoints_the_map_routes_and_the_optimum_share_one_search(monkeypatch):
-    """`--waypoints auto`, the map's route seeds and the reference optimum need 2D optima of the same
-    geometry (round every obstacle, round the blocking ones, the branch and bound's levels): one graph is
-    built for the scene and each level searched once (the waypoint count aside, the same geometry);
-    another geometry builds its own."""
-    import math
-
+    """`--waypoints auto`, the map's route seeds and the reference optimum come from one corridor
+    (mstlbo.corridor): one graph is built for the cut map and each level searched once (the waypoint count
+    aside, the same geometry); auto's count is the corners of the best feasible path known; another
+    geometry builds its own."""
+    from mstlbo import corridor
     from mstlbo import optimum as opt_mod
     from mstlbo import routes
     from mstlbo.generate import street_grid_scenario
@@ -155,14 +154,13 @@ def test_auto_waypoints_the_map_routes_and_the_optimum_share_one_search(monkeypa
 
     monkeypatch.setattr(opt_mod, "_searcher", counted)
     monkeypatch.setattr(opt_mod, "_SEARCHES", {})
+    monkeypatch.setattr(corridor, "_CORRIDORS", {})
     sc = street_grid_scenario(100, 3)
     n = routes.auto_waypoints(sc)
+    lane = corridor.corridor(sc)
+    assert n == lane.known.corners and len(built) == 1 and len(levels) == len(set(levels))
     planned = routes.with_waypoints(sc, n)
-    seeds = routes.map_routes(PathProblem(planned), 2)
-    assert levels[0] == -math.inf and levels[1] > -math.inf  # round every obstacle, then the blocking ones
-    reference = opt_mod.optimum(planned)
-    assert len(built) == 1 and len(levels) == len(set(levels))  # one graph; no level searched twice
-    assert seeds and routes.auto_waypoints(planned) == n and len(built) == 1
-    assert reference.length == opt_mod.optimum(planned).length and len(built) == 1
+    seeds = corridor.seeds(corridor.corridor(planned), PathProblem(corridor.with_waypoints(lane.planning, n)))
+    assert seeds and len(built) == 1 and routes.auto_waypoints(planned) == n
     routes.auto_waypoints(street_grid_scenario(100, 4))
     assert len(built) == 2

@@ -86,19 +86,21 @@ def test_cli_refuses_a_bad_workers_count_in_one_line(tmp_path, value):
 
 
 # The reference optimum computed by a worker beside the polish runs (restarts.Alongside) is the one
-# computed here, after them; an Alongside's exception comes back as itself.
+# computed here, after them; an Alongside's exception comes back as itself. (A scene below a map's size:
+# a map's reference is its corridor's, computed before the runs, mstlbo.corridor.)
 ALONGSIDE = textwrap.dedent("""
     import json
     import numpy as np
     from mstlbo import restarts
-    from mstlbo.generate import street_grid_scenario
+    from mstlbo.generate import random_mixed_scenario_dict
     from mstlbo.planning import plan_with_reference
+    from mstlbo.scenario import scenario_from_dict
     from mstlbo.algorithms import ALGORITHMS
 
     forks = []
     real = restarts._forked_map
     restarts._forked_map = lambda fn, jobs, workers: forks.append(len(jobs)) or real(fn, jobs, workers)
-    sc = street_grid_scenario(100, 2)
+    sc = scenario_from_dict(random_mixed_scenario_dict(0), "mixed")
     refs = [plan_with_reference(sc, seed=3, max_fes=8000, restarts=6, allowance=0.5, workers=w)[2] for w in (1, 2)]
     same = all(np.array_equal(getattr(refs[0], f), getattr(refs[1], f)) for f in ("length", "exact", "path", "upper", "upper_path"))
 

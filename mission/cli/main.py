@@ -148,11 +148,17 @@ def plan_only(args) -> int:
         if not doc["optimum"]["exact"] and upper is not None:
             gap_txt += f", {doc['gap_upper_percent']:+.2f}% vs a feasible 3D path of {upper:.2f} m"
     fes = f"{doc['fes_used']} evaluations"
-    if doc["fes_used"] < doc["max_fes"]:  # (mstlbo.restarts.GIVE_UP_SHARE)
-        fes = (f"{doc['fes_used']} of {doc['max_fes']} evaluations (runs from random paths that found no collision-free "
-               "path in half their share stopped there)")
+    why, known = ("runs from random paths that found no collision-free path in half their share stopped there", [])
+    if doc.get("known_path"):  # a map's corridor (mstlbo.corridor): the best feasible path known, and MS-TLBO's part
+        from mstlbo.corridor import summary
+
+        why, known = summary(doc)
+    if doc["fes_used"] < doc["max_fes"]:  # (mstlbo.restarts.GIVE_UP_SHARE, mstlbo.corridor)
+        fes = f"{doc['fes_used']} of {doc['max_fes']} evaluations ({why})"
     print(f"{args.algorithm} seed {args.seed}: cost {doc['cost']['total']:.3f}, length {doc['cost']['length']:.2f} m ({gap_txt}), "
           f"{'feasible' if doc['feasible'] else 'NOT FEASIBLE'}, {fes}, {result.wall_time:.2f} s")
+    for line in known:
+        print(line)
     if doc["least_cost_collides"]:
         print("the least cost found cut through a safe range (overlapping safe ranges make that cheaper than "
               "the detour): this plan is the best collision-free path evaluated")

@@ -12,9 +12,9 @@ from .common import DEFAULT_MAX_FES, OptimizeResult, Run, compiled_operators
 
 
 def aco(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, init: str = "via",
-        give_up: float | None = None, archive: int = 50,
+        give_up: float | None = None, stall: int | None = None, archive: int = 50,
         ants: int = 50, q: float = 0.1, xi: float = 0.85) -> OptimizeResult:
-    run = Run("aco", problem, max_fes, seed, progress, give_up)
+    run = Run("aco", problem, max_fes, seed, progress, give_up, stall)
     rng, ev = run.rng, run.ev
     k, d = archive, problem.dim
     x, f = run.initial_population(k, init)

@@ -19,11 +19,12 @@ compiled_operators = kernels.compiled_for
 class Run:
     """One optimiser run: its random generator, evaluator, bounds and clock."""
 
-    def __init__(self, name: str, problem: PathProblem, max_fes: int, seed, progress, give_up: float | None = None):
+    def __init__(self, name: str, problem: PathProblem, max_fes: int, seed, progress, give_up: float | None = None,
+                 stall: int | None = None):
         self.name, self.problem, self.seed = name, problem, seed
         self.t0 = time.perf_counter()
         self.rng = np.random.default_rng(seed)
-        self.ev = Evaluator(problem, max_fes, progress, give_up)
+        self.ev = Evaluator(problem, max_fes, progress, give_up, stall)
         self.lower, self.upper = problem.lower, problem.upper
         self.span = self.upper - self.lower
         self.initial_cost = np.inf

@@ -9,9 +9,9 @@ from .common import DEFAULT_MAX_FES, OptimizeResult, Run, compiled_operators
 
 
 def ga(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, init: str = "via",
-       give_up: float | None = None, pop_size: int = 100,
+       give_up: float | None = None, stall: int | None = None, pop_size: int = 100,
        p_cross: float = 0.9, eta_cross: float = 15.0, eta_mut: float = 20.0, elites: int = 2) -> OptimizeResult:
-    run = Run("ga", problem, max_fes, seed, progress, give_up)
+    run = Run("ga", problem, max_fes, seed, progress, give_up, stall)
     rng, ev = run.rng, run.ev
     n, d = pop_size, problem.dim
     x, f = run.initial_population(n, init)

@@ -49,7 +49,7 @@ class LogisticMap:
 
 
 def mstlbo(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, init: str = "via", give_up: float | None = None,
-           pop_size: int = 100, mutation_scale: float = 0.01) -> OptimizeResult:
+           stall: int | None = None, pop_size: int = 100, mutation_scale: float = 0.01) -> OptimizeResult:
     """Minimise ``problem.cost`` with MS-TLBO.
 
     pop_size: learners N (the paper does not say). mutation_scale: the chaotic step mu_k of eq. (7)
@@ -57,9 +57,10 @@ def mstlbo(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *,
     same in any unit and box size (the paper leaves the step's unit unstated). Both defaults were
     tuned on random scenarios (mstlbo.generate), never on the built-in one: docs/paper-notes.md.
     init: 'via' (default) or 'uniform' (Fig. 1 line 12), see common.Run.initial_population.
-    give_up: stop after that share of max_fes if no penalty-free path was evaluated (budget.Evaluator).
+    give_up: stop after that share of max_fes if no penalty-free path was evaluated; stall: stop after that
+    many iterations without a better cost (budget.Evaluator).
     """
-    run = Run("mstlbo", problem, max_fes, seed, progress, give_up)
+    run = Run("mstlbo", problem, max_fes, seed, progress, give_up, stall)
     rng, ev = run.rng, run.ev
     n, d = pop_size, problem.dim
     x, f = run.initial_population(n, init)

@@ -8,9 +8,9 @@ from .common import DEFAULT_MAX_FES, OptimizeResult, Run, compiled_operators
 
 
 def pso(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, init: str = "via",
-        give_up: float | None = None, pop_size: int = 50,
+        give_up: float | None = None, stall: int | None = None, pop_size: int = 50,
         chi: float = 0.7298, c1: float = 1.49618, c2: float = 1.49618, v_max: float = 0.2) -> OptimizeResult:
-    run = Run("pso", problem, max_fes, seed, progress, give_up)
+    run = Run("pso", problem, max_fes, seed, progress, give_up, stall)
     rng, ev = run.rng, run.ev
     n, d = pop_size, problem.dim
     x, f = run.initial_population(n, init)

@@ -8,8 +8,8 @@ from .common import DEFAULT_MAX_FES, OptimizeResult, Run, compiled_operators
 
 
 def tlbo(problem, max_fes: int = DEFAULT_MAX_FES, seed=None, progress=None, *, init: str = "via",
-         give_up: float | None = None, pop_size: int = 50) -> OptimizeResult:
-    run = Run("tlbo", problem, max_fes, seed, progress, give_up)
+         give_up: float | None = None, stall: int | None = None, pop_size: int = 50) -> OptimizeResult:
+    run = Run("tlbo", problem, max_fes, seed, progress, give_up, stall)
     rng, ev = run.rng, run.ev
     n, d = pop_size, problem.dim
     x, f = run.initial_population(n, init)

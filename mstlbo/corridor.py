@@ -1,0 +1,290 @@
+"""The corridor a flight needs on a map: only the obstacles that a path no longer than a bound can meet.
+
+Every path from start s to goal g whose horizontal length is at most U lies in the ellipse
+E(U) = {p : |p - s| + |p - g| <= U}. So among paths of horizontal length <= U, a path is collision-free
+in the whole map exactly when it is in the map cut down to E(U): the obstacles whose safe range can
+meet E(U) (a safe range within distance rho of a centre c can only where |c - s| + |c - g| - 2 rho <= U),
+in the area clipped to E(U)'s bounding box. Searching the cut map is exact wherever what it finds is no
+longer than U: the whole map's shortest path at that level is a path of the cut map too (it lies in
+E(U), inside the box, clear of every obstacle), and the cut map's lies in E(U), where nothing was cut.
+
+``corridor(planning)`` finds the reference optimum that way (mstlbo.optimum, every level it searched
+checked against U; U grown and the search done again where one is not), the best feasible path it
+knows as waypoints (mstlbo.known), and the map the optimiser plans on: cut to the ellipse of that
+path's length, which every plan of the default plan is at most as long as (its runs start from it, and
+a cost is never below a length), so that the plan's verdict on the cut map is the whole map's. A short
+flight across a big town then costs what it costs in a small one: the map it searches and plans on is
+the same. From CORRIDOR_FROM circles on (where the map's route seeds and the indexed search start);
+smaller scenes, the built-in and the paper's among them, are planned whole, as before.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .optimum import searched
+
+# Poles and buildings' convex corners from which a scene is a map (routes.MAP_ROUTES_FROM).
+CORRIDOR_FROM = 150
+# The first bound: this many times the straight distance, plus PAD metres (a street grid's corner to
+# corner is 1.05-1.5 times it); where a level's path is longer, the bound grows (GROW) and it is searched again.
+FIRST_BOUND, PAD, GROW = 1.3, 100.0, 1.5
+# The optimiser's map: the ellipse of the known path's length, this much longer (relative, and metres).
+PLAN_SLACK, PLAN_PAD = 1.0e-3, 1.0
+
+
+@dataclass(frozen=True)
+class Corridor:
+    reference: object  # the cut map the reference optimum was searched on (a Scenario)
+    bound: float  # its U (m)
+    optimum: object  # the reference Optimum (None: no collision-free path)
+    known: object  # mstlbo.known.KnownPath or None
+    planning: object  # the cut map the optimiser plans on (a Scenario, any waypoint count)
+    obstacles: int  # how many obstacles the whole map has
+    blocking_route: np.ndarray | None = None  # (M, 2) the 2D path round what cannot be flown over, through its apexes
+
+
+def applies(scenario) -> bool:
+    """Whether ``scenario`` is planned through its corridor: a map of CORRIDOR_FROM circles or more, with
+    the indexed search (mstlbo.visibility) to search it."""
+    from .optimum import indexed_available
+    from .routes import _circle_count
+
+    return _circle_count(scenario) >= CORRIDOR_FROM and indexed_available()
+
+
+def ellipse_box(scenario, bound: float) -> tuple[np.ndarray, np.ndarray]:
+    """The area (lower, upper, 3 each) clipped to the bounding box of E(bound), grown by a metre."""
+    s, g = scenario.start[:2], scenario.goal[:2]
+    a = 0.5 * bound
+    f = 0.5 * float(np.hypot(*(g - s)))
+    b = math.sqrt(max(a * a - f * f, 0.0))
+    th = math.atan2(g[1] - s[1], g[0] - s[0])
+    half = np.array([math.hypot(a * math.cos(th), b * math.sin(th)), math.hypot(a * math.sin(th), b * math.cos(th))]) + 1.0
+    mid = 0.5 * (s + g)
+    lo = np.maximum(scenario.lower[:2], mid - half)
+    hi = np.minimum(scenario.upper[:2], mid + half)
+    return np.array([*lo, scenario.lower[2]]), np.array([*hi, scenario.upper[2]])
+
+
+def cut(scenario, bound: float):
+    """``scenario`` cut down to E(bound) (the module docstring): the poles whose safe disc and the prisms
+    whose footprint's bounding circle grown by the margin can meet it, in the area clipped to its box."""
+    s, g = scenario.start[:2], scenario.goal[:2]
+    c, r = scenario.centers.reshape(-1, 2), scenario.safe_radii
+    poles = np.hypot(*(c - s).T) + np.hypot(*(c - g).T) - 2.0 * r <= bound
+    prisms = []
+    for q in scenario.polygons:
+        xy = np.asarray(q.xy, float)
+        mid = 0.5 * (xy.min(axis=0) + xy.max(axis=0))
+        rho = float(np.hypot(*(xy - mid).T).max()) + scenario.safety_margin
+        prisms.append(math.hypot(*(mid - s)) + math.hypot(*(mid - g)) - 2.0 * rho <= bound)
+    lower, upper = ellipse_box(scenario, bound)
+    return replace(scenario, obstacles=tuple(o for o, k in zip(scenario.obstacles, poles) if k),
+                   polygons=tuple(q for q, k in zip(scenario.polygons, prisms) if k), lower=lower, upper=upper)
+
+
+def _whole(scene, planning) -> bool:
+    """Whether the cut map is the whole map (nothing cut: what is found there is exact, whatever the bound)."""
+    return (len(scene.obstacles) == len(planning.obstacles) and len(scene.polygons) == len(planning.polygons)
+            and bool(np.all(scene.lower == planning.lower) and np.all(scene.upper == planning.upper)))
+
+
+def reference_optimum(planning):
+    """(the Optimum of ``planning``, the cut map it was searched on, its bound): searched on E(U), U grown
+    until every level the branch and bound searched found a path no longer than U (then it is the whole
+    map's: the module docstring) or until nothing is cut. Raises ValueError as optimum() does."""
+    from .optimum import optimum
+
+    s, g = planning.start[:2], planning.goal[:2]
+    bound = FIRST_BOUND * float(np.hypot(*(g - s))) + PAD
+    while True:
+        scene = cut(planning, bound)
+        if _whole(scene, planning):  # nothing cut: exact whatever is found, so searched without a bound
+            return optimum(scene), scene, math.inf
+        try:
+            opt = optimum(scene, bound=bound)
+        except ValueError:
+            opt = None
+        lengths = [v[0] if not isinstance(v, ValueError) else math.inf for v in searched(scene, bound=bound).values()]
+        longest = max(lengths, default=math.inf)
+        if opt is not None and longest <= bound:
+            return opt, scene, bound
+        bound = max(GROW * bound, GROW * longest if math.isfinite(longest) else 0.0)
+
+
+_CORRIDORS: dict = {}
+_KEEP = 4
+
+
+def corridor(planning) -> Corridor:
+    """The corridor of ``planning`` (the scenario as planned, safe ranges grown by the flight allowance): the
+    reference optimum, the best feasible path known, and the cut map to plan on; the last few geometries
+    remembered (``--waypoints auto`` and the plan ask for the same one)."""
+    from .optimum import geometry_key
+
+    key = geometry_key(planning)
+    if key in _CORRIDORS:
+        return _CORRIDORS[key]
+    try:
+        opt, scene, bound = reference_optimum(planning)
+    except ValueError:
+        opt, scene, bound = None, planning, math.inf
+    known = best_known(scene, opt, bound)
+    if known is not None and opt is not None and (opt.upper is None or known.length < opt.upper):
+        # The reference's feasible 3D path, as the plan.json and the summary give it, is the best one known.
+        opt = replace(opt, upper=known.length, upper_path=known.points, upper_level=known.level)
+    if known is not None:
+        plan_map = cut(planning, known.length * (1.0 + PLAN_SLACK) + PLAN_PAD)
+    else:
+        plan_map = scene
+    out = Corridor(scene, bound, opt, known, plan_map, planning.n_obstacles, _blocking_route(scene, bound))
+    _CORRIDORS[key] = out
+    while len(_CORRIDORS) > _KEEP:
+        _CORRIDORS.pop(next(iter(_CORRIDORS)))
+    return out
+
+
+# Where the path round every obstacle was not searched, it is searched if its lower bound (the 2D length of the
+# lowest level searched, with the altitude change) is this much below the best known path (relative): it
+# could be shorter by more than a plan may be above the best path known.
+SEARCH_ALL_BELOW = 5.0e-4
+
+
+def best_known(scene, opt, bound: float):
+    """The shortest feasible path known (mstlbo.known.known_path) over every 2D path the reference searched
+    on ``scene`` (each level's, climbing over what it crosses), those no longer than ``bound`` (the others
+    may cross what was cut); the path round every obstacle searched too where it could be shorter
+    (SEARCH_ALL_BELOW). None where there is none."""
+    from .known import known_path
+    from .optimum import shortest_round
+
+    if opt is None:
+        return None
+    best = None
+
+    def consider(t, length2d, pieces):
+        nonlocal best
+        if length2d <= bound:
+            kp = known_path(scene, pieces, t, length2d)
+            if kp is not None and (best is None or kp.length < best.length):
+                best = kp
+
+    answers = {t: a for t, a in searched(scene, bound=bound).items() if not isinstance(a, ValueError)}
+    for t, (length2d, pieces) in sorted(answers.items()):
+        consider(t, length2d, pieces)
+    if -math.inf not in answers and answers:
+        dz = float(scene.goal[2] - scene.start[2])
+        floor = math.hypot(answers[min(answers)][0], dz)
+        if best is None or floor < best.length * (1.0 - SEARCH_ALL_BELOW):
+            try:
+                consider(-math.inf, *shortest_round(scene, "all", bound=bound))
+            except ValueError:
+                pass
+    return best
+
+
+def _blocking_route(scene, bound: float):
+    """The 2D path round the obstacles that cannot be flown over (the branch and bound's top level, searched
+    already), through its arcs' apexes, or None."""
+    from .known import arc_splits, corner_polyline
+    from .optimum import _levels
+
+    answer = searched(scene, bound=bound).get(_levels(scene)[-1])
+    if answer is None or isinstance(answer, ValueError):
+        return None
+    pieces = answer[1]
+    return corner_polyline(pieces, scene.start, scene.goal, arc_splits([(p[2], p[4]) for p in pieces if p[0] == "arc"], math.inf))
+
+
+def with_waypoints(scene, n: int):
+    """A cut map with ``n`` interior waypoints."""
+    return replace(scene, n_waypoints=int(n), auto_waypoints=False)
+
+
+def seeds(lane: Corridor, problem) -> list[np.ndarray]:
+    """The routes the default plan's runs start from on a map: the best feasible path known first (its
+    corners as waypoints, mstlbo.known.as_waypoints), then the 2D paths the reference searched round
+    what cannot be flown over and (where searched) round everything, altitude linear from start to goal."""
+    from .known import arc_splits, as_waypoints, corner_polyline
+    from .routes import _waypoints
+
+    out, seen = [], set()
+    if lane.known is not None:
+        out.append(as_waypoints(lane.known.points, problem))
+    routes = [lane.blocking_route]
+    answer = searched(lane.reference, bound=lane.bound).get(-math.inf)
+    if answer is not None and not isinstance(answer, ValueError):
+        pieces = answer[1]
+        routes.append(corner_polyline(pieces, lane.reference.start, lane.reference.goal,
+                                      arc_splits([(p[2], p[4]) for p in pieces if p[0] == "arc"], math.inf)))
+    out += [_waypoints(xy, problem) for xy in routes if xy is not None]
+    unique = []
+    for x in out:
+        if x.tobytes() not in seen:
+            seen.add(x.tobytes())
+            unique.append(x)
+    return unique
+
+
+def describe(lane: Corridor, problem, result, stall: int | None = None) -> dict:
+    """plan.json's ``known_path``: the best feasible path the tool knew before the optimiser ran (its length,
+    the waypoints that follow it, whether the plan's runs started from it) and the plan against it; how
+    much of the map the corridor kept; whether runs from random paths were started (certified) and after
+    how many iterations without a better cost a run stopped (``stall``)."""
+    known = lane.known
+    plan = float(result.terms["length"])
+    return {"length": None if known is None else known.length,
+            "level": None if known is None or known.level == -math.inf else known.level,
+            "waypoints_needed": None if known is None else max(known.corners, 1),
+            "seeded": known is not None and known.corners <= problem.n_waypoints,
+            "plan_vs_known_percent": None if known is None else 100.0 * (plan / known.length - 1.0),
+            "map_obstacles": lane.obstacles,
+            "searched_obstacles": lane.reference.n_obstacles,
+            "planned_obstacles": problem.scenario.n_obstacles,
+            "random_runs": not certified(lane),
+            "stall_iterations": stall}
+
+
+# The best known path is certified when it is at most this much above the reference's lower bound
+# (relative): no plan can then be shorter by more, so the default plan's runs from random paths, which
+# explore other ways round, are not started (mstlbo.planning); the 0.1 % a plan may be above it (issue 33).
+CERTIFIED = 1.0e-3
+
+
+def certified(lane: Corridor) -> bool:
+    """Whether the best feasible path known is within CERTIFIED of the optimum's (lower-bound) length."""
+    return (lane.known is not None and lane.optimum is not None
+            and lane.known.length <= (1.0 + CERTIFIED) * lane.optimum.length)
+
+
+def summary(doc: dict) -> tuple[str, list[str]]:
+    """For --plan-only's summary of a plan with plan.json's ``known_path``: why fewer evaluations than the
+    budget were spent (a parenthesis), and a line saying what the best feasible path known was and what
+    MS-TLBO added to it."""
+    kp = doc["known_path"]
+    why = []
+    if not kp["random_runs"]:
+        why.append(f"no runs from random paths: the best feasible path known is within {100 * CERTIFIED:g} % of the "
+                   f"{'optimum' if doc['optimum']['exact'] else 'lower bound'}")
+    else:
+        why.append("runs from random paths that found no collision-free path in half their share stopped there")
+    if kp["stall_iterations"]:
+        why.append(f"each run stopped after {kp['stall_iterations']} iterations without a better cost")
+    lines = []
+    if kp["length"] is not None:
+        plan, known = doc["cost"]["length"], kp["length"]
+        where = (f"searched among {kp['searched_obstacles']} and planned among {kp['planned_obstacles']} of the map's "
+                 f"{kp['map_obstacles']} obstacles")
+        if kp["seeded"]:
+            added = (f"MS-TLBO shortened it by {known - plan:.2f} m ({100 * (known - plan) / known:.3f} %)" if plan < known - 5e-3
+                     else "MS-TLBO found nothing shorter: the plan is that path")
+            lines.append(f"the best feasible path known before MS-TLBO: {known:.2f} m, whose {kp['waypoints_needed']} corners "
+                         f"the runs started from; {added}; {where}")
+        else:
+            lines.append(f"the best feasible path known: {known:.2f} m, which needs {kp['waypoints_needed']} waypoints; with "
+                         f"{doc['scenario']['waypoints']} the plan is {kp['plan_vs_known_percent']:+.2f}% against it "
+                         f"(--waypoints auto follows it); {where}")
+    return "; ".join(why), lines
