@@ -115,6 +115,13 @@ class FakeVehicle:
         self.refuse_fence = False
         self.prearm_failures = 0  # refuse this many arm commands first
         self.refuse_start = False  # answer MISSION_START with MAV_RESULT_FAILED
+        # A lossy link's victims, deterministically: this many upload-completing MISSION_ACKs never sent;
+        # COMMAND_ACKs for a command never sent (command -> how many); MISSION_STARTs ACCEPTED but not acted on.
+        self.lose_upload_acks = 0
+        self.lose_command_acks: dict[int, int] = {}
+        self.ignore_starts = 0
+        self.auto_disarm_s: float | None = None  # armed on the ground this long (vehicle s): disarms itself, as ArduCopter
+        self._armed_on_ground_since: float | None = None
         self.stream_home = True  # False: HOME_POSITION only when asked for
         self.honour_intervals = True  # False: SET_MESSAGE_INTERVAL is acknowledged but rates stay as they are
         # True: nothing but HEARTBEAT and STATUSTEXT until a rate is asked for (SET_MESSAGE_INTERVAL, or
@@ -424,6 +431,9 @@ class FakeVehicle:
                 self.errors.append(f"{name}: {exc!r}")
 
     def _ack(self, command: int, result: int) -> None:
+        if self.lose_command_acks.get(command, 0) > 0:
+            self.lose_command_acks[command] -= 1
+            return
         self.send(self.mav.command_ack_encode(command, result, 0, 0, *self.gcs))
 
     def _on_command_int(self, msg) -> None:
@@ -479,9 +489,14 @@ class FakeVehicle:
         # ArduCopter: MISSION_START switches to AUTO and starts the mission, armed only.
         if self.refuse_start or not self.armed or len(self.missions[0]) < 2 or not self.ready:
             return mavlink.MAV_RESULT_FAILED
+        if self.ignore_starts > 0:
+            self.ignore_starts -= 1
+            self.mode = COPTER_MODES["AUTO"]
+            return mavlink.MAV_RESULT_ACCEPTED
         self.mode = COPTER_MODES["AUTO"]
-        self.running_mission = True
-        self.current = 1
+        if not self.running_mission:  # ArduCopter: start_or_resume only when the mission is not running
+            self.running_mission = True
+            self.current = 1
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _cmd_interval(self, msg) -> int:
@@ -614,10 +629,18 @@ class FakeVehicle:
             return
         self.missions[u.mission_type] = u.items
         self.upload = None
+        if self.lose_upload_acks > 0:
+            self.lose_upload_acks -= 1
+            return
         self._mission_ack(mavlink.MAV_MISSION_ACCEPTED, u.mission_type)
 
     def _on_mission_request_list(self, msg) -> None:
         mtype = getattr(msg, "mission_type", 0)
+        if self.upload is not None and self.upload.mission_type == mtype:
+            if self.firmware >= (4, 0):  # MissionItemProtocol: no listing while a transfer is under way
+                self._mission_ack(mavlink.MAV_MISSION_DENIED, mtype)
+                return
+            self.upload = None  # older GCS_MAVLINK: a listing ends the transfer (waypoint_receiving = false)
         self.send(self.mav.mission_count_encode(*self.gcs, len(self.missions[mtype]), mtype), self.delay_s)
 
     def _on_mission_request(self, msg) -> None:
@@ -641,6 +664,9 @@ class FakeVehicle:
         self.send(self.mav.mission_item_int_encode(*self.gcs, msg.seq, frame, it.command, int(msg.seq == self.current), 1,
                                                    *params, x, y, z, mtype), self.delay_s)
 
+    def _on_log_request_list(self, msg) -> None:  # no logs: ArduPilot says so with one LOG_ENTRY of num_logs 0
+        self.send(self.mav.log_entry_encode(0, 0, 0, 0, 0))
+
     def _on_mission_clear_all(self, msg) -> None:
         mtype = getattr(msg, "mission_type", 0)
         self.missions[mtype] = []
@@ -649,6 +675,13 @@ class FakeVehicle:
     # ------------------------------------------------------------------ kinematics (test double only)
 
     def _fly(self, dt: float) -> None:
+        if self.armed and self.auto_disarm_s is not None and self.rel_alt <= 0.0 and not self.running_mission:
+            self._armed_on_ground_since = self._vt if self._armed_on_ground_since is None else self._armed_on_ground_since
+            if self._vt - self._armed_on_ground_since > self.auto_disarm_s:
+                self.armed = False
+                self.statustext("Disarming motors")
+        else:
+            self._armed_on_ground_since = None
         if not self.armed or dt <= 0:
             self.vel = (0.0, 0.0, 0.0)
             return

@@ -1,6 +1,7 @@
 """The loopback test vehicle (tests/fakevehicle.py) with DataFlash logs to download, as ArduPilot serves them
 (GCS_MAVLINK::handle_log_request_list / handle_log_request_data): LOG_ENTRY per log, LOG_DATA in 90-byte
-chunks at their offsets, nothing while armed.
+chunks at their offsets at the link's rate, a new LOG_REQUEST_DATA replacing the one being served (as
+AP_Logger does), nothing while armed.
 
 Faults: ``still_writing`` (listings during which the newest log still grows, as ArduPilot's does for a moment
 after disarming), ``log_drop`` (probability a LOG_DATA is lost), ``log_pause`` ((after_bytes, seconds): the link
@@ -30,6 +31,8 @@ class LogVehicle(FakeVehicle):
         self.still_writing = 0  # for this many listings more the newest log is still being written (its tail not there)
         self.log_lists = 0
         self._full_newest: bytes | None = None
+        self._job: list | None = None  # [id, next offset, end] of the request being served
+        self._budget, self._log_clock = 0.0, time.monotonic()
 
     def _on_log_request_list(self, msg) -> None:
         self.log_lists += 1
@@ -47,24 +50,42 @@ class LogVehicle(FakeVehicle):
             self.send(self.mav.log_entry_encode(i, len(ids), ids[-1], 1_700_000_000 + i, len(self.logs[i])))
 
     def _on_log_request_data(self, msg) -> None:
+        # As ArduPilot's AP_Logger::handle_log_request_data: a new request replaces the one being served.
         self.log_requests.append((msg.id, msg.ofs, msg.count))
         data = self.logs.get(msg.id)
         if data is None or self.armed or time.monotonic() < self._quiet_until:
             return
-        end = min(len(data), msg.ofs + msg.count)
-        delay, ofs = 0.0, msg.ofs
-        while ofs < end:
+        if msg.ofs >= len(data):  # past the end: ArduPilot answers with an empty chunk
+            self._job = None
+            self.send(self.mav.log_data_encode(msg.id, msg.ofs, 0, bytes(CHUNK)))
+            return
+        self._job = [msg.id, msg.ofs, min(len(data), msg.ofs + msg.count)]
+        self._budget = 0.0
+
+    def _advance(self, dt: float) -> None:
+        super()._advance(dt)
+        self._serve_log()
+
+    def _serve_log(self) -> None:
+        """LOG_DATA at ``log_rate`` chunks a (wall) second from the request being served."""
+        now = time.monotonic()
+        wall, self._log_clock = now - self._log_clock, now
+        if self._job is None or self.armed:
+            return
+        self._budget = min(self._budget + wall * self.log_rate, 64.0)
+        log_id, ofs, end = self._job
+        data = self.logs[log_id]
+        while self._budget >= 1.0 and ofs < end:
             n = min(CHUNK, end - ofs)
             if self._pausing(n):
+                self._job = None
                 return
+            self._budget -= 1.0
             self.log_sent += n
-            delay += 1.0 / self.log_rate
             if self.rng.random() >= self.log_drop:
-                chunk = data[ofs:ofs + n] + bytes(CHUNK - n)
-                self.send(self.mav.log_data_encode(msg.id, ofs, n, chunk), delay=delay)
+                self.send(self.mav.log_data_encode(log_id, ofs, n, data[ofs:ofs + n] + bytes(CHUNK - n)))
             ofs += n
-        if msg.ofs >= len(data):  # past the end: ArduPilot answers with an empty chunk
-            self.send(self.mav.log_data_encode(msg.id, msg.ofs, 0, bytes(CHUNK)))
+        self._job = None if ofs >= end else [log_id, ofs, end]
 
     def _pausing(self, n: int) -> bool:
         if self.log_pause is None:

@@ -19,7 +19,7 @@ from mstlbo.export import atomic_write
 
 from .completeness import record_lines, record_markdown
 from .logfill import filled_lines, from_log_mask
-from .text import metres as _m, table as _table
+from .text import link_line, metres as _m, table as _table
 
 PLANNED = "#f2c200"  # the paper's yellow
 PLANNED_EDGE = "#6b5500"  # a dark outline so the yellow reads on white
@@ -48,7 +48,7 @@ def write_reports(run_dir: Path, analysis) -> list[Path]:
 
 def summary_lines(r: dict) -> list[str]:
     """The CLI summary: safety first."""
-    lines = [safety_line(r), *record_lines(r), *filled_lines(r)]
+    lines = [safety_line(r), *record_lines(r), *filled_lines(r), *([link_line(r["link"])] if r.get("link") else [])]
     ct, win = r["cross_track"], r["window"]
     if ct["max"] is not None:
         lines.append(f"cross-track: mean {ct['mean']:.2f} m, RMS {ct['rms']:.2f} m, p95 {ct['p95']:.2f} m, max {ct['max']:.2f} m "
@@ -137,6 +137,7 @@ def markdown(r: dict) -> str:
         f"Run `{r['run_dir']}`: scenario **{r['scenario']}**, plan by {r['algorithm']} (seed {r['seed']}).\n",
         f"**Verdict: {verdict}**\n",
         record_markdown(r),
+        (f"{link_line(r['link'])} (run.json `link_health`)\n" if r.get("link") else ""),
         "".join(f"**{line}** (report.json `telemetry_from_log`; drawn as teal dots in report.png)\n" for line in filled_lines(r)),
         "Units: metres, seconds, m/s. Frame: ENU metres about the scenario start (east, north, up); up = altitude "
         "above the start's ground (= relative altitude above home); t = the vehicle's clock, seconds since mission start.\n",

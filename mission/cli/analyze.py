@@ -40,6 +40,8 @@ def analyze_and_report(run_dir: Path, thresholds: Thresholds | None = None, run_
             result.report["telemetry_from_log"] = {**filled, "time_alignment": run_log.how}
     if found is not None:
         result.report["dataflash_check"] = found
+    if (info or {}).get("link_health"):
+        result.report["link"] = info["link_health"]  # what the link was like (mission.vehicle.linkhealth)
     write_reports(run_dir, result)
     write_flown_geo_files(run_dir, result, on_disk.get("started"))
     return result

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from mstlbo.scenario import ScenarioError
 
+from ..vehicle.logdownload import BUDGET_S
 from .common import EXIT_FAILED, EXIT_OK, die, say
 
 
@@ -19,11 +20,25 @@ def add_options(group) -> None:
     group.add_argument("--no-log-download", action="store_true",
                        help="after landing, do not download the vehicle's DataFlash log into the run directory "
                             "(plan-and-fly fetch-log RUN_DIR gets it later)")
+    group.add_argument("--log-budget", type=_seconds, default=BUDGET_S, metavar="SECONDS",
+                       help="after landing, at most this long for the log download before the report is written; "
+                            "what is not in by then is kept and `plan-and-fly fetch-log RUN_DIR` goes on from there "
+                            f"(default: {BUDGET_S:g}; a Solo at range streams a few tens of kB/s)")
 
 
-async def vehicle_log(link, run_dir: Path, log_id: int | None = None) -> dict:
-    """Download the newest log (or ``log_id``) of a disarmed vehicle into ``run_dir``; returns run.json's
-    ``log_download`` (``complete`` False with ``error`` when it could not)."""
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be more than 0 s, got {text}")
+    return value
+
+
+async def vehicle_log(link, run_dir: Path, log_id: int | None = None, budget_s: float | None = None) -> dict:
+    """Download the newest log (or ``log_id``) of a disarmed vehicle into ``run_dir``, pausing after
+    ``budget_s``; returns run.json's ``log_download`` (``complete`` False with ``error`` when it could not)."""
     from ..vehicle.link import LinkError
     from ..vehicle.logdownload import download_log, settled_logs
 
@@ -43,7 +58,7 @@ async def vehicle_log(link, run_dir: Path, log_id: int | None = None) -> dict:
             return _failed(f"the vehicle has no log {log_id} (it has {', '.join(str(e['id']) for e in entries)})")
         entry = chosen[-1]  # the newest: ArduPilot starts a log at arming, so the flight's own
         say(f"log download: log {entry['id']} of {len(entries)}, {entry['size'] / 1e6:.2f} MB, into {run_dir}")
-        return await download_log(link, entry, run_dir, say)
+        return await download_log(link, entry, run_dir, say, budget_s=budget_s)
     except LinkError as exc:  # LogDownloadError too: the partial file stays for fetch-log
         return _failed(str(exc))
 
@@ -57,7 +72,7 @@ async def download_after_landing(job) -> None:
     if job.args.no_log_download or job.sitl or job.link is None or job.recorder is None or not job.recorder.samples:
         return  # SITL's log is copied from its directory; no flight, no log of it
     try:
-        found = await vehicle_log(job.link, job.run_dir)
+        found = await vehicle_log(job.link, job.run_dir, budget_s=job.args.log_budget)
     except asyncio.CancelledError:
         asyncio.current_task().uncancel()
         found = _failed("interrupted (Ctrl-C)")

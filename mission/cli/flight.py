@@ -326,6 +326,7 @@ async def _mission(job: Job, link: Link):
     warnings = returns["warnings"] + ([corners.warning] if corners.warning else [])
     for w in warnings:
         say(f"WARNING: {w}")
+    _link_gate(job, link, "before_consent")
     if not job.sitl:
         summary = flight_summary(rec["vehicle"], ready.home, dist, job.items, job.path_enu, args.end, job.speed,
                                  describe_fence(scenario, link), warnings)
@@ -396,8 +397,10 @@ async def _flight(job: Job, link: Link):
                          "limit_vehicle_s": limit, "wall_s_with_arming": round(time.monotonic() - t0, 3),
                          "t0_boot_ms": job.recorder.t0_ms}  # flown.csv's t = 0 on the vehicle clock: aligns the .BIN
         rec["flown"] = "flown.csv" if job.recorder.samples else None
+        rec["link_health"] = link.health.to_dict()
         rec.write()
 
+    _link_gate(job, link, "before_arming")
     try:
         with rec.phase("flight"):
             await fly(link, job.items, job.recorder, limit, goal, job.state, say=say, progress=progress,
@@ -406,6 +409,29 @@ async def _flight(job: Job, link: Link):
     finally:
         job.recorder.close()
         progress()
+
+
+def _link_gate(job: Job, link: Link, when: str) -> None:
+    """The link judged as a ground station judges it (mission.vehicle.linkhealth.assess), before consent and
+    again before arming: a warning on a poor link, a refusal without --yes on a worse one, and a refusal
+    even with it where telemetry could not watch the flight."""
+    from ..analysis.text import link_line
+    from ..vehicle.linkhealth import assess
+
+    health = link.health.to_dict()
+    verdict, why = assess(link.health)
+    checks = job.record.get("link_checks") or {}
+    job.record["link_checks"] = {**checks, when: {"verdict": verdict, "why": why, **health}}
+    if verdict == "ok":
+        return
+    line = link_line(health)
+    if verdict == "never":
+        raise SafetyError(f"the link is too poor to fly ({why}; {line}): plan-and-fly will not arm over it; "
+                          "come closer to the vehicle or clear the line of sight")
+    if verdict == "refuse" and not job.args.yes:
+        raise SafetyError(f"the link is too poor to fly without --yes ({why}; {line}); come closer, or give --yes "
+                          "to fly anyway")
+    say(f"WARNING: a poor link ({why}): {line}")
 
 
 # ---------------------------------------------------------------- after the flight

@@ -20,6 +20,7 @@ SPAWN = "spawn"  # --live without a URL
 STREAMED = ("GLOBAL_POSITION_INT", "SIM_STATE", "HEARTBEAT", "MISSION_CURRENT", "STATUSTEXT")
 LINK_CHECK_S = 0.5
 LINK_LOST_S = 5.0  # as the flight's own rule (mission.vehicle.fly.TELEMETRY_SILENCE_S)
+LINK_HEALTH_EVERY_S = 5.0  # the link's loss, round trip and silences into the viewer's status log
 URL_FORM = re.compile(r"^(rerun|rerun\+https?)://[^/\s]+/proxy$")
 
 
@@ -73,7 +74,12 @@ def start_live(job, link):
 
 async def feed(link, stream) -> None:
     """Every streamed message as it arrives, and the link's state when it changes: offered, never awaited on."""
-    lost = False
+    import time
+
+    from ..analysis.text import link_line
+    from ..vehicle.linkhealth import assess
+
+    lost, next_health = False, time.monotonic() + LINK_HEALTH_EVERY_S
     with link.listen(*STREAMED) as q:
         for name in ("HEARTBEAT", "GLOBAL_POSITION_INT"):  # what the link had before this task listened
             if name in link.heard.latest:
@@ -90,6 +96,9 @@ async def feed(link, stream) -> None:
                 lost = not lost
                 text = f"link: no heartbeat for {silence:.0f} s" if lost else "link: telemetry back"
                 stream.offer("LINK", {"lost": lost, "text": text})
+            if time.monotonic() >= next_health:
+                next_health = time.monotonic() + LINK_HEALTH_EVERY_S
+                stream.offer("LINK", {"lost": assess(link.health)[0] != "ok", "text": link_line(link.health.to_dict())})
 
 
 async def stop_live(job, stream, task) -> None:

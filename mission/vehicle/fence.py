@@ -25,6 +25,7 @@ from .upload import UploadError, upload_verified
 FENCE_TYPE_ALT_MAX, FENCE_TYPE_CIRCLE, FENCE_TYPE_POLYGON = 1, 2, 4
 CIRCLE_MARGIN_M = 10.0  # the circle fallback: the farthest corner from the start, plus the home distance allowed
 FENCE_ACTION_LAND = 2
+POINT_ROUNDS = 3  # FENCE_POINT sends (and read-backs) of a point before its fence counts as not verified
 POINT_TOLERANCE_DEG = 1e-5  # FENCE_POINT carries float32 degrees
 
 
@@ -166,7 +167,7 @@ async def clear_fence(link: Link) -> None:
     gets none back. (An empty upload is no way: MAVSDK refuses it, NO_MISSION_AVAILABLE, which left
     the flight's polygon on the vehicle.)"""
     m = await link.exchange("MISSION_CLEAR_ALL", {**link.target, "mission_type": MISSION_TYPE_FENCE}, "MISSION_ACK",
-                            lambda m: int(m.get("mission_type", 0)) == MISSION_TYPE_FENCE, 6.0,
+                            lambda m: int(m.get("mission_type", 0)) == MISSION_TYPE_FENCE, 10.0,
                             "the vehicle did not acknowledge clearing its fence")
     if int(m["type"]) != 0:
         raise TransferError("clear_geofence", MISSION_RESULTS.get(int(m["type"]), str(m["type"])))
@@ -181,7 +182,7 @@ async def download_points(link: Link) -> list[list[float]]:
 
 async def _fetch_point(link: Link, idx: int) -> list[float]:
     m = await link.exchange("FENCE_FETCH_POINT", {**link.target, "idx": idx}, "FENCE_POINT", lambda m: int(m["idx"]) == idx,
-                            4.5, f"fence point {idx}: the vehicle did not answer")
+                            10.0, f"fence point {idx}: the vehicle did not answer")
     return [float(m["lat"]), float(m["lng"])]
 
 
@@ -196,13 +197,22 @@ async def upload_points(link: Link, corners, points=None) -> dict:
     total = await link.set_param("FENCE_TOTAL", len(points))
     if int(total) != len(points):
         raise UploadError(f"FENCE_TOTAL is {total:g} on the vehicle, {len(points)} was asked")
-    for idx, (lat, lon) in enumerate(points):
-        await link.send("FENCE_POINT", {**target, "idx": idx, "count": len(points), "lat": lat, "lng": lon})
-    diffs = []
-    for idx, (lat, lon) in enumerate(points):
-        got = await _fetch_point(link, idx)
-        if abs(got[0] - lat) > POINT_TOLERANCE_DEG or abs(got[1] - lon) > POINT_TOLERANCE_DEG:
-            diffs.append(f"fence point {idx}: sent {lat:.7f}, {lon:.7f}, read back {got[0]:.7f}, {got[1]:.7f}")
+    # FENCE_POINT has no ack: the read-back is one. A point a lossy link dropped reads back as the old
+    # one, and is sent again (POINT_ROUNDS in all) before the fence counts as not verified.
+    pending, diffs, rounds = list(range(len(points))), [], 0
+    while pending and rounds < POINT_ROUNDS:
+        rounds += 1
+        for idx in pending:
+            await link.send("FENCE_POINT", {**target, "idx": idx, "count": len(points), "lat": points[idx][0],
+                                            "lng": points[idx][1]})
+        diffs, again = [], []
+        for idx in pending:
+            lat, lon = points[idx]
+            got = await _fetch_point(link, idx)
+            if abs(got[0] - lat) > POINT_TOLERANCE_DEG or abs(got[1] - lon) > POINT_TOLERANCE_DEG:
+                diffs.append(f"fence point {idx}: sent {lat:.7f}, {lon:.7f}, read back {got[0]:.7f}, {got[1]:.7f}")
+                again.append(idx)
+        pending = again
     if diffs:
-        raise UploadError("fence points not verified: " + "; ".join(diffs[:3]))
+        raise UploadError(f"fence points not verified after {rounds} rounds: " + "; ".join(diffs[:3]))
     return {"verified": True, "items": len(points), "method": "FENCE_POINT"}

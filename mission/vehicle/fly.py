@@ -59,6 +59,7 @@ class FlightState:
     link_losses: list[dict] = field(default_factory=list)  # {t_s (vehicle), seconds, alt_m, mode}
     left_flying: bool | None = None  # True: we stopped watching a vehicle that was (last seen) in the air
     last_seen: dict | None = None  # {alt_m, mode, armed} at the last telemetry
+    start: dict | None = None  # how the mission start went: {tries, acks, shown_by}
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -154,13 +155,14 @@ async def _start(link: Link, recorder, state: FlightState, say) -> None:
     recorder.open(gpi["time_boot_ms"])  # t = 0: the last vehicle time before MISSION_START
     state.started_wall = time.monotonic()
     try:
-        await link.start_mission()
+        state.start = await link.start_mission()
     except TransferError as exc:
-        raise FlightError(f"the vehicle refused to start the mission ({exc.result})") from None
+        raise FlightError(f"the vehicle refused to start the mission ({exc.result})" + _last_warning(link, state)) from None
     except TimeoutError:
         raise FlightError("the vehicle did not answer the mission start") from None
     state.our_mode = "AUTO"
-    say("mission started: taking off")
+    tries = state.start["tries"]
+    say(f"mission started: taking off ({state.start['shown_by']}" + (f"; MISSION_START asked {tries} times)" if tries > 1 else ")"))
 
 
 class _Follower:
@@ -181,6 +183,8 @@ class _Follower:
                 async with asyncio.timeout(0.5):
                     name, m = await self.q.get()
                 _update(name, m, self.link, self.recorder, state)
+                while not self.q.empty():  # all that came: the link's latest state is judged with the flight's
+                    _update(*self.q.get_nowait(), self.link, self.recorder, state)
             except TimeoutError:
                 pass
             self._watch_link()
@@ -288,10 +292,22 @@ def _finished(link: Link, state: FlightState, goal: dict) -> bool:
 
 
 def _check_progress(link: Link, state: FlightState, recorder, limit_s: float, wall_limit: float) -> None:
-    if state.airborne and link.armed is False and state.taken_over is None:
-        raise FlightError(f"the vehicle disarmed at mission item {state.current}, before the end")
+    """What ends a mission early, seen at once (a fresh HEARTBEAT shows it): no limit is waited out when the
+    answer is already known."""
+    if link.armed is False and state.taken_over is None and link.fresh_mode() is not None:
+        why = _last_warning(link, state)
+        if state.airborne:
+            raise FlightError(f"the vehicle disarmed at mission item {state.current}, before the end" + why)
+        raise FlightError(f"the vehicle disarmed on the ground at mission item {state.current} without taking off" + why)
     if recorder.duration > limit_s or time.monotonic() > wall_limit:
         raise FlightError(f"the flight took longer than {limit_s:.0f} s")
+
+
+def _last_warning(link: Link, state: FlightState) -> str:
+    """The vehicle's last warning since the start (a failsafe, a pre-arm or a disarm reason), as '; last: ...'."""
+    since = state.started_wall or 0.0
+    texts = [t for at, t in link.heard.texts if at >= since]
+    return f" (its last message: {texts[-1]!r})" if texts else ""
 
 
 def _horizontal_m(lat1, lon1, lat2, lon2) -> float:

@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass, field
 
 from ..items import COPTER_MODES
+from .linkhealth import LinkHealth
 
 # MAVLink ids used here (common.xml).
 MAV_CMD_DO_SET_MODE = 176
@@ -48,6 +49,16 @@ STREAM_OF = {MSG_SYS_STATUS: MAV_DATA_STREAM_EXTENDED_STATUS, MSG_GPS_RAW_INT: M
              MSG_MISSION_CURRENT: MAV_DATA_STREAM_EXTENDED_STATUS, MSG_GLOBAL_POSITION_INT: MAV_DATA_STREAM_POSITION,
              MSG_EKF_STATUS_REPORT: MAV_DATA_STREAM_EXTRA3}
 FRESH_HEARTBEAT_S = 3.0  # a HEARTBEAT older than this says nothing about the vehicle now
+# A request unanswered this long is sent again (MAVLink's command and mission protocols resend on a timeout;
+# a Solo at range loses frames in bursts and adds a hundred milliseconds or more each way).
+RETRY_S = 1.5
+COMMAND_TIMEOUT_S = 10.0  # a command is resent (confirmation counting up) this long before it counts as unanswered
+PARAM_TIMEOUT_S = 10.0
+MODE_TIMEOUT_S, MODE_TRIES = 15.0, 3  # a mode change asked again while no fresh HEARTBEAT shows it
+MODE_SHOWN_S = 4.0  # ArduPilot's HEARTBEAT is 1 Hz: four of them lost in a row is a link too poor to fly
+START_TIMEOUT_S = 30.0
+START_SHOWN_S = 6.0  # an accepted MISSION_START shows (a climb, mission progress) within this or is asked again
+START_CLIMB_M, START_CLIMB_RATE_CM_S = 0.5, 30
 
 SOLO_PORT = 14550  # the 3DR Solo's controller (10.1.1.1) sends the vehicle's MAVLink to UDP 14550 of every host
 SOLO_CONTROLLER = "10.1.1.1"
@@ -68,6 +79,14 @@ class TransferError(Exception):
 # MAV_MISSION_RESULT names, for MISSION_ACKs read off the wire.
 MISSION_RESULTS = {0: "SUCCESS", 1: "ERROR", 2: "UNSUPPORTED_FRAME", 3: "UNSUPPORTED", 4: "NO_SPACE", 5: "INVALID",
                    13: "INVALID_SEQUENCE", 14: "DENIED", 15: "OPERATION_CANCELLED"}
+
+
+def command_name(command: int) -> str:
+    """MAV_CMD_MISSION_START for 300: what a failure names."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    entry = mavlink.enums["MAV_CMD"].get(command)
+    return entry.name if entry is not None else f"MAV_CMD {command}"
 
 
 def is_autopilot_heartbeat(fields: dict) -> bool:
@@ -134,14 +153,18 @@ class Link:
         self._listeners: dict[str, set[asyncio.Queue]] = collections.defaultdict(set)
         self.wire = lock.mavlink or 2
         self._early: list = []
+        self.health = LinkHealth()
+        self._timesync: dict[int, float] = {}  # ts1 of a TIMESYNC we sent -> when
+        self._start_asked = float("inf")  # when MISSION_START was first asked for (what shows it must come after)
 
     # ------------------------------------------------------------------ what the backend implements
 
     async def send(self, name: str, fields: dict) -> None:
         raise NotImplementedError
 
-    async def command(self, command: int, *params: float, timeout: float = 5.0) -> int:
-        """Send COMMAND_LONG and return the MAV_RESULT of its final ack; LinkError if none came."""
+    async def command(self, command: int, *params: float, timeout: float = COMMAND_TIMEOUT_S) -> int:
+        """Send COMMAND_LONG (resent every RETRY_S, its confirmation counting up) and return the MAV_RESULT of
+        its final ack; LinkError naming the command and the tries if none came."""
         raise NotImplementedError
 
     async def upload(self, items, fence: bool = False, timeout: float = 30.0) -> None:
@@ -173,9 +196,12 @@ class Link:
 
     # ------------------------------------------------------------------ incoming messages
 
-    def _dispatch(self, name: str, fields: dict, sysid: int, compid: int) -> None:
-        """One message from the link. Only the locked vehicle's autopilot counts: a gimbal's HEARTBEAT
-        (component 154, base_mode 1) is not the vehicle disarming, nor a sign that it is alive."""
+    def _dispatch(self, name: str, fields: dict, sysid: int, compid: int, seq: int | None = None) -> None:
+        """One message from the link (``seq``: its MAVLink sequence number, where the backend sees it). Only
+        the locked vehicle's autopilot counts: a gimbal's HEARTBEAT (component 154, base_mode 1) is not the
+        vehicle disarming, nor a sign that it is alive. A radio's RADIO_STATUS counts from any sender."""
+        if name == "RADIO_STATUS":
+            self.health.radio_status(fields)
         if sysid != self.lock.sysid:
             self.heard.others[f"{sysid}/{compid}"] += 1
             return
@@ -192,14 +218,27 @@ class Link:
         if compid != self.lock.component:
             self.heard.others[f"{sysid}/{compid}"] += 1
             return
+        self.health.frame(seq)
         if name == "HEARTBEAT" and not is_autopilot_heartbeat(fields):
             return
+        if name == "TIMESYNC" and int(fields.get("tc1", 0)) != 0:
+            sent = self._timesync.pop(int(fields.get("ts1", 0)), None)
+            if sent is not None:
+                self.health.round_trip(time.monotonic() - sent)
         fields["_rx"] = time.monotonic()
         self.heard.latest[name] = fields
         if name == "STATUSTEXT":
             self.heard.texts.append((fields["_rx"], str(fields.get("text", ""))))
         for q in self._listeners.get(name, ()):
             q.put_nowait((name, fields))
+
+    async def timesync(self) -> None:
+        """A TIMESYNC request (tc1 0): the autopilot's answer gives a round-trip time (LinkHealth)."""
+        ts1 = time.monotonic_ns()
+        self._timesync[ts1] = time.monotonic()
+        for old in [k for k in self._timesync if k < ts1 - 30_000_000_000]:
+            del self._timesync[old]
+        await self.send("TIMESYNC", {"tc1": 0, "ts1": ts1})
 
     def listen(self, *names: str) -> "Listener":
         """A queue of (name, fields) for the named messages, from now on; use as a context manager."""
@@ -248,30 +287,95 @@ class Link:
     def lacks(self, feature: str) -> bool:
         return self.firmware is not None and self.firmware.lacks(feature)
 
-    async def set_mode(self, custom_mode: int, timeout: float = 5.0) -> bool:
-        """Ask for an ArduCopter mode; True once a HEARTBEAT shows it. MAV_CMD_DO_SET_MODE, or the
-        SET_MODE message on firmware without it (ArduCopter before 3.6)."""
-        result = MAV_RESULT_UNSUPPORTED
-        if not self.lacks("do_set_mode"):
-            result = await self.command(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode, timeout=timeout)
-        if result == MAV_RESULT_UNSUPPORTED:
-            await self.send("SET_MODE", {"target_system": self.sysid, "base_mode": MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                         "custom_mode": custom_mode})
-        elif result != MAV_RESULT_ACCEPTED:
-            return False
-        try:
-            await self.wait_message("HEARTBEAT", lambda m: int(m["custom_mode"]) == custom_mode, timeout, fresh=True)
-        except TimeoutError:
-            return self.mode == custom_mode and self.silence_s() < 0.5
-        return True
+    async def set_mode(self, custom_mode: int, timeout: float = MODE_TIMEOUT_S) -> bool:
+        """Ask for an ArduCopter mode; True once a fresh HEARTBEAT shows it, asked again (MODE_TRIES in all)
+        while none does. MAV_CMD_DO_SET_MODE, or the SET_MODE message on firmware without it (ArduCopter
+        before 3.6). False when the vehicle refuses it or never shows it within ``timeout``."""
+        deadline = time.monotonic() + timeout
+        for _ in range(MODE_TRIES):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            result = MAV_RESULT_UNSUPPORTED
+            if not self.lacks("do_set_mode"):
+                try:
+                    result = await self.command(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode,
+                                                timeout=left)
+                except LinkError:
+                    break
+            if result == MAV_RESULT_UNSUPPORTED:
+                await self.send("SET_MODE", {"target_system": self.sysid, "base_mode": MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                             "custom_mode": custom_mode})
+            elif result != MAV_RESULT_ACCEPTED:
+                return False
+            try:
+                await self.wait_message("HEARTBEAT", lambda m: int(m["custom_mode"]) == custom_mode,
+                                        max(0.01, min(MODE_SHOWN_S, deadline - time.monotonic())), fresh=True)
+                return True
+            except TimeoutError:
+                if self.mode == custom_mode and self.silence_s() < 0.5:
+                    return True
+        return self.mode == custom_mode and self.silence_s() < FRESH_HEARTBEAT_S
 
-    async def start_mission(self, timeout: float = 15.0) -> None:
-        """AUTO, then MAV_CMD_MISSION_START (ArduCopter on the ground takes off only with it)."""
-        if not await self.set_mode(AUTO, timeout=min(timeout, 5.0)):
+    async def start_mission(self, timeout: float = START_TIMEOUT_S) -> dict:
+        """AUTO, then MAV_CMD_MISSION_START (ArduCopter on the ground takes off only with it). The start
+        counts only once the vehicle shows it (:meth:`mission_running`): an ACCEPTED whose flight never
+        shows is asked again, and a lost ACK whose flight does show counts. Returns how it went (tries,
+        the evidence) for run.json; TransferError when the vehicle refuses or never shows it."""
+        if not await self.set_mode(AUTO, timeout=min(timeout, MODE_TIMEOUT_S)):
             raise TransferError("start_mission", f"the vehicle did not switch to AUTO (mode {self.mode_name()})")
-        result = await self.command(MAV_CMD_MISSION_START, 0, 0, timeout=timeout)
-        if result != MAV_RESULT_ACCEPTED:
-            raise TransferError("start_mission", MAV_RESULT_NAMES.get(result, str(result)))
+        deadline = self._start_asked = time.monotonic()
+        deadline += timeout
+        gpi = self.heard.latest.get("GLOBAL_POSITION_INT")
+        alt0 = None if gpi is None else gpi["relative_alt"] / 1000.0
+        tries, results = 0, []
+        while time.monotonic() < deadline:
+            tries += 1
+            cmd = asyncio.create_task(self.command(MAV_CMD_MISSION_START, 0, 0,
+                                                   timeout=max(0.01, min(COMMAND_TIMEOUT_S, deadline - time.monotonic()))))
+            while not cmd.done():  # the flight may show before any ack gets through
+                evidence = self.mission_running(alt0)
+                if evidence:
+                    cmd.cancel()
+                    await asyncio.gather(cmd, return_exceptions=True)
+                    return {"tries": tries, "acks": results + ["(not waited for)"], "shown_by": evidence}
+                await asyncio.wait({cmd}, timeout=0.1)
+            try:
+                result = cmd.result()
+            except LinkError as exc:
+                result = str(exc)
+            results.append(MAV_RESULT_NAMES.get(result, result))
+            if isinstance(result, int) and result != MAV_RESULT_ACCEPTED and not self.mission_running(alt0):
+                raise TransferError("start_mission", f"{MAV_RESULT_NAMES.get(result, str(result))} (try {tries})")
+            shown_by = time.monotonic() + START_SHOWN_S  # accepted, or no ack: the flight must show it
+            while True:
+                evidence = self.mission_running(alt0)
+                if evidence:
+                    return {"tries": tries, "acks": results, "shown_by": evidence}
+                if time.monotonic() >= min(shown_by, deadline):
+                    break
+                await asyncio.sleep(0.1)
+        raise TransferError("start_mission", f"MAV_CMD_MISSION_START sent {tries} times in {timeout:g} s (answers: "
+                            f"{', '.join(map(str, results)) or 'none'}), and no climb or mission progress showed the start")
+
+    def mission_running(self, alt0: float | None) -> str | None:
+        """What shows a started mission, if anything does: a MISSION_ITEM_REACHED since the start was asked
+        for, or (armed in AUTO, fresh) a climb from ``alt0`` or MISSION_CURRENT past the take-off."""
+        reached = self.heard.latest.get("MISSION_ITEM_REACHED")
+        if reached is not None and reached["_rx"] >= self._start_asked:
+            return f"mission item {int(reached['seq'])} reached"
+        if self.armed is not True or self.fresh_mode() != AUTO:
+            return None
+        gpi = self.heard.latest.get("GLOBAL_POSITION_INT")
+        if gpi is not None and time.monotonic() - gpi["_rx"] < FRESH_HEARTBEAT_S:
+            if alt0 is not None and gpi["relative_alt"] / 1000.0 > alt0 + START_CLIMB_M:
+                return f"climbing ({gpi['relative_alt'] / 1000.0:.1f} m above home)"
+            if int(gpi.get("vz", 0)) < -START_CLIMB_RATE_CM_S:
+                return f"climbing ({-int(gpi['vz']) / 100:.1f} m/s)"
+        cur = self.heard.latest.get("MISSION_CURRENT")
+        if cur is not None and cur["_rx"] >= self._start_asked and int(cur["seq"]) > 1:
+            return f"mission item {int(cur['seq'])} current"
+        return None
 
     async def set_message_interval(self, message_id: int, hz: float) -> int:
         return await self.command(MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / hz)
@@ -310,12 +414,12 @@ class Link:
         """The locked vehicle as a message's target fields."""
         return {"target_system": self.sysid, "target_component": self.lock.component or 1}
 
-    async def get_param(self, name: str, timeout: float = 5.0) -> float:
+    async def get_param(self, name: str, timeout: float = PARAM_TIMEOUT_S) -> float:
         """PARAM_REQUEST_READ by name: the value the vehicle holds."""
         fields = {**self.target, "param_id": name, "param_index": -1}
         return await self._param_exchange("PARAM_REQUEST_READ", fields, timeout, "did not answer a read")
 
-    async def set_param(self, name: str, value: float, timeout: float = 5.0) -> float:
+    async def set_param(self, name: str, value: float, timeout: float = PARAM_TIMEOUT_S) -> float:
         """PARAM_SET, then the vehicle's PARAM_VALUE echo: returns the value it now holds."""
         fields = {**self.target, "param_id": name, "param_value": float(value),
                   "param_type": 9}  # REAL32: ArduPilot converts to the parameter's own type
@@ -329,20 +433,25 @@ class Link:
         return float(m["param_value"])
 
     async def exchange(self, request: str, fields: dict, answer: str, matches, timeout: float, failure: str) -> dict:
-        """Send ``request`` up to 3 times, each waiting a third of ``timeout``, until an ``answer``
-        message that ``matches`` arrives; its fields. LinkError(failure) where none did."""
+        """Send ``request`` every RETRY_S until an ``answer`` message that ``matches`` arrives (its fields), for at
+        most ``timeout`` seconds; LinkError naming the request and the tries where none did."""
+        deadline = time.monotonic() + timeout
+        tries = 0
         with self.listen(answer) as q:
-            for _ in range(3):
+            while True:
                 await self.send(request, fields)
+                tries += 1
+                left = deadline - time.monotonic()
                 try:
-                    async with asyncio.timeout(timeout / 3):
+                    async with asyncio.timeout(max(0.01, min(RETRY_S, left))):
                         while True:
                             _, m = await q.get()
                             if matches(m):
                                 return m
                 except TimeoutError:
-                    continue
-        raise LinkError(failure)
+                    if time.monotonic() >= deadline:
+                        break
+        raise LinkError(f"{failure} ({request} sent {tries} times in {timeout:g} s, no {answer} answered)")
 
 
 class Listener:

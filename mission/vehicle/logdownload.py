@@ -23,15 +23,29 @@ from .link import Link, LinkError
 
 CHUNK = 90  # LOG_DATA's payload
 WINDOW = CHUNK * 512  # bytes asked for per LOG_REQUEST_DATA (a hole is asked for in windows of this)
-STALL_S = 0.5  # no LOG_DATA this long: the outstanding request is lost, ask for the holes again (a link round trip is far less)
-MAX_STALLS = 60  # in a row, without a byte between them: the link is gone, keep the partial file and stop
+STALL_S = 0.5  # no LOG_DATA this long after a round's last request: the round is over (a link round trip is far less)
+MAX_STALLS = 60  # rounds in a row without a byte: the link is gone, keep the partial file and stop
+MERGE_CHUNKS = 4  # holes closer than this many chunks are asked for as one range
+MIN_SPACING_S = 0.002  # between two requests of a round (several in one vehicle loop: only the last is served)
+SPACING_MARGIN = 1.05  # a request's stream is given 5 % more than the measured rate says before the next one
+RATE_RUN_GAP = 8 * CHUNK  # offsets jumping further than this start a new stream for the rate measurement
+BUDGET_S = 60.0  # after landing, the log download's time before the report is written (the rest: fetch-log)
 SETTLE_S = 1.0  # between two listings that must agree on the newest log's size
-LIST_TIMEOUT_S = 3.0  # ArduPilot answers at once; a vehicle that never does costs this much per flight
+LIST_TRIES, LIST_RETRY_S = 6, 1.5  # LOG_REQUEST_LIST asked again while no LOG_ENTRY answers (a vehicle with no log says so)
 PROGRESS_EVERY_S = 2.0
 
 
 class LogDownloadError(LinkError):
     """The vehicle offers no log, or the download stopped; the partial file (if any) is kept."""
+
+
+class LogDownloadBudget(LogDownloadError):
+    """The time given to the download ran out; the partial file is kept for ``plan-and-fly fetch-log``."""
+
+    def __init__(self, received: int, size: int):
+        super().__init__(f"log download paused after its time: {received / size:.0%} ({_mb(received)} of {_mb(size)} MB) "
+                         "received and kept, `plan-and-fly fetch-log` goes on from there")
+        self.received, self.size = received, size
 
 
 @dataclass
@@ -64,23 +78,37 @@ class Ranges:
         return sum(b - a for a, b in self.spans)
 
 
-async def list_logs(link: Link, timeout: float = LIST_TIMEOUT_S) -> list[dict]:
-    """Every log the vehicle offers (LOG_ENTRY fields: id, size, time_utc), oldest first; [] if none."""
+async def list_logs(link: Link, tries: int = LIST_TRIES) -> list[dict]:
+    """Every log the vehicle offers (LOG_ENTRY fields: id, size, time_utc), oldest first; [] if it has none.
+    LOG_REQUEST_LIST is asked again (``tries`` in all, LIST_RETRY_S apart) while no LOG_ENTRY answers, and
+    the entries a lossy link dropped are asked for by id; LogDownloadError names the request and the tries
+    when none ever came."""
     entries: dict[int, dict] = {}
+    num_logs, last_id = None, None
     with link.listen("LOG_ENTRY") as q:
-        await link.send("LOG_REQUEST_LIST", {**_target(link), "start": 0, "end": 0xFFFF})
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            try:
-                async with asyncio.timeout(max(0.05, deadline - time.monotonic())):
-                    _, m = await q.get()
-            except TimeoutError:
-                break
-            if int(m["num_logs"]) == 0:
-                return []
-            entries[int(m["id"])] = {"id": int(m["id"]), "size": int(m["size"]), "time_utc": int(m["time_utc"])}
-            if len(entries) >= int(m["num_logs"]):
-                break
+        for _ in range(tries):
+            if num_logs is None:
+                await link.send("LOG_REQUEST_LIST", {**_target(link), "start": 0, "end": 0xFFFF})
+            else:
+                missing = [i for i in range(last_id - num_logs + 1, last_id + 1) if i not in entries]
+                if not missing:
+                    break
+                await link.send("LOG_REQUEST_LIST", {**_target(link), "start": missing[0], "end": missing[-1]})
+            deadline = time.monotonic() + LIST_RETRY_S
+            while time.monotonic() < deadline:
+                try:
+                    async with asyncio.timeout(max(0.05, deadline - time.monotonic())):
+                        _, m = await q.get()
+                except TimeoutError:
+                    break
+                if int(m["num_logs"]) == 0:
+                    return []
+                num_logs, last_id = int(m["num_logs"]), int(m["last_log_num"])
+                entries[int(m["id"])] = {"id": int(m["id"]), "size": int(m["size"]), "time_utc": int(m["time_utc"])}
+                if len(entries) >= num_logs:
+                    return [entries[k] for k in sorted(entries)]
+    if num_logs is None:
+        raise LogDownloadError(f"the vehicle did not answer LOG_REQUEST_LIST ({tries} tries in {tries * LIST_RETRY_S:g} s)")
     return [entries[k] for k in sorted(entries)]
 
 
@@ -109,9 +137,12 @@ def part_paths(dest: Path, log_id: int) -> tuple[Path, Path, Path]:
     return final, final.with_name(final.name + ".part"), final.with_name(final.name + ".ranges")
 
 
-async def download_log(link: Link, entry: dict, dest: Path, say=print) -> dict:
+async def download_log(link: Link, entry: dict, dest: Path, say=print, budget_s: float | None = None,
+                       first: list[tuple[int, int]] | None = None) -> dict:
     """Download one log (a LOG_ENTRY from :func:`list_logs`) into ``dest``; returns what run.json keeps.
-    Raises LogDownloadError when it stalls for good (the partial file stays, for a resume)."""
+    ``first``: byte ranges wanted before the rest. ``budget_s``: seconds after which the download pauses
+    (``complete`` False, the partial file kept for a resume). Raises LogDownloadError when it stalls for
+    good (the partial file stays, for a resume)."""
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     log_id, size = entry["id"], entry["size"]
@@ -121,9 +152,17 @@ async def download_log(link: Link, entry: dict, dest: Path, say=print) -> dict:
     if resumed:
         say(f"log download: resuming log {log_id} at {resumed / size:.0%} ({_mb(resumed)} of {_mb(size)} MB)")
     t0 = time.monotonic()
-    with open(part, "r+b" if part.exists() else "w+b") as fh, link.listen("LOG_DATA") as q:
-        fh.truncate(size)
-        await _fetch(link, q, fh, log_id, size, ranges, ranges_path, say, t0, resumed)
+    try:
+        with open(part, "r+b" if part.exists() else "w+b") as fh, link.listen("LOG_DATA") as q:
+            fh.truncate(size)
+            await _fetch(link, q, fh, log_id, size, ranges, ranges_path, say, t0, resumed, budget_s, first)
+    except LogDownloadBudget as exc:
+        await link.send("LOG_REQUEST_END", _target(link))  # the vehicle stops streaming and logs again
+        seconds = time.monotonic() - t0
+        say(f"log download: {exc}")
+        return {"file": part.name, "id": log_id, "size": size, "seconds": round(seconds, 3), "received_bytes": exc.received,
+                "rate_kB_s": round((exc.received - resumed) / seconds / 1000, 1) if seconds > 0 else None,
+                "resumed_from_bytes": resumed, "complete": False, "paused": True, "error": str(exc)}
     await link.send("LOG_REQUEST_END", _target(link))
     part.replace(final)
     ranges_path.unlink(missing_ok=True)
@@ -150,53 +189,123 @@ def _resume(part: Path, ranges_path: Path, size: int) -> Ranges:
         return Ranges()
 
 
-async def _fetch(link, q, fh, log_id, size, ranges: Ranges, ranges_path: Path, say, t0, resumed) -> None:
+class _Receiver:
+    """Writes every LOG_DATA of one log as it comes, and measures the stream: when data last came, and the
+    vehicle's send rate (offsets advanced per second within one request, lost chunks included)."""
+
+    def __init__(self, q, fh, log_id: int, size: int, ranges: Ranges):
+        self.q, self.fh, self.log_id, self.size, self.ranges = q, fh, log_id, size, ranges
+        self.last_data = time.monotonic()
+        self.got = 0  # bytes newly received
+        self.rate: float | None = None  # bytes a second the vehicle streams
+        self._run_start: tuple[float, int] | None = None  # (time, offset) of the first chunk of a contiguous run
+        self._last_ofs = -1
+
+    async def run(self) -> None:
+        while True:
+            _, m = await self.q.get()
+            if int(m["id"]) != self.log_id:
+                continue
+            ofs, count = int(m["ofs"]), min(int(m["count"]), self.size - int(m["ofs"]), CHUNK)
+            now = time.monotonic()
+            self.last_data = now
+            if count <= 0:
+                continue
+            self.fh.seek(ofs)
+            self.fh.write(bytes(m["data"][:count]))
+            before = self.ranges.received
+            self.ranges.add(ofs, ofs + count)
+            self.got += self.ranges.received - before
+            self._measure(now, ofs)
+
+    def _measure(self, now: float, ofs: int) -> None:
+        if self._run_start is None or ofs <= self._last_ofs or ofs - self._last_ofs > RATE_RUN_GAP:
+            self._run_start = (now, ofs)  # a new request's stream (or a jump): measure from here
+        self._last_ofs = ofs
+        t0, o0 = self._run_start
+        if now - t0 > 0.2 and ofs - o0 > 20 * CHUNK:
+            rate = (ofs - o0) / (now - t0)
+            self.rate = rate if self.rate is None else max(self.rate * 0.9 + rate * 0.1, min(self.rate, rate))
+
+
+def _within(holes: list[tuple[int, int]], wanted: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """The parts of ``holes`` inside the ``wanted`` ranges."""
+    return [(max(a, wa), min(b, wb)) for a, b in holes for wa, wb in wanted if min(b, wb) > max(a, wa)]
+
+
+def plan_requests(holes: list[tuple[int, int]], merge: int) -> list[tuple[int, int]]:
+    """The holes as LOG_REQUEST_DATA ranges: holes closer than ``merge`` bytes go as one (streaming the bytes
+    between them again costs less than one more request)."""
+    out: list[list[int]] = []
+    for a, b in holes:
+        if out and a - out[-1][1] < merge:
+            out[-1][1] = b
+        else:
+            out.append([a, b])
+    return [(a, b) for a, b in out]
+
+
+async def _fetch(link, q, fh, log_id, size, ranges: Ranges, ranges_path: Path, say, t0, resumed,
+                 budget_s: float | None = None, first: list[tuple[int, int]] | None = None) -> None:
+    """Rounds until no hole is left. ArduPilot serves one LOG_REQUEST_DATA at a time and a new one replaces
+    it, so a round asks for its ranges back to back, each when the one before should be done at the
+    vehicle's measured rate: the stream never waits a round trip per hole, and a range cut short by the
+    next request is only a hole for the next round. The first round streams the whole log (or ``first``,
+    the ranges wanted before the rest) in one request each."""
+    rx = _Receiver(q, fh, log_id, size, ranges)
+    task = asyncio.create_task(rx.run(), name="log-receiver")
     stalls, shown, saved = 0, time.monotonic(), time.monotonic()
-    while True:
-        holes = ranges.holes(size)
-        if not holes:
-            _save(ranges_path, ranges, size)
-            return
-        start, end = holes[0]
-        await link.send("LOG_REQUEST_DATA", {**_target(link), "id": log_id, "ofs": start, "count": min(end - start, WINDOW)})
-        got = await _receive(q, fh, log_id, size, ranges, start + min(end - start, WINDOW))
-        stalls = 0 if got else stalls + 1
-        if stalls >= MAX_STALLS:
-            _save(ranges_path, ranges, size)
-            raise LogDownloadError(f"log download stopped: no data for {MAX_STALLS * STALL_S:.0f} s at "
-                                   f"{ranges.received / size:.0%} ({_mb(ranges.received)} of {_mb(size)} MB); "
-                                   f"kept {ranges_path.name[:-len('.ranges')]}, `plan-and-fly fetch-log` resumes it")
-        now = time.monotonic()
-        if now - saved >= 1.0:
-            _save(ranges_path, ranges, size)
-            saved = now
-        if now - shown >= PROGRESS_EVERY_S:
-            shown = now
-            rate = (ranges.received - resumed) / (now - t0) / 1000
-            say(f"log download: {ranges.received / size:.0%} ({_mb(ranges.received)} of {_mb(size)} MB, {rate:.0f} kB/s)")
+    try:
+        while True:
+            holes = ranges.holes(size)
+            if first:
+                holes = _within(holes, first) or holes
+            if not holes:
+                _save(ranges_path, ranges, size)
+                return
+            if budget_s is not None and time.monotonic() - t0 > budget_s:
+                _save(ranges_path, ranges, size)
+                raise LogDownloadBudget(ranges.received, size)
+            merge = max(MERGE_CHUNKS * CHUNK, int((rx.rate or 0) * MIN_SPACING_S))
+            requests = plan_requests(holes, merge) if rx.rate else holes[:1]
+            got_before = rx.got
+            for i, (a, b) in enumerate(requests):
+                await link.send("LOG_REQUEST_DATA", {**_target(link), "id": log_id, "ofs": a, "count": b - a})
+                if i + 1 < len(requests):
+                    await asyncio.sleep(max(MIN_SPACING_S, (b - a) / rx.rate * SPACING_MARGIN))
+                shown, saved = _tick(ranges, ranges_path, size, say, t0, resumed, shown, saved)
+                if budget_s is not None and time.monotonic() - t0 > budget_s:
+                    break
+            sent_last = time.monotonic()
+            while time.monotonic() - max(rx.last_data, sent_last) < STALL_S:  # the round's stream, to its end
+                await asyncio.sleep(STALL_S / 5)
+                shown, saved = _tick(ranges, ranges_path, size, say, t0, resumed, shown, saved)
+                if not ranges.holes(size):
+                    break
+            if first and not _within(ranges.holes(size), first):
+                first = None  # the wanted parts are in: the rest follows
+            stalls = 0 if rx.got > got_before else stalls + 1
+            if stalls >= MAX_STALLS:
+                _save(ranges_path, ranges, size)
+                raise LogDownloadError(f"log download stopped: no data for {MAX_STALLS * STALL_S:.0f} s at "
+                                       f"{ranges.received / size:.0%} ({_mb(ranges.received)} of {_mb(size)} MB); "
+                                       f"kept {ranges_path.name[:-len('.ranges')]}, `plan-and-fly fetch-log` resumes it")
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
 
 
-async def _receive(q, fh, log_id, size, ranges: Ranges, window_end: int) -> int:
-    """LOG_DATA until the window's end arrived or STALL_S passes without any; returns bytes newly written."""
-    got = 0
-    while True:
-        try:
-            async with asyncio.timeout(STALL_S):
-                _, m = await q.get()
-        except TimeoutError:
-            return got
-        if int(m["id"]) != log_id:
-            continue
-        ofs, count = int(m["ofs"]), int(m["count"])
-        count = min(count, size - ofs, CHUNK)
-        if count > 0:
-            fh.seek(ofs)
-            fh.write(bytes(m["data"][:count]))
-            before = ranges.received
-            ranges.add(ofs, ofs + count)
-            got += ranges.received - before
-        if ofs + max(count, 0) >= window_end or count <= 0:
-            return got
+def _tick(ranges, ranges_path, size, say, t0, resumed, shown, saved) -> tuple[float, float]:
+    """The .ranges file kept current (a cut-off download resumes from it), and progress every few seconds."""
+    now = time.monotonic()
+    if now - saved >= 1.0:
+        _save(ranges_path, ranges, size)
+        saved = now
+    if now - shown >= PROGRESS_EVERY_S:
+        shown = now
+        rate = (ranges.received - resumed) / (now - t0) / 1000
+        say(f"log download: {ranges.received / size:.0%} ({_mb(ranges.received)} of {_mb(size)} MB, {rate:.0f} kB/s)")
+    return shown, saved
 
 
 def _save(path: Path, ranges: Ranges, size: int) -> None:

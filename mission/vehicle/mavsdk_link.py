@@ -14,7 +14,7 @@ import json
 import time
 
 from ..items import Item
-from .link import Link, LinkError, Lock, TransferError
+from .link import COMMAND_TIMEOUT_S, Link, LinkError, Lock, TransferError, command_name
 
 _mavsdk_log: collections.deque = collections.deque(maxlen=2000)
 
@@ -140,7 +140,7 @@ class MavsdkLink(Link):
 
     # ------------------------------------------------------------------ outgoing commands
 
-    async def command(self, command: int, *params: float, timeout: float = 5.0) -> int:
+    async def command(self, command: int, *params: float, timeout: float = COMMAND_TIMEOUT_S) -> int:
         from mavsdk.asyncio.plugins.mavlink_direct import MavlinkMessage
 
         from mavsdk.plugins.mavlink_direct import MavlinkDirectResult
@@ -154,9 +154,9 @@ class MavsdkLink(Link):
         try:
             result, ack = await native_call(self.direct._plugin.send_command_async, msg, timeout=timeout)
         except TimeoutError:
-            raise LinkError(f"command {command}: no answer from the vehicle within {timeout:g} s") from None
+            raise LinkError(f"{command_name(command)}: no COMMAND_ACK from the vehicle within {timeout:g} s") from None
         if result != MavlinkDirectResult.SUCCESS:
-            raise LinkError(f"command {command}: no answer from the vehicle ({result.name})")
+            raise LinkError(f"{command_name(command)}: no COMMAND_ACK from the vehicle ({result.name})")
         return int(json.loads(ack.fields_json)["result"])
 
     # ------------------------------------------------------------------ mission protocol (mission_raw)

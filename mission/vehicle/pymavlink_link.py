@@ -16,10 +16,8 @@ import time
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ..items import Item
-from .link import MISSION_RESULTS, Link, LinkError, Lock, TransferError
+from .link import COMMAND_TIMEOUT_S, MISSION_RESULTS, RETRY_S, Link, LinkError, Lock, TransferError, command_name
 from .transport import GCS_COMPID, GCS_SYSID, Transport
-
-RETRY_S = 1.5  # resend a request that got no answer after this long
 
 
 class PymavlinkLink(Link):
@@ -35,16 +33,21 @@ class PymavlinkLink(Link):
     def _on_message(self, msg) -> None:
         fields = msg.to_dict()
         fields.pop("mavpackettype", None)
-        self._dispatch(msg.get_type(), fields, msg.get_srcSystem(), msg.get_srcComponent())
+        self._dispatch(msg.get_type(), fields, msg.get_srcSystem(), msg.get_srcComponent(), msg.get_seq())
 
     async def _send_heartbeats(self) -> None:
-        """A ground station's 1 Hz HEARTBEAT: what ArduPilot's GCS failsafe and SoloLink expect."""
+        """A ground station's 1 Hz HEARTBEAT (what ArduPilot's GCS failsafe and SoloLink expect), and every
+        other second a TIMESYNC for the link's round-trip time."""
+        n = 0
         while True:
             try:
                 await self.send("HEARTBEAT", {"type": 6, "autopilot": 8, "base_mode": 0, "custom_mode": 0, "system_status": 4,
                                               "mavlink_version": 3})
+                if n % 2 == 0 and self.lock.component is not None:
+                    await self.timesync()
             except LinkError:
                 pass
+            n += 1
             await asyncio.sleep(1.0)
 
     async def close(self) -> None:
@@ -67,24 +70,30 @@ class PymavlinkLink(Link):
         self.mav.seq = (self.mav.seq + 1) % 256
         self.t.write(data)
 
-    async def command(self, command: int, *params: float, timeout: float = 5.0) -> int:
+    async def command(self, command: int, *params: float, timeout: float = COMMAND_TIMEOUT_S) -> int:
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
         deadline = time.monotonic() + timeout
+        confirmation = 0
         with self.listen("COMMAND_ACK") as q:
             for confirmation in range(256):
                 await self.send("COMMAND_LONG", {**self.target, "command": command, "confirmation": confirmation,
                                                  **{f"param{i + 1}": p[i] for i in range(7)}})
-                left = deadline - time.monotonic()
+                sent = time.monotonic()
+                left = deadline - sent
                 try:
                     async with asyncio.timeout(max(0.01, min(RETRY_S, left))):
                         while True:
                             _, m = await q.get()
                             if int(m["command"]) == command and int(m["result"]) != 5:  # 5: IN_PROGRESS, wait on
+                                self.health.request(answered=True)
+                                if confirmation == 0:  # the first try's ack: a clean round trip
+                                    self.health.round_trip(time.monotonic() - sent)
                                 return int(m["result"])
                 except TimeoutError:
+                    self.health.request(answered=False)
                     if time.monotonic() >= deadline:
                         break
-        raise LinkError(f"command {command}: no answer from the vehicle within {timeout:g} s")
+        raise LinkError(f"{command_name(command)}: no COMMAND_ACK from the vehicle to {confirmation + 1} tries in {timeout:g} s")
 
     # ------------------------------------------------------------------ mission protocol
 
@@ -94,12 +103,19 @@ class PymavlinkLink(Link):
         return 1 if fence else 0
 
     async def upload(self, items, fence: bool = False, timeout: float = 30.0) -> None:
+        """MISSION_COUNT, then each item the vehicle requests, until its MISSION_ACK. A lost count is said
+        again; a lost item the vehicle asks for again itself; a lost final ACK would leave us waiting for
+        nothing, so once the last item went out and the vehicle fell quiet we ask for its count
+        (MISSION_REQUEST_LIST): the new count means the transfer completed (the read-back then verifies
+        every item), DENIED means it is still receiving (its next request comes), another count means the
+        transfer was dropped and starts again."""
         mtype = self._check_type(fence, "upload_geofence" if fence else "upload_mission")
         target = self.target
         deadline = time.monotonic() + timeout
-        requested = False
-        with self.listen("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK") as q:
-            await self.send("MISSION_COUNT", {**target, "count": len(items), "mission_type": mtype})
+        count_msg = {**target, "count": len(items), "mission_type": mtype}
+        requested = last_sent = probing = False
+        with self.listen("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_COUNT") as q:
+            await self.send("MISSION_COUNT", count_msg)
             while True:
                 left = deadline - time.monotonic()
                 if left <= 0:
@@ -109,24 +125,38 @@ class PymavlinkLink(Link):
                         name, m = await q.get()
                 except TimeoutError:
                     if not requested:  # the count was lost: say it again; later the vehicle re-requests
-                        await self.send("MISSION_COUNT", {**target, "count": len(items), "mission_type": mtype})
+                        await self.send("MISSION_COUNT", count_msg)
+                    elif last_sent:  # the last item went out and nothing came back: was its ACK lost?
+                        probing = True
+                        await self.send("MISSION_REQUEST_LIST", {**target, "mission_type": mtype})
                     continue
                 if int(m.get("mission_type", 0)) != mtype:
+                    continue
+                if name == "MISSION_COUNT":
+                    if not probing:
+                        continue
+                    if int(m["count"]) == len(items):
+                        return  # complete, its ACK lost: the read-back decides
+                    requested = last_sent = probing = False  # the vehicle dropped the transfer: start again
+                    await self.send("MISSION_COUNT", count_msg)
                     continue
                 if name == "MISSION_ACK":
                     result = int(m["type"])
                     if result == 0 and (requested or not items):
                         return
+                    if probing and result == 14:  # DENIED: our probe, during a transfer still going on
+                        continue
                     if result != 0:
                         raise TransferError("upload", MISSION_RESULTS.get(result, str(result)))
                     continue
-                requested = True
+                requested, probing = True, False
                 seq = int(m["seq"])
                 if 0 <= seq < len(items):
                     # Always MISSION_ITEM_INT: ArduPilot (3.4 on) takes it whichever request it sent, and
                     # over MAVLink 1 SITL asks with MISSION_REQUEST; a float MISSION_ITEM answer was stored
                     # to float32 precision (seen: 2e-7 degrees off, refused by the read-back).
                     await self._send_item(items[seq], target)
+                    last_sent = seq == len(items) - 1
 
     async def _send_item(self, it: Item, target: dict) -> None:
         await self.send("MISSION_ITEM_INT", {**target, "seq": it.seq, "frame": it.frame, "command": it.command,
