@@ -132,10 +132,13 @@ KERB_TREES_PER_BLOCK = 2.5
 
 
 def street_grid_dict(n_obstacles: int, seed: int = 0, lat0: float = 47.397742, lon0: float = 8.545594,
-                     park_share: float = 0.15, waypoints: int = 10) -> dict:
+                     park_share: float = 0.15, waypoints: int = 10, start_corner: tuple[int, int] = (0, 0),
+                     goal_corner: tuple[int, int] | None = None) -> dict:
     """A town of about ``n_obstacles`` obstacles on a grid of 55 m blocks and 16 m streets, 1.4 times
     as wide as tall, band 2-20 m, margin 1 m; start at the south-west street corner, goal at the
-    north-east one. Buildings: L shapes (a lot minus a corner notch), 21-53 m a side, 22-60 m tall,
+    north-east one (or at the crossings ``start_corner`` and ``goal_corner``: (i, j), the i-th street
+    from the west and the j-th from the south, 0-based, clipped to the town; the same town but for the kerbside
+    trees moved off those two crossings). Buildings: L shapes (a lot minus a corner notch), 21-53 m a side, 22-60 m tall,
     1 m inside their lot (so neighbours' safe ranges overlap: no sliver of a passage). Parks: trees
     on a jittered 11 m grid, crowns of radius 1.5-3 m, 8-25 m tall. Kerbside trees: radius 1.5-3 m,
     6-14 m tall, 2 m off a block's edge."""
@@ -175,7 +178,12 @@ def street_grid_dict(n_obstacles: int, seed: int = 0, lat0: float = 47.397742, l
                 obstacles.append({**geo(*c), "radius": round(float(rng.uniform(1.5, 3.0)), 2),
                                   "height": round(float(rng.uniform(6, 14)), 1)})
     width, height = nx * pitch + STREET_M, ny * pitch + STREET_M
-    start, goal = (STREET_M / 2, STREET_M / 2), (width - STREET_M / 2, height - STREET_M / 2)
+
+    def crossing(ij):
+        i, j = min(max(int(ij[0]), 0), nx), min(max(int(ij[1]), 0), ny)
+        return (STREET_M / 2 + i * pitch, STREET_M / 2 + j * pitch)
+
+    start, goal = crossing(start_corner), crossing((nx, ny) if goal_corner is None else goal_corner)
     # A kerbside tree over the start or the goal (street corners): moved off it, not counted out.
     for o in obstacles:
         for p in (start, goal):

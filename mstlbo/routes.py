@@ -99,18 +99,21 @@ def map_routes(problem: PathProblem, count: int) -> list[np.ndarray]:
     return out[:count]
 
 
-def auto_waypoints(scenario, limit: int = 100) -> int | None:
+def auto_waypoints(scenario, limit: int | None = None) -> int | None:
     """``--waypoints auto``: one waypoint per turn of the exact 2D path round every obstacle (an
     apex per quarter turn of each arc, _apexes), so that the plan can follow the way the optimum goes
     (10 waypoints cannot follow a 1.2 km route through a town: +28 % against +0.4 % with its 84
     turns, docs). At least 1, at most ``limit``; None where no way round exists. On a map
     (mstlbo.corridor.applies) the corners of the best feasible path the reference knows instead
-    (mstlbo.known: the apexes that keep it within known.TOLERANCE of its length, and its climb's bends)."""
+    (mstlbo.known: the apexes that keep it within known.TOLERANCE of its length, and its climb's bends),
+    at most scenario.MAX_WAYPOINTS (``limit``'s default there; 100 elsewhere)."""
     from . import corridor
+    from .scenario import MAX_WAYPOINTS
 
     if corridor.applies(scenario):
         known = corridor.corridor(scenario).known
-        return None if known is None else int(min(max(known.corners, 1), limit))
+        return None if known is None else int(min(max(known.corners, 1), MAX_WAYPOINTS if limit is None else limit))
+    limit = 100 if limit is None else limit
     try:
         _, pieces = shortest_round(scenario, "all")
     except ValueError:

@@ -19,6 +19,10 @@ from .frame import LocalFrame
 
 BUILTIN = "nha-trang"
 DEFAULT_WAYPOINTS = 10
+# The most interior waypoints a scenario file (and so a plan.json, which carries the count --waypoints auto
+# chose) may have: auto follows the corners of a town's best known path, which may need more than the
+# 1-100 of --waypoints N (119 for a corner-to-corner flight across 9,644 obstacles, docs/benchmarks.md).
+MAX_WAYPOINTS = 250
 # A start or goal this close to a safe range's edge lies on it, not inside (m): converting lat/lon to
 # the local frame and back moves a point by ~1e-10 m, and the safe range is open (its edge may be flown).
 EDGE_TOLERANCE = 1.0e-6
@@ -234,8 +238,8 @@ def scenario_from_dict(data, source: str = "<scenario>", base_dir: str | Path | 
         raise ScenarioError(source, "safety_margin", f"must be >= 0, got {margin}")
     auto = data.get("waypoints") == "auto"
     n_wp = DEFAULT_WAYPOINTS if auto else _get(data, "waypoints", "waypoints", source, int, required=False, default=DEFAULT_WAYPOINTS)
-    if not 1 <= n_wp <= 100:
-        raise ScenarioError(source, "waypoints", f"must be between 1 and 100, got {n_wp}")
+    if not 1 <= n_wp <= MAX_WAYPOINTS:
+        raise ScenarioError(source, "waypoints", f"must be between 1 and {MAX_WAYPOINTS}, got {n_wp}")
 
     if a[0] == b[0] or a[1] == b[1]:
         raise ScenarioError(source, "area", "the corners must differ in both lat and lon")

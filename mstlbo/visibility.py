@@ -493,15 +493,29 @@ def _add_node(state, x, y, ang, level, circ):
 
 
 @_jit
+def _own_blocked(px, py, e_prev, e_next, ex0, ey0, ex1, ey1, eceil, margin, cap):
+    """Whether a point of a corner's circle lies inside its own grown footprint, closer than the margin to one
+    of the corner's two edges, with a ceiling at or above ``cap`` (_point_level would say the same)."""
+    if e_prev < 0:
+        return False
+    for e in (e_prev, e_next):
+        if eceil[e] >= cap and _pt_seg(px, py, ex0[e], ey0[e], ex1[e], ey1[e]) < margin - TOLERANCE:
+            return True
+    return False
+
+
+@_jit
 def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid,
-            tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, bound, sdist, gdist, far_small, far_big):
+            tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, bound, sdist, gdist, own_prev, own_next, far_small, far_big):
     """Every edge of circle c, for every level: its tangents to each circle not expanded yet (the
     others made theirs with c) and the arcs between angularly consecutive tangent points of c, each
     with its level; those whose level is at or above ``top_cap`` or the ceiling of one of their
     circles (never part of a graph searched) are left out, and so are the tangents to the circles d
     that no path of length ``bound`` or less can use: one through a point of c and one of d is at
     least min(|s c| + |d g|, |s d| + |c g|) + |c d| - 2 (r_c + r_d) long (``sdist``, ``gdist``: each
-    circle's centre's distance to start and goal)."""
+    circle's centre's distance to start and goal). ``own_prev``/``own_next``: a building corner's circle's
+    two footprint edges (-1: not a corner's), which rule out most of its tangent points in two distances
+    (_own_blocked) before a point's whole cell is tested."""
     n_circ = len(ccr)
     K = n_circ - 2
     counts = state[14]
@@ -556,6 +570,10 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
                 counts[4] += 1
                 # The ends first: a test of one grid cell each, where the segment's walks many (a tangent
                 # point inside a footprint or another safe range rules the tangent out before its walk).
+                if _own_blocked(ax_, ay_, own_prev[c], own_next[c], ex0, ey0, ex1, ey1, eceil, margin, cap):
+                    continue
+                if _own_blocked(bx_, by_, own_prev[d], own_next[d], ex0, ey0, ex1, ey1, eceil, margin, cap):
+                    continue
                 la = _point_level(ax_, ay_, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid, cap)
                 if la >= cap:
                     continue
@@ -619,7 +637,7 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
 
 @_jit
 def _search(t, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid,
-            tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, bound, sdist, gdist):
+            tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, bound, sdist, gdist, own_prev, own_next):
     """A* at level t (the blockers with a ceiling above t kept: the edges of level <= t among the
     circles whose ceiling is above t) over the lazily built graph ``state``, which it extends and
     returns. Circles 0..K-1, K = start (a point), K + 1 = goal. Returns (state, length, pred node,
@@ -645,8 +663,8 @@ def _search(t, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
         c = state[4][u]
         if not state[8][c]:
             state = _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil,
-                            box, grid, tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, bound, sdist, gdist, far_small,
-                            far_big)
+                            box, grid, tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, bound, sdist, gdist, own_prev,
+                            own_next, far_small, far_big)
             if len(state[0]) > len(dist):
                 m = len(dist)
                 dist, pred, pedge = _grow_f(dist, m, np.inf), _grow_i(pred, m), _grow_i(pedge, m)
@@ -698,6 +716,25 @@ def _triangles(rings):
 
 
 
+
+
+def _corner_edges(corners, rings, pe0, n_circ: int, pole_count: int):
+    """Per circle, the indices of the two footprint edges that meet at its corner (the one into it, the one out),
+    -1 for the others: where the corner circles are the footprints' convex corners in order (mstlbo.optimum's),
+    else -1 for all of them."""
+    prev, nxt = np.full(n_circ, -1, np.int64), np.full(n_circ, -1, np.int64)
+    at, k = [], []
+    for w, xy in enumerate(rings):
+        u = xy - np.roll(xy, 1, axis=0)
+        v = np.roll(xy, -1, axis=0) - xy
+        convex = np.nonzero(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0] > 1e-12)[0]  # as polygons.convex_corners_outward
+        at.append(xy[convex])
+        k.append(np.column_stack([pe0[w] + (convex - 1) % len(xy), pe0[w] + convex]))
+    if not at or sum(len(a) for a in at) != len(corners) or not np.array_equal(np.concatenate(at), corners):
+        return prev, nxt
+    k = np.concatenate(k).astype(np.int64)
+    prev[pole_count:pole_count + len(k)], nxt[pole_count:pole_count + len(k)] = k[:, 0], k[:, 1]
+    return prev, nxt
 
 
 class Levels:
@@ -761,8 +798,9 @@ class Levels:
             _point_level(p[0], p[1], *args, np.inf) for p in (self.start, self.goal))
         self._circles = (ccx, ccy, ccr, cact)
         sdist, gdist = np.hypot(ccx - self.start[0], ccy - self.start[1]), np.hypot(ccx - self.goal[0], ccy - self.goal[1])
+        own_prev, own_next = _corner_edges(centers[pole_count:], rings, pe0, len(ccx), pole_count)
         self._args = args + (tri, tri_in, tri_rho, ostart, oitems.astype(np.int64), float(np.nextafter(top, np.inf)),
-                             np.zeros(len(dr) + len(ex0), np.int64), float(bound), sdist, gdist)
+                             np.zeros(len(dr) + len(ex0), np.int64), float(bound), sdist, gdist, own_prev, own_next)
         self._state = _new_state(ccx, ccy, self._start_level, self._goal_level)
 
     @property
