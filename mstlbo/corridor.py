@@ -50,9 +50,11 @@ def applies(scenario) -> bool:
     """Whether ``scenario`` is planned through its corridor: a map of CORRIDOR_FROM circles or more, with
     the indexed search (mstlbo.visibility) to search it."""
     from .optimum import indexed_available
-    from .routes import _circle_count
+    from .polygons import circle_count
 
-    return _circle_count(scenario) >= CORRIDOR_FROM and indexed_available()
+    # Every footprint has three convex corners or more: most maps are one without counting them.
+    big = len(scenario.obstacles) + 3 * len(scenario.polygons) >= CORRIDOR_FROM
+    return (big or circle_count(scenario) >= CORRIDOR_FROM) and indexed_available()
 
 
 def ellipse_box(scenario, bound: float) -> tuple[np.ndarray, np.ndarray]:
@@ -208,8 +210,7 @@ def seeds(lane: Corridor, problem) -> list[np.ndarray]:
     """The routes the default plan's runs start from on a map: the best feasible path known first (its
     corners as waypoints, mstlbo.known.as_waypoints), then the 2D paths the reference searched round
     what cannot be flown over and (where searched) round everything, altitude linear from start to goal."""
-    from .known import arc_splits, as_waypoints, corner_polyline
-    from .routes import _waypoints
+    from .known import arc_splits, as_waypoints, corner_polyline, route_waypoints
 
     out, seen = [], set()
     if lane.known is not None:
@@ -220,7 +221,7 @@ def seeds(lane: Corridor, problem) -> list[np.ndarray]:
         pieces = answer[1]
         routes.append(corner_polyline(pieces, lane.reference.start, lane.reference.goal,
                                       arc_splits([(p[2], p[4]) for p in pieces if p[0] == "arc"], math.inf)))
-    out += [_waypoints(xy, problem) for xy in routes if xy is not None]
+    out += [route_waypoints(xy, problem) for xy in routes if xy is not None]
     unique = []
     for x in out:
         if x.tobytes() not in seen:
@@ -232,7 +233,7 @@ def seeds(lane: Corridor, problem) -> list[np.ndarray]:
 def describe(lane: Corridor, problem, result, stall: int | None = None) -> dict:
     """plan.json's ``known_path``: the best feasible path the tool knew before the optimiser ran (its length,
     the waypoints that follow it, whether the plan's runs started from it) and the plan against it; how
-    much of the map the corridor kept; whether runs from random paths were started (certified) and after
+    much of the map the corridor kept; whether runs from random paths were started (random_runs) and after
     how many iterations without a better cost a run stopped (``stall``)."""
     known = lane.known
     plan = float(result.terms["length"])
@@ -244,20 +245,16 @@ def describe(lane: Corridor, problem, result, stall: int | None = None) -> dict:
             "map_obstacles": lane.obstacles,
             "searched_obstacles": lane.reference.n_obstacles,
             "planned_obstacles": problem.scenario.n_obstacles,
-            "random_runs": not certified(lane),
+            "random_runs": random_runs(lane),
             "stall_iterations": stall}
 
 
-# The best known path is certified when it is at most this much above the reference's lower bound
-# (relative): no plan can then be shorter by more, so the default plan's runs from random paths, which
-# explore other ways round, are not started (mstlbo.planning); the 0.1 % a plan may be above it (issue 33).
-CERTIFIED = 1.0e-3
-
-
-def certified(lane: Corridor) -> bool:
-    """Whether the best feasible path known is within CERTIFIED of the optimum's (lower-bound) length."""
-    return (lane.known is not None and lane.optimum is not None
-            and lane.known.length <= (1.0 + CERTIFIED) * lane.optimum.length)
+def random_runs(lane: Corridor) -> bool:
+    """Whether the default plan starts runs from random paths on this map: only where no feasible path is known.
+    They explore other ways round, and the reference's exact search has tried every one (what is left, climbing
+    over less, is the runs from the known path's to find); on 12 flights across six unseen towns of 400 obstacles
+    they never found a shorter plan, at 2-6 times the time (docs/benchmarks.md)."""
+    return lane.known is None
 
 
 def summary(doc: dict) -> tuple[str, list[str]]:
@@ -267,8 +264,7 @@ def summary(doc: dict) -> tuple[str, list[str]]:
     kp = doc["known_path"]
     why = []
     if not kp["random_runs"]:
-        why.append(f"no runs from random paths: the best feasible path known is within {100 * CERTIFIED:g} % of the "
-                   f"{'optimum' if doc['optimum']['exact'] else 'lower bound'}")
+        why.append("no runs from random paths: on a map the reference's exact search has tried every way round")
     else:
         why.append("runs from random paths that found no collision-free path in half their share stopped there")
     if kp["stall_iterations"]:

@@ -227,3 +227,28 @@ def as_waypoints(points: np.ndarray, problem) -> np.ndarray:
             rows.append(pts[m] + f * (pts[m + 1] - pts[m]))
         x = np.concatenate(rows)
     return np.clip(x.ravel(), problem.lower, problem.upper)
+
+
+def route_waypoints(xy: np.ndarray, problem) -> np.ndarray:
+    """The route's polyline as the problem's D waypoints: its corners first (they carry the way
+    round), the spare waypoints spread over the longest legs; evenly by length where the corners
+    outnumber the waypoints. Altitude linear from start to goal."""
+    sc, k = problem.scenario, problem.n_waypoints
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    corners = s[1:-1]
+    if len(corners) > k or s[-1] == 0:
+        at = np.linspace(0.0, s[-1], k + 2)[1:-1]
+    else:
+        spare = k - len(corners)
+        legs = np.diff(s)
+        extra = np.zeros(len(legs), int)
+        for _ in range(spare):  # each spare waypoint halves (thirds, ...) the longest remaining leg
+            extra[np.argmax(legs / (extra + 1))] += 1
+        at = np.sort(np.concatenate([corners] + [s[m] + legs[m] * np.arange(1, e + 1) / (e + 1)
+                                                 for m, e in enumerate(extra) if e]))
+    xyk = np.column_stack([np.interp(at, s, xy[:, 0]), np.interp(at, s, xy[:, 1])])
+    # A goal straight above the start (s[-1] = 0): the waypoints climb evenly along the vertical.
+    frac = at / s[-1] if s[-1] else np.linspace(0.0, 1.0, k + 2)[1:-1]
+    z = sc.start[2] + frac * (sc.goal[2] - sc.start[2])
+    x = np.column_stack([xyk, np.clip(z, sc.z_min, sc.z_max)]).ravel()
+    return np.clip(x, problem.lower, problem.upper)

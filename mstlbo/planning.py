@@ -170,7 +170,7 @@ def plan_with_reference(scenario: Scenario, algorithm: str = "mstlbo", seed: int
         problem, result = optimise(corridor.with_waypoints(lane.planning, planning.n_waypoints), algorithm, seed, max_fes,
                                    collision, progress=progress, restarts=restarts, polish=polish, routes=routes,
                                    workers=workers, seeds=lambda p: corridor.seeds(lane, p), stall=MAP_STALL,
-                                   random_runs=not corridor.certified(lane))
+                                   random_runs=corridor.random_runs(lane))
         feas = check_path(planning, result.path)
         result = replace(result, feasible=feas.feasible, min_clearance=feas.min_clearance)
         opt = lane.optimum

@@ -96,6 +96,11 @@ def convex_corners_outward(prism) -> tuple[np.ndarray, np.ndarray]:
     return xy[convex], out[convex]
 
 
+def circle_count(scenario) -> int:
+    """Poles plus the footprints' convex corners: the circles of the reference optimum's tangent graph."""
+    return len(scenario.obstacles) + sum(len(convex_corners_outward(q)[0]) for q in scenario.polygons)
+
+
 def half_perimeters(scenario, margin: float | None = None) -> np.ndarray:
     """Half the perimeter of each grown footprint: at most the detour round one prism alone."""
     margin = scenario.safety_margin if margin is None else margin

@@ -207,8 +207,8 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
     polish_options: options for the polish runs only (e.g. a smaller mutation_scale). workers: runs at
     once, in each stage (with_restarts). alongside: an Alongside that a forked worker computes beside
     the polish runs (where they are forked; else its value() computes it when asked). random_runs False:
-    of the exploring runs only those started from ``routes`` run (a map whose best known path is
-    certified near the optimum, mstlbo.planning); their shares are those of ``runs`` runs all the same.
+    of the exploring runs only those started from ``routes`` run (a map's, from its best known path:
+    mstlbo.corridor.random_runs); their shares are those of ``runs`` runs all the same.
     """
     if polish <= 0:
         return with_restarts(algorithm, problem, max_fes, seed, runs, progress, routes, workers, **options)

@@ -23,7 +23,8 @@ from dataclasses import replace
 import numpy as np
 
 from .optimum import _segments_free, indexed_available, shortest_round
-from .polygons import convex_corners_outward, polygon_arrays
+from .known import route_waypoints as _waypoints
+from .polygons import circle_count, convex_corners_outward, polygon_arrays
 from .problem import PathProblem
 
 BEARINGS = 8  # nodes round each safe range
@@ -47,7 +48,7 @@ def route_seeds(problem: PathProblem, count: int) -> list[np.ndarray]:
     obstacles) and its routes climb staircases of streets: the routes are then the exact 2D optima of the
     indexed visibility graph (map_routes)."""
     sc = problem.scenario
-    if _circle_count(sc) >= MAP_ROUTES_FROM and indexed_available():
+    if circle_count(sc) >= MAP_ROUTES_FROM and indexed_available():
         return map_routes(problem, count)
     centers, radii, prisms, corner_nodes = _circles(sc)
     box = (sc.lower[:2], sc.upper[:2])
@@ -72,10 +73,6 @@ def route_seeds(problem: PathProblem, count: int) -> list[np.ndarray]:
             if len(out) == count:
                 break
     return out
-
-
-def _circle_count(sc) -> int:
-    return len(sc.obstacles) + sum(len(convex_corners_outward(q)[0]) for q in sc.polygons)
 
 
 def map_routes(problem: PathProblem, count: int) -> list[np.ndarray]:
@@ -226,28 +223,3 @@ def _pulled(route, nodes, centers, radii, box, prisms) -> np.ndarray:
         a += 1 + int(np.nonzero(sight)[0].max()) if sight.any() else 1
         out.append(route[a])
     return np.array(out)
-
-
-def _waypoints(xy: np.ndarray, problem: PathProblem) -> np.ndarray:
-    """The route's polyline as the problem's D waypoints: its corners first (they carry the way
-    round), the spare waypoints spread over the longest legs; evenly by length where the corners
-    outnumber the waypoints. Altitude linear from start to goal."""
-    sc, k = problem.scenario, problem.n_waypoints
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
-    corners = s[1:-1]
-    if len(corners) > k or s[-1] == 0:
-        at = np.linspace(0.0, s[-1], k + 2)[1:-1]
-    else:
-        spare = k - len(corners)
-        legs = np.diff(s)
-        extra = np.zeros(len(legs), int)
-        for _ in range(spare):  # each spare waypoint halves (thirds, ...) the longest remaining leg
-            extra[np.argmax(legs / (extra + 1))] += 1
-        at = np.sort(np.concatenate([corners] + [s[m] + legs[m] * np.arange(1, e + 1) / (e + 1)
-                                                 for m, e in enumerate(extra) if e]))
-    xyk = np.column_stack([np.interp(at, s, xy[:, 0]), np.interp(at, s, xy[:, 1])])
-    # A goal straight above the start (s[-1] = 0): the waypoints climb evenly along the vertical.
-    frac = at / s[-1] if s[-1] else np.linspace(0.0, 1.0, k + 2)[1:-1]
-    z = sc.start[2] + frac * (sc.goal[2] - sc.start[2])
-    x = np.column_stack([xyk, np.clip(z, sc.z_min, sc.z_max)]).ravel()
-    return np.clip(x, problem.lower, problem.upper)

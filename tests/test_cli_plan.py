@@ -343,11 +343,11 @@ def test_a_plan_s_own_figure_is_copied_not_drawn_again(tmp_path, monkeypatch):
     assert len(drawn) == 1 and drawn[0][0] == png
 
 
-def test_the_summary_says_when_runs_gave_up_and_plan_json_counts_what_was_spent(tmp_path):
-    """On a town whose runs from random paths find no collision-free path in half their share, the plan
-    spends less than --max-fes (mstlbo.restarts.GIVE_UP_SHARE), and on a map every run stops once it has
-    not improved for planning.MAP_STALL iterations: plan.json's fes_used says how much was spent, and the
-    summary says why; on the built-in scenario the whole budget, said as before."""
+def test_the_summary_says_why_fewer_evaluations_were_spent_and_plan_json_counts_them(tmp_path):
+    """On a map the default plan starts no runs from random paths (the reference's exact search has tried every way
+    round; mstlbo.corridor.random_runs) and every run stops once it has not improved for planning.MAP_STALL
+    iterations: plan.json's fes_used says how much was spent, and the summary says why; on the built-in scenario
+    the whole budget, said as before. (The give-up of runs from random paths: tests/test_algorithms.py.)"""
     from mstlbo.generate import street_grid_dict
     from mstlbo.planning import MAP_STALL
 
@@ -357,8 +357,8 @@ def test_the_summary_says_when_runs_gave_up_and_plan_json_counts_what_was_spent(
     assert r.returncode == 0, r.stderr
     doc = json.loads((tmp_path / "town" / "plan.json").read_text())
     assert doc["max_fes"] == 60000 and 0 < doc["fes_used"] < 60000
-    assert doc["known_path"]["random_runs"] and doc["known_path"]["stall_iterations"] == MAP_STALL
-    assert (f"{doc['fes_used']} of 60000 evaluations (runs from random paths that found no collision-free path in half "
-            f"their share stopped there; each run stopped after {MAP_STALL} iterations without a better cost)") in r.stdout
+    assert not doc["known_path"]["random_runs"] and doc["known_path"]["stall_iterations"] == MAP_STALL
+    assert (f"{doc['fes_used']} of 60000 evaluations (no runs from random paths: on a map the reference's exact search has "
+            f"tried every way round; each run stopped after {MAP_STALL} iterations without a better cost)") in r.stdout
     r = run("--plan-only", "--max-fes", "20000", "--no-progress", "--out", str(tmp_path / "builtin"))
     assert r.returncode == 0 and ", 20000 evaluations, " in r.stdout, r.stdout + r.stderr

@@ -113,7 +113,7 @@ def test_the_known_path_s_corners_follow_it_within_the_tolerance_and_clear_every
     lane = corridor.corridor(sc)
     kp = lane.known
     assert kp is not None and check_path(sc, kp.points).feasible
-    assert lane.optimum.length - 1e-9 <= kp.length <= lane.optimum.length * (1 + corridor.CERTIFIED) or not corridor.certified(lane)
+    assert lane.optimum.length - 1e-9 <= kp.length and not corridor.random_runs(lane)
     length2d, pieces = corridor.searched(lane.reference, bound=lane.bound)[kp.level]
     arcs = [(p[2], p[4]) for p in pieces if p[0] == "arc"]
     flat = known.corner_polyline(pieces, sc.start, sc.goal, known.arc_splits(arcs, 0.5 * known.TOLERANCE * length2d))
