@@ -81,8 +81,9 @@ def ns_per_evaluation(scenario, rows: int = 100, repeats: int = 15, index: str =
     return 1e9 * statistics.median(times) / rows
 
 
-def peer_optimum(python: str, scenario) -> dict | None:
-    """extremitypathfinder's 2D optimum among the blocking obstacles (their safe ranges as polygons)."""
+def peer_optimum(python: str, scenario, timeout: float = 3600) -> dict | None:
+    """extremitypathfinder's 2D optimum among the blocking obstacles (their safe ranges as polygons); None where it
+    fails or takes longer than ``timeout`` seconds."""
     import math
 
     import shapely
@@ -104,7 +105,10 @@ def peer_optimum(python: str, scenario) -> dict | None:
     with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as f:
         f.write(PEER)
     try:
-        r = subprocess.run([python, f.name], input=json.dumps(data), capture_output=True, text=True, timeout=3600)
+        r = subprocess.run([python, f.name], input=json.dumps(data), capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        print(f"  peer: no answer within {timeout:g} s")
+        return None
     finally:
         os.unlink(f.name)
     if r.returncode != 0:

@@ -20,7 +20,8 @@ scripts/scale_benchmark.py) beside ours of the same geometry. Not a timed test: 
 printed with every round. Run:
 
     python scripts/town_benchmark.py [--sizes 1000 10000 50000] [--seed 3301] [--repeats 3] [--long-up-to 10000]
-        [--short-blocks 4 3] [--peer-python /tmp/ext-venv/bin/python] [--peer-up-to 1000] [--out DIR]
+        [--short-blocks 4 3] [--peer-python /tmp/ext-venv/bin/python] [--peer-up-to 10000] [--peer-timeout 600]
+        [--peer-most 800] [--out DIR]
 """
 from __future__ import annotations
 
@@ -108,11 +109,17 @@ def cases(sizes, seed: int, long_up_to: int, short_blocks, out: Path) -> list[di
     return found
 
 
-def peer(python: str, scenario_file: Path) -> dict | None:
+def peer(python: str, scenario_file: Path, timeout: float, most: int) -> dict | None:
     """extremitypathfinder's 2D optimum among the blocking obstacles of the planning scenario (safe ranges grown by
-    the default flight allowance), and ours of the same geometry (the whole map searched, no corridor)."""
+    the default flight allowance), and ours of the same geometry on the whole map (no corridor). The peer is given
+    the map cut to the ellipse that a path 1 % longer than ours fits in (mstlbo.corridor.cut: exact for any path
+    that short; its graph is quadratic in the vertices, and a whole town's did not finish in minutes), where that
+    leaves at most ``most`` obstacles (258 took it 75 s)."""
+    import math
+
     from scale_benchmark import blocking_only, peer_optimum
 
+    from mstlbo.corridor import cut
     from mstlbo.planning import DEFAULT_FLIGHT_ALLOWANCE, with_allowance
     from mstlbo.scenario import load_scenario
 
@@ -120,8 +127,12 @@ def peer(python: str, scenario_file: Path) -> dict | None:
     t = time.perf_counter()
     ours = blocking_only(sc)
     ours_s = time.perf_counter() - t
-    theirs = peer_optimum(python, sc)
-    return {"ours_m": ours, "ours_s": ours_s, **({} if theirs is None else {"peer_m": theirs["length"], "peer_s": theirs["total_s"]})}
+    if not math.isfinite(ours):
+        return {"ours_m": ours, "ours_s": ours_s}
+    part = cut(sc, 1.01 * ours + 1.0)
+    theirs = peer_optimum(python, part, timeout) if part.n_obstacles <= most else None
+    return {"ours_m": ours, "ours_s": ours_s, "peer_obstacles": part.n_obstacles,
+            **({} if theirs is None else {"peer_m": theirs["length"], "peer_s": theirs["total_s"]})}
 
 
 def main() -> int:
@@ -133,7 +144,9 @@ def main() -> int:
     p.add_argument("--short-blocks", type=int, nargs=2, default=[4, 3], metavar=("EAST", "NORTH"),
                    help="the short flight's blocks east and north, from a crossing near the middle")
     p.add_argument("--peer-python", help="a Python with extremitypathfinder (and shapely)")
-    p.add_argument("--peer-up-to", type=int, default=1000)
+    p.add_argument("--peer-up-to", type=int, default=10000)
+    p.add_argument("--peer-timeout", type=float, default=600.0, help="seconds the peer may take per case")
+    p.add_argument("--peer-most", type=int, default=800, help="the most obstacles the peer is given (more: not tried)")
     p.add_argument("--out", type=Path, default=Path("runs/towns"))
     args = p.parse_args()
     if args.repeats < 1 or any(n < 1 for n in args.sizes):
@@ -190,7 +203,7 @@ def main() -> int:
                "gap_known_percent": doc.get("gap_upper_percent"), "gap_lower_percent": doc.get("gap_percent"),
                "waypoints": doc["scenario"]["waypoints"], "evaluations": doc["fes_used"], "summary": summaries[c["name"]]}
         if args.peer_python and c["size"] <= args.peer_up_to:
-            row.update(peer(args.peer_python, out / f"{c['name']}.json") or {})
+            row.update(peer(args.peer_python, out / f"{c['name']}.json", args.peer_timeout, args.peer_most) or {})
         rows.append(row)
     lines = [f"{head}", "", f"built-in scenario `--plan-only`: median {base:.2f} s wall (runs "
              + ", ".join(f"{w:.2f}" for w, _ in times["builtin"]) + ")", "",
@@ -204,10 +217,12 @@ def main() -> int:
                      f"{r['waypoints']} | {r['evaluations']} | {r['searched']} / {r['planned']} |")
     peers = [r for r in rows if "ours_m" in r]
     if peers:
-        lines += ["", "| town | flight | 2D optimum among the blocking obstacles: ours (m, s, whole map) | extremitypathfinder (m, s) |",
-                  "|---|---|---|---|"]
+        lines += ["", "| town | flight | 2D optimum among the blocking obstacles: ours (m, s, whole map) | extremitypathfinder "
+                  "(m, s; obstacles given) |", "|---|---|---|---|"]
         for r in peers:
-            theirs = f"{r['peer_m']:.2f}, {r['peer_s']:.1f}" if "peer_m" in r else "did not finish"
+            theirs = (f"{r['peer_m']:.2f}, {r['peer_s']:.1f}; {r['peer_obstacles']}" if "peer_m" in r
+                      else f"not tried: {r['peer_obstacles']} obstacles" if r.get("peer_obstacles", 0) > args.peer_most
+                      else f"no answer within {args.peer_timeout:g} s; {r.get('peer_obstacles')}")
             lines.append(f"| {r['size']} ({r['seed']}) | {r['flight']} | {r['ours_m']:.2f}, {r['ours_s']:.2f} | {theirs} |")
     text = "\n".join(lines) + "\n"
     (out / "towns.md").write_text(text)
