@@ -10,9 +10,11 @@ E(U), inside the box, clear of every obstacle), and the cut map's lies in E(U), 
 
 ``corridor(planning)`` finds the reference optimum that way (mstlbo.optimum, every level it searched
 checked against U; U grown and the search done again where one is not), the best feasible path it
-knows as waypoints (mstlbo.known), and the map the optimiser plans on: cut to the ellipse of that
-path's length, which every plan of the default plan is at most as long as (its runs start from it, and
-a cost is never below a length), so that the plan's verdict on the cut map is the whole map's. A short
+knows as waypoints (mstlbo.known), and the map the optimiser plans on where its runs start from that
+path: cut to the ellipse of that path's length, which the default plan is then at most as long as (a
+run starts from it, and a cost is never below a length), so that the plan's verdict on the cut map is
+the whole map's (mstlbo.planning judges it on the whole map all the same). A plan with fewer waypoints
+than the path's corners is made on the whole map. A short
 flight across a big town then costs what it costs in a small one: the map it searches and plans on is
 the same. From CORRIDOR_FROM circles on (where the map's route seeds and the indexed search start);
 smaller scenes, the built-in and the paper's among them, are planned whole, as before.
@@ -137,7 +139,7 @@ def corridor(planning) -> Corridor:
     known = best_known(scene, opt, bound)
     if known is not None and opt is not None and (opt.upper is None or known.length < opt.upper):
         # The reference's feasible 3D path, as the plan.json and the summary give it, is the best one known.
-        opt = replace(opt, upper=known.length, upper_path=known.points, upper_level=known.level)
+        opt = replace(opt, upper=known.length, upper_path=known.points, upper_pieces=known.pieces, upper_level=known.level)
     if known is not None:
         plan_map = cut(planning, known.length * (1.0 + PLAN_SLACK) + PLAN_PAD)
     else:
@@ -231,30 +233,39 @@ def seeds(lane: Corridor, problem) -> list[np.ndarray]:
 
 
 def describe(lane: Corridor, problem, result, stall: int | None = None) -> dict:
-    """plan.json's ``known_path``: the best feasible path the tool knew before the optimiser ran (its length,
-    the waypoints that follow it, whether the plan's runs started from it) and the plan against it; how
-    much of the map the corridor kept; whether runs from random paths were started (random_runs) and after
-    how many iterations without a better cost a run stopped (``stall``)."""
+    """plan.json's ``known_path``: the best feasible path the tool knew before the optimiser ran (``length``: the
+    reference's feasible 3D path, plan.json's optimum.upper_bound), the polyline of corners that follows it
+    (``waypoint_length``, ``waypoints_needed``), whether the plan's runs started from that (``seeded``) and the
+    plan against the best; how much of the map the corridor kept; whether runs from random paths were started
+    and after how many iterations without a better cost a run stopped (``stall``)."""
     known = lane.known
     plan = float(result.terms["length"])
-    return {"length": None if known is None else known.length,
+    best = None if known is None else min(known.length, lane.optimum.upper if lane.optimum.upper is not None else math.inf)
+    return {"length": best,
             "level": None if known is None or known.level == -math.inf else known.level,
+            "waypoint_length": None if known is None else known.length,
             "waypoints_needed": None if known is None else max(known.corners, 1),
-            "seeded": known is not None and known.corners <= problem.n_waypoints,
-            "plan_vs_known_percent": None if known is None else 100.0 * (plan / known.length - 1.0),
+            "seeded": follows(lane, problem.n_waypoints),
+            "plan_vs_known_percent": None if known is None else 100.0 * (plan / best - 1.0),
             "map_obstacles": lane.obstacles,
             "searched_obstacles": lane.reference.n_obstacles,
             "planned_obstacles": problem.scenario.n_obstacles,
-            "random_runs": random_runs(lane),
+            "random_runs": random_runs(lane, problem.n_waypoints),
             "stall_iterations": stall}
 
 
-def random_runs(lane: Corridor) -> bool:
-    """Whether the default plan starts runs from random paths on this map: only where no feasible path is known.
-    They explore other ways round, and the reference's exact search has tried every one (what is left, climbing
-    over less, is the runs from the known path's to find); on 12 flights across six unseen towns of 400 obstacles
-    they never found a shorter plan, at 2-6 times the time (docs/benchmarks.md)."""
-    return lane.known is None
+def follows(lane: Corridor, n_waypoints: int) -> bool:
+    """Whether a plan of ``n_waypoints`` can start from the best feasible path known: one is known, and it has no
+    more corners than that."""
+    return lane.known is not None and lane.known.corners <= n_waypoints
+
+
+def random_runs(lane: Corridor, n_waypoints: int) -> bool:
+    """Whether the default plan starts runs from random paths on this map: only where its runs cannot start from a
+    feasible path known (follows). They explore other ways round, and the reference's exact search has tried every
+    one (what is left, climbing over less, is for the runs from the known path to find); on 12 flights across six
+    unseen towns of 400 obstacles they never found a shorter plan, at 2-6 times the time (docs/benchmarks.md)."""
+    return not follows(lane, n_waypoints)
 
 
 def summary(doc: dict) -> tuple[str, list[str]]:
@@ -271,16 +282,16 @@ def summary(doc: dict) -> tuple[str, list[str]]:
         why.append(f"each run stopped after {kp['stall_iterations']} iterations without a better cost")
     lines = []
     if kp["length"] is not None:
-        plan, known = doc["cost"]["length"], kp["length"]
+        plan, best, corners = doc["cost"]["length"], kp["length"], kp["waypoint_length"]
         where = (f"searched among {kp['searched_obstacles']} and planned among {kp['planned_obstacles']} of the map's "
                  f"{kp['map_obstacles']} obstacles")
         if kp["seeded"]:
-            added = (f"MS-TLBO shortened it by {known - plan:.2f} m ({100 * (known - plan) / known:.3f} %)" if plan < known - 5e-3
-                     else "MS-TLBO found nothing shorter: the plan is that path")
-            lines.append(f"the best feasible path known before MS-TLBO: {known:.2f} m, whose {kp['waypoints_needed']} corners "
-                         f"the runs started from; {added}; {where}")
+            added = (f"MS-TLBO shortened it by {corners - plan:.2f} m ({100 * (corners - plan) / corners:.3f} %)"
+                     if plan < corners - 5e-3 else "MS-TLBO found nothing shorter: the plan is that polyline")
+            lines.append(f"the best feasible path known before MS-TLBO: {best:.2f} m; the runs started from its "
+                         f"{kp['waypoints_needed']} corners ({corners:.2f} m); {added}; {where}")
         else:
-            lines.append(f"the best feasible path known: {known:.2f} m, which needs {kp['waypoints_needed']} waypoints; with "
+            lines.append(f"the best feasible path known: {best:.2f} m, which needs {kp['waypoints_needed']} waypoints; with "
                          f"{doc['scenario']['waypoints']} the plan is {kp['plan_vs_known_percent']:+.2f}% against it "
                          f"(--waypoints auto follows it); {where}")
     return "; ".join(why), lines

@@ -42,6 +42,7 @@ class KnownPath:
     points: np.ndarray  # (M, 3) ENU: start, the corners, goal
     length: float  # of that polyline (m)
     level: float  # the 2D path's level: it may pass over the obstacles of ceilings up to here (-inf: none)
+    pieces: tuple = ()  # the 2D path it follows (optimum.shortest_2d's pieces)
 
     @property
     def corners(self) -> int:
@@ -197,7 +198,7 @@ def known_path(scenario, pieces, level: float, length2d: float, tolerance: float
     for _ in range(REFINE + 1):
         pts = _climbing(scenario, corner_polyline(pieces, scenario.start, scenario.goal, splits), level)
         if check_path(scenario, pts).feasible:
-            return KnownPath(pts, length3(pts), level)
+            return KnownPath(pts, length3(pts), level, tuple(pieces))
         splits = [2 * n for n in splits]  # each corner's bulge a quarter as deep
     return None
 

@@ -167,10 +167,12 @@ def plan_with_reference(scenario: Scenario, algorithm: str = "mstlbo", seed: int
         # A map: searched and planned in the corridor the flight needs, the runs started from the best
         # feasible path known (mstlbo.corridor, mstlbo.known); the verdict on the whole map.
         lane = corridor.corridor(planning)
-        problem, result = optimise(corridor.with_waypoints(lane.planning, planning.n_waypoints), algorithm, seed, max_fes,
-                                   collision, progress=progress, restarts=restarts, polish=polish, routes=routes,
-                                   workers=workers, seeds=lambda p: corridor.seeds(lane, p), stall=MAP_STALL,
-                                   random_runs=corridor.random_runs(lane))
+        # Where the runs can start from the best known path, the map cut to the ellipse of its length; else the whole.
+        follows = corridor.follows(lane, planning.n_waypoints)
+        problem, result = optimise(corridor.with_waypoints(lane.planning if follows else planning, planning.n_waypoints),
+                                   algorithm, seed, max_fes, collision, progress=progress, restarts=restarts, polish=polish,
+                                   routes=routes, workers=workers, seeds=lambda p: corridor.seeds(lane, p), stall=MAP_STALL,
+                                   random_runs=corridor.random_runs(lane, planning.n_waypoints))
         feas = check_path(planning, result.path)
         result = replace(result, feasible=feas.feasible, min_clearance=feas.min_clearance)
         opt = lane.optimum

@@ -241,8 +241,9 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
         # for the overlap is less than the detour) is polished feasibility first, or it slides back in.
         target = replace(problem, feasibility_first=True) if start.fallback else problem
         jobs.append((target, share, stream, {**popts, "init": x0}))
-    polished = _placed_runs(algorithm, jobs, explore_fes, sum(r.iterations for r in explored), ranked[0].cost, progress,
-                            max_fes, workers, alongside)
+    # The polishes placed after what the exploring runs spent (their share where none stopped early).
+    polished = _placed_runs(algorithm, jobs, sum(r.fes for r in explored), sum(r.iterations for r in explored), ranked[0].cost,
+                            progress, max_fes, workers, alongside)
     result = _combined(explored + polished, max_fes, seed)
     return replace(result, initial_cost=min(r.initial_cost for r in explored), wall_time=time.perf_counter() - t0)
 

@@ -39,11 +39,12 @@ def test_a_plan_across_a_town_is_never_longer_than_the_best_feasible_path_it_rep
     plan, upper = doc["cost"]["length"], doc["optimum"]["upper_bound"]
     assert doc["feasible"] and doc["gap_upper_percent"] <= 0.1 and plan <= upper * 1.001
     kp = doc["known_path"]
-    assert kp["seeded"] and upper <= kp["length"] + 1e-9 and plan <= kp["length"] + 1e-9
-    assert doc["scenario"]["waypoints"] == kp["waypoints_needed"]
+    assert kp["seeded"] and kp["length"] == upper and plan <= kp["waypoint_length"] + 1e-9
+    assert kp["waypoint_length"] <= upper * (1 + known.TOLERANCE) and doc["scenario"]["waypoints"] == kp["waypoints_needed"]
     sc = with_allowance(scenario_from_dict(doc["scenario"], "plan"), doc["flight_allowance_m"])
     assert check_path(sc, np.asarray(doc["path_enu"])).feasible
-    assert f"the best feasible path known before MS-TLBO: {kp['length']:.2f} m, whose {kp['waypoints_needed']} corners" in r.stdout
+    assert (f"the best feasible path known before MS-TLBO: {upper:.2f} m; the runs started from its {kp['waypoints_needed']} "
+            f"corners ({kp['waypoint_length']:.2f} m)") in r.stdout
     assert f"of the map's {sc.n_obstacles} obstacles" in r.stdout
 
 
@@ -113,7 +114,8 @@ def test_the_known_path_s_corners_follow_it_within_the_tolerance_and_clear_every
     lane = corridor.corridor(sc)
     kp = lane.known
     assert kp is not None and check_path(sc, kp.points).feasible
-    assert lane.optimum.length - 1e-9 <= kp.length and not corridor.random_runs(lane)
+    assert lane.optimum.length - 1e-9 <= kp.length and not corridor.random_runs(lane, kp.corners)
+    assert corridor.random_runs(lane, kp.corners - 1) and not corridor.follows(lane, kp.corners - 1)
     length2d, pieces = corridor.searched(lane.reference, bound=lane.bound)[kp.level]
     arcs = [(p[2], p[4]) for p in pieces if p[0] == "arc"]
     flat = known.corner_polyline(pieces, sc.start, sc.goal, known.arc_splits(arcs, 0.5 * known.TOLERANCE * length2d))
