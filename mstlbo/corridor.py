@@ -22,6 +22,7 @@ smaller scenes, the built-in and the paper's among them, are planned whole, as b
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -121,6 +122,19 @@ def reference_optimum(planning):
 
 _CORRIDORS: dict = {}
 _KEEP = 4
+# From this many obstacles on, a terminal is told when the search starts and ends (on a corner-to-corner flight
+# across 10,000 obstacles it takes 10-20 s, before the optimiser's progress bar starts).
+TELL_FROM = 3000
+
+
+def _tell(line: str, planning) -> float | None:
+    """``line`` on stderr where it is a terminal and the map has TELL_FROM obstacles or more; the time, or None."""
+    import sys
+
+    if planning.n_obstacles < TELL_FROM or not sys.stderr.isatty():
+        return None
+    print(f"plan-and-fly: {line}", file=sys.stderr, flush=True)
+    return time.perf_counter()
 
 
 def corridor(planning) -> Corridor:
@@ -132,6 +146,8 @@ def corridor(planning) -> Corridor:
     key = geometry_key(planning)
     if key in _CORRIDORS:
         return _CORRIDORS[key]
+    told = _tell(f"searching the map ({planning.n_obstacles} obstacles) for the reference optimum and the best feasible path "
+                 "in the flight's corridor ...", planning)
     try:
         opt, scene, bound = reference_optimum(planning)
     except ValueError:
@@ -145,6 +161,8 @@ def corridor(planning) -> Corridor:
     else:
         plan_map = scene
     out = Corridor(scene, bound, opt, known, plan_map, planning.n_obstacles, _blocking_route(scene, bound))
+    if told:
+        _tell(f"searched {scene.n_obstacles} of them in {time.perf_counter() - told:.1f} s", planning)
     _CORRIDORS[key] = out
     while len(_CORRIDORS) > _KEEP:
         _CORRIDORS.pop(next(iter(_CORRIDORS)))
