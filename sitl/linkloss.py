@@ -26,6 +26,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+QUEUE_S = 0.25  # a link's queue: this much (wall time at its rate) waits to go out, then SITL is paced / UDP dropped
+
 
 @dataclass
 class Channel:
@@ -37,10 +39,12 @@ class Channel:
     delay: float = 0.0
     jitter: float = 0.0
     seed: int = 0
+    rate: float | None = None  # bytes a (vehicle) second the link carries; None: no limit
     sent: int = 0
     lost: int = 0
     _bad: bool = False
     _last_due: float = 0.0
+    _busy_until: float = 0.0
     _rng: random.Random = field(default=None, repr=False)
 
     def __post_init__(self):
@@ -50,6 +54,8 @@ class Channel:
             raise ValueError(f"burst must be at least one frame, got {self.burst}")
         if self.delay < 0 or self.jitter < 0 or self.jitter > self.delay:
             raise ValueError(f"delay {self.delay} and jitter {self.jitter}: need 0 <= jitter <= delay")
+        if self.rate is not None and not self.rate > 0:
+            raise ValueError(f"rate must be more than 0 bytes/s, got {self.rate}")
         self._rng = random.Random(self.seed)
 
     @property
@@ -68,33 +74,44 @@ class Channel:
             self.lost += 1
         return not self._bad
 
-    def due(self, now: float, time_scale: float = 1.0) -> float:
-        """The wall time a frame sent at ``now`` arrives: never before the one sent before it."""
+    def due(self, now: float, time_scale: float = 1.0, size: int = 0) -> float:
+        """The wall time a frame of ``size`` bytes sent at ``now`` arrives: after the frames before it have
+        gone out at ``rate``, then the delay; never before the one sent before it."""
+        if self.rate is not None:
+            self._busy_until = max(self._busy_until, now) + size / (self.rate * time_scale)
+            now = self._busy_until
         d = self.delay + (self._rng.uniform(-self.jitter, self.jitter) if self.jitter else 0.0)
         self._last_due = max(self._last_due, now + d / time_scale)
         return self._last_due
 
+    def backlog_s(self, now: float) -> float:
+        """Wall seconds of frames waiting to go out at ``rate`` (a link's queue)."""
+        return max(0.0, self._busy_until - now)
+
     def to_dict(self) -> dict:
         return {"loss": self.loss, "burst": self.burst, "delay_s": self.delay, "jitter_s": self.jitter, "seed": self.seed,
-                "frames": self.sent, "lost": self.lost}
+                "rate_B_s": self.rate, "frames": self.sent, "lost": self.lost}
 
 
 def split_frames(buf: bytearray) -> list[tuple[int, bytes]]:
-    """Complete MAVLink frames from the front of ``buf`` as (version, bytes); consumes them (and junk)."""
-    out = []
-    while buf:
-        start = next((i for i, b in enumerate(buf) if b in (0xFE, 0xFD)), None)
-        if start is None:
-            buf.clear()
+    """Complete MAVLink frames from the front of ``buf`` as (version, bytes); consumes them (and junk).
+    One pass and one deletion: a relay at a megabyte a second must not copy its buffer per frame."""
+    out, at, size = [], 0, len(buf)
+    while at < size:
+        if buf[at] not in (0xFE, 0xFD):
+            nxt = [i for i in (buf.find(b"\xfe", at), buf.find(b"\xfd", at)) if i >= 0]
+            if not nxt:
+                at = size
+                break
+            at = min(nxt)
+        if size - at < 3:
             break
-        del buf[:start]
-        if len(buf) < 3:
+        n = buf[at + 1] + 8 if buf[at] == 0xFE else buf[at + 1] + 12 + (13 if buf[at + 2] & 0x01 else 0)
+        if size - at < n:
             break
-        n = buf[1] + 8 if buf[0] == 0xFE else buf[1] + 12 + (13 if buf[2] & 0x01 else 0)
-        if len(buf) < n:
-            break
-        out.append((1 if buf[0] == 0xFE else 2, bytes(buf[:n])))
-        del buf[:n]
+        out.append((1 if buf[at] == 0xFE else 2, bytes(buf[at:at + n])))
+        at += n
+    del buf[:at]
     return out
 
 
@@ -119,6 +136,7 @@ class LossyRelay:
         self.cut = False
         self.to_gcs = self.to_vehicle = 0
         self.dropped_v2_from_vehicle = self.dropped_v2_from_gcs = 0
+        self.queue_drops = 0
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._queue: list = []  # (due, n, "gcs"|"vehicle", frame)
@@ -148,17 +166,20 @@ class LossyRelay:
 
     def stats(self) -> dict:
         return {"vehicle_to_gcs": self.down.to_dict(), "gcs_to_vehicle": self.up.to_dict(),
-                "dropped_mavlink2": {"from_vehicle": self.dropped_v2_from_vehicle, "from_gcs": self.dropped_v2_from_gcs}}
+                "dropped_mavlink2": {"from_vehicle": self.dropped_v2_from_vehicle, "from_gcs": self.dropped_v2_from_gcs},
+                "queue_drops": self.queue_drops}
 
     def _run(self) -> None:
         from_vehicle, from_gcs = bytearray(), bytearray()
         while not self._stop.is_set():
             wait = 0.05 if not self._queue else max(0.0, min(0.05, self._queue[0][0] - time.monotonic()))
-            ready, _, _ = select.select([self._vehicle, self._udp], [], [], wait)
+            # A full link queue: SITL's TCP is left unread, so that it paces itself as on a real link of that rate.
+            full = self._tcp is not None and self.down.backlog_s(time.monotonic()) > QUEUE_S
+            ready, _, _ = select.select([self._udp] if full else [self._vehicle, self._udp], [], [], wait)
             now = time.monotonic()
             if self._vehicle in ready:
                 if self._tcp is not None:
-                    data = self._tcp.recv(65536)
+                    data = self._tcp.recv(8192)  # a little at a time: the link's queue stays near QUEUE_S
                     if not data:
                         return
                 else:
@@ -179,10 +200,13 @@ class LossyRelay:
                 else:
                     self.dropped_v2_from_gcs += 1
                 continue
+            if channel.backlog_s(now) > QUEUE_S and not (to == "gcs" and self._tcp is not None):
+                self.queue_drops += 1  # a UDP sender faster than the link: its queue overflows (SITL's TCP is paced)
+                continue
             if self.cut or not channel.passes():
                 continue
             self._n += 1
-            heapq.heappush(self._queue, (channel.due(now, self.time_scale), self._n, to, frame))
+            heapq.heappush(self._queue, (channel.due(now, self.time_scale, len(frame)), self._n, to, frame))
 
     def _deliver(self, now: float) -> None:
         while self._queue and self._queue[0][0] <= now:

@@ -14,6 +14,7 @@ vehicle; ArduPilot serves logs only while disarmed, and the callers ask only the
 from __future__ import annotations
 
 import asyncio
+import bisect
 import json
 import time
 from dataclasses import dataclass, field
@@ -23,10 +24,12 @@ from .link import Link, LinkError
 
 CHUNK = 90  # LOG_DATA's payload
 WINDOW = CHUNK * 512  # bytes asked for per LOG_REQUEST_DATA (a hole is asked for in windows of this)
-STALL_S = 0.5  # no LOG_DATA this long after a round's last request: the round is over (a link round trip is far less)
-MAX_STALLS = 60  # rounds in a row without a byte: the link is gone, keep the partial file and stop
-MERGE_CHUNKS = 4  # holes closer than this many chunks are asked for as one range
-MIN_SPACING_S = 0.002  # between two requests of a round (several in one vehicle loop: only the last is served)
+STALL_S = 0.5  # at most this long without LOG_DATA after a round's last request: the round is over
+MAX_STALLS = 60  # STALL_S times this without a byte: the link is gone, keep the partial file and stop
+REQUEST_OVERHEAD_S = 0.001  # a request's own cost (sending, scheduling), until measured
+MIN_QUIET_S, QUIET_RTTS, DEFAULT_RTT_S = 0.1, 3.0, 0.1  # the first stream ends after max(MIN_QUIET_S, 3 round trips) of quiet
+DUE_RTTS, DUE_MARGIN_S = 2.0, 0.05  # a request's answer is overdue its stream's time + 2 round trips + this
+MERGE_CHUNKS, MERGE_MAX_CHUNKS = 4, 12  # holes closer than 4..12 chunks (by what a request costs) go as one range
 SPACING_MARGIN = 1.05  # a request's stream is given 5 % more than the measured rate says before the next one
 RATE_RUN_GAP = 8 * CHUNK  # offsets jumping further than this start a new stream for the rate measurement
 BUDGET_S = 60.0  # after landing, the log download's time before the report is written (the rest: fetch-log)
@@ -55,13 +58,19 @@ class Ranges:
     spans: list[list[int]] = field(default_factory=list)
 
     def add(self, start: int, end: int) -> None:
-        merged: list[list[int]] = []
-        for a, b in sorted([*self.spans, [start, end]]):
-            if merged and a <= merged[-1][1]:  # overlapping or touching: one range
-                merged[-1][1] = max(merged[-1][1], b)
-            else:
-                merged.append([a, b])
-        self.spans = merged
+        """In O(log n) for the usual case (a chunk next to what came before it): a log has thousands of spans
+        over a lossy link, and every chunk is added."""
+        spans = self.spans
+        i = bisect.bisect_left(spans, [start, -1])
+        j = i
+        if i > 0 and spans[i - 1][1] >= start:  # overlapping or touching the one before: one range
+            i -= 1
+            start = spans[i][0]
+        while j < len(spans) and spans[j][0] <= end:
+            end = max(end, spans[j][1])
+            j += 1
+        end = max(end, spans[i][1]) if i < j else end
+        spans[i:j] = [[start, end]]
 
     def holes(self, size: int) -> list[tuple[int, int]]:
         out, at = [], 0
@@ -225,7 +234,7 @@ class _Receiver:
         t0, o0 = self._run_start
         if now - t0 > 0.2 and ofs - o0 > 20 * CHUNK:
             rate = (ofs - o0) / (now - t0)
-            self.rate = rate if self.rate is None else max(self.rate * 0.9 + rate * 0.1, min(self.rate, rate))
+            self.rate = rate if self.rate is None else 0.8 * self.rate + 0.2 * rate
 
 
 def _within(holes: list[tuple[int, int]], wanted: list[tuple[int, int]]) -> list[tuple[int, int]]:
@@ -233,9 +242,72 @@ def _within(holes: list[tuple[int, int]], wanted: list[tuple[int, int]]) -> list
     return [(max(a, wa), min(b, wb)) for a, b in holes for wa, wb in wanted if min(b, wb) > max(a, wa)]
 
 
-def plan_requests(holes: list[tuple[int, int]], merge: int) -> list[tuple[int, int]]:
-    """The holes as LOG_REQUEST_DATA ranges: holes closer than ``merge`` bytes go as one (streaming the bytes
-    between them again costs less than one more request)."""
+async def _fetch(link, q, fh, log_id, size, ranges: Ranges, ranges_path: Path, say, t0, resumed,
+                 budget_s: float | None = None, first: list[tuple[int, int]] | None = None) -> None:
+    """Selective repeat over a protocol with one request at a time. ArduPilot serves one LOG_REQUEST_DATA at
+    a time and a new one replaces it, so the first request streams the whole log (or each of ``first``, the
+    ranges wanted before the rest) to its end; from then on the holes are asked for one after another, each
+    request sent when the one before should be done at the vehicle's measured rate, sweeping forward
+    through the log and round again: the stream never waits a round trip per hole, and a hole whose answer
+    is overdue (lost either way, or cut short by the next request) is asked for again on the next sweep."""
+    rx = _Receiver(q, fh, log_id, size, ranges)
+    task = asyncio.create_task(rx.run(), name="log-receiver")
+    progress = _Progress(ranges, ranges_path, size, say, t0, resumed)
+    last_byte, got_seen, overhead = time.monotonic(), 0, REQUEST_OVERHEAD_S
+    try:
+        while True:
+            now = time.monotonic()
+            holes = ranges.holes(size)
+            if first:
+                holes = _within(holes, first) or holes
+            if not holes:
+                _save(ranges_path, ranges, size)
+                return
+            if budget_s is not None and now - t0 > budget_s:
+                _save(ranges_path, ranges, size)
+                raise LogDownloadBudget(ranges.received, size)
+            if rx.got > got_seen:
+                got_seen, last_byte = rx.got, now
+            elif now - last_byte > MAX_STALLS * STALL_S:
+                _save(ranges_path, ranges, size)
+                raise LogDownloadError(f"log download stopped: no data for {MAX_STALLS * STALL_S:.0f} s at "
+                                       f"{ranges.received / size:.0%} ({_mb(ranges.received)} of {_mb(size)} MB); "
+                                       f"kept {ranges_path.name[:-len('.ranges')]}, `plan-and-fly fetch-log` resumes it")
+            rtt = getattr(getattr(link, "health", None), "rtt_median_s", None) or DEFAULT_RTT_S
+            if rx.rate is None:  # nothing measured yet: one request streams alone, to its end
+                a, b = holes[0]
+                await link.send("LOG_REQUEST_DATA", {**_target(link), "id": log_id, "ofs": a, "count": b - a})
+                await _until_quiet(rx, time.monotonic(), max(MIN_QUIET_S, QUIET_RTTS * rtt), progress.tick)
+                continue
+            # One sweep over the holes as they are now, each request when the one before should be served.
+            # Holes closer than what the vehicle streams in one request's overhead go as one.
+            requests = merged(holes, min(MERGE_MAX_CHUNKS * CHUNK, max(MERGE_CHUNKS * CHUNK, int(rx.rate * overhead))))
+            swept = time.monotonic()
+            for a, b in requests:
+                if budget_s is not None and time.monotonic() - t0 > budget_s:
+                    break
+                await link.send("LOG_REQUEST_DATA", {**_target(link), "id": log_id, "ofs": a, "count": b - a})
+                await asyncio.sleep((b - a) / rx.rate * SPACING_MARGIN)
+                progress.tick()
+            if len(requests) > 10:  # what one request costs here beyond its stream
+                streamed = sum(b - a for a, b in requests) / rx.rate * SPACING_MARGIN
+                overhead = max(0.0, (time.monotonic() - swept - streamed) / len(requests))
+            # The sweep's last answers, before the holes are looked at again (no answer still in flight is asked twice).
+            await _until_quiet(rx, time.monotonic(), max(MIN_QUIET_S, DUE_RTTS * rtt + DUE_MARGIN_S), progress.tick)
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+
+
+async def _until_quiet(rx, sent: float, quiet: float, tick) -> None:
+    """Until no LOG_DATA came for ``quiet`` seconds (counted from ``sent`` at the earliest)."""
+    while time.monotonic() - max(rx.last_data, sent) < quiet:
+        await asyncio.sleep(quiet / 5)
+        tick()
+
+
+def merged(holes: list[tuple[int, int]], merge: int) -> list[tuple[int, int]]:
+    """The holes as request ranges: holes closer than ``merge`` bytes go as one."""
     out: list[list[int]] = []
     for a, b in holes:
         if out and a - out[-1][1] < merge:
@@ -245,67 +317,29 @@ def plan_requests(holes: list[tuple[int, int]], merge: int) -> list[tuple[int, i
     return [(a, b) for a, b in out]
 
 
-async def _fetch(link, q, fh, log_id, size, ranges: Ranges, ranges_path: Path, say, t0, resumed,
-                 budget_s: float | None = None, first: list[tuple[int, int]] | None = None) -> None:
-    """Rounds until no hole is left. ArduPilot serves one LOG_REQUEST_DATA at a time and a new one replaces
-    it, so a round asks for its ranges back to back, each when the one before should be done at the
-    vehicle's measured rate: the stream never waits a round trip per hole, and a range cut short by the
-    next request is only a hole for the next round. The first round streams the whole log (or ``first``,
-    the ranges wanted before the rest) in one request each."""
-    rx = _Receiver(q, fh, log_id, size, ranges)
-    task = asyncio.create_task(rx.run(), name="log-receiver")
-    stalls, shown, saved = 0, time.monotonic(), time.monotonic()
-    try:
-        while True:
-            holes = ranges.holes(size)
-            if first:
-                holes = _within(holes, first) or holes
-            if not holes:
-                _save(ranges_path, ranges, size)
-                return
-            if budget_s is not None and time.monotonic() - t0 > budget_s:
-                _save(ranges_path, ranges, size)
-                raise LogDownloadBudget(ranges.received, size)
-            merge = max(MERGE_CHUNKS * CHUNK, int((rx.rate or 0) * MIN_SPACING_S))
-            requests = plan_requests(holes, merge) if rx.rate else holes[:1]
-            got_before = rx.got
-            for i, (a, b) in enumerate(requests):
-                await link.send("LOG_REQUEST_DATA", {**_target(link), "id": log_id, "ofs": a, "count": b - a})
-                if i + 1 < len(requests):
-                    await asyncio.sleep(max(MIN_SPACING_S, (b - a) / rx.rate * SPACING_MARGIN))
-                shown, saved = _tick(ranges, ranges_path, size, say, t0, resumed, shown, saved)
-                if budget_s is not None and time.monotonic() - t0 > budget_s:
-                    break
-            sent_last = time.monotonic()
-            while time.monotonic() - max(rx.last_data, sent_last) < STALL_S:  # the round's stream, to its end
-                await asyncio.sleep(STALL_S / 5)
-                shown, saved = _tick(ranges, ranges_path, size, say, t0, resumed, shown, saved)
-                if not ranges.holes(size):
-                    break
-            if first and not _within(ranges.holes(size), first):
-                first = None  # the wanted parts are in: the rest follows
-            stalls = 0 if rx.got > got_before else stalls + 1
-            if stalls >= MAX_STALLS:
-                _save(ranges_path, ranges, size)
-                raise LogDownloadError(f"log download stopped: no data for {MAX_STALLS * STALL_S:.0f} s at "
-                                       f"{ranges.received / size:.0%} ({_mb(ranges.received)} of {_mb(size)} MB); "
-                                       f"kept {ranges_path.name[:-len('.ranges')]}, `plan-and-fly fetch-log` resumes it")
-    finally:
-        task.cancel()
-        await asyncio.gather(task, return_exceptions=True)
-
-
-def _tick(ranges, ranges_path, size, say, t0, resumed, shown, saved) -> tuple[float, float]:
+@dataclass
+class _Progress:
     """The .ranges file kept current (a cut-off download resumes from it), and progress every few seconds."""
-    now = time.monotonic()
-    if now - saved >= 1.0:
-        _save(ranges_path, ranges, size)
-        saved = now
-    if now - shown >= PROGRESS_EVERY_S:
-        shown = now
-        rate = (ranges.received - resumed) / (now - t0) / 1000
-        say(f"log download: {ranges.received / size:.0%} ({_mb(ranges.received)} of {_mb(size)} MB, {rate:.0f} kB/s)")
-    return shown, saved
+
+    ranges: Ranges
+    path: Path
+    size: int
+    say: object
+    t0: float
+    resumed: int
+    shown: float = field(default_factory=time.monotonic)
+    saved: float = field(default_factory=time.monotonic)
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        if now - self.saved >= 1.0:
+            _save(self.path, self.ranges, self.size)
+            self.saved = now
+        if now - self.shown >= PROGRESS_EVERY_S:
+            self.shown = now
+            got = self.ranges.received
+            rate = (got - self.resumed) / (now - self.t0) / 1000
+            self.say(f"log download: {got / self.size:.0%} ({_mb(got)} of {_mb(self.size)} MB, {rate:.0f} kB/s)")
 
 
 def _save(path: Path, ranges: Ranges, size: int) -> None:

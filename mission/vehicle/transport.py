@@ -39,6 +39,8 @@ def parse_url(url: str) -> tuple[str, str, int]:
     return scheme, host or "0.0.0.0", int(port)
 
 
+UDP_RCVBUF = 4 * 1024 * 1024  # asked for (the kernel caps it at net.core.rmem_max)
+
 class Transport:
     def __init__(self, url: str):
         self.url = url
@@ -76,6 +78,12 @@ class Transport:
             else:
                 reader, self._writer = await asyncio.wait_for(asyncio.open_connection(self.host, self.port), 10.0)
                 self._reader_task = asyncio.create_task(self._read_tcp(reader), name="tcp-reader")
+            if self._udp is not None:  # a log streamed over a fast link arrives in bursts: room for them
+                sock = self._udp.get_extra_info("socket")
+                try:
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF)
+                except OSError:
+                    pass  # the system's cap stands
         except OSError as exc:
             raise LinkError(f"could not open {self.url}: {exc.strerror or exc}") from None
         except TimeoutError:
