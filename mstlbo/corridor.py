@@ -31,9 +31,12 @@ from .optimum import searched
 
 # Poles and buildings' convex corners from which a scene is a map (routes.MAP_ROUTES_FROM).
 CORRIDOR_FROM = 150
-# The first bound: this many times the straight distance, plus PAD metres (a street grid's corner to
-# corner is 1.05-1.5 times it); where a level's path is longer, the bound grows (GROW) and it is searched again.
-FIRST_BOUND, PAD, GROW = 1.3, 100.0, 1.5
+# The bounds tried: the straight distance times 1 + FIRST_SLACK, plus PAD metres (a street grid's corner to corner
+# is 1.05-1.5 times it); where a level's path is longer (or none is found), the slack doubles and the map is searched
+# again. Not tighter: a search that fails just under the way round costs about what one above it does (a
+# corner-to-corner flight across 10,000 obstacles whose way round is 1.066 times the straight line: 6.0 s failing
+# at 1.05 times it plus 50 m, 9.6 s then at 1.1, against 12 s at 1.3 alone; 6.3 s at 1.01 times the way round).
+FIRST_SLACK, PAD = 0.3, 100.0
 # The optimiser's map: the ellipse of the known path's length, this much longer (relative, and metres).
 PLAN_SLACK, PLAN_PAD = 1.0e-3, 1.0
 
@@ -104,8 +107,10 @@ def reference_optimum(planning):
     from .optimum import optimum
 
     s, g = planning.start[:2], planning.goal[:2]
-    bound = FIRST_BOUND * float(np.hypot(*(g - s))) + PAD
+    straight = float(np.hypot(*(g - s)))
+    slack = FIRST_SLACK
     while True:
+        bound = straight * (1.0 + slack) + PAD
         scene = cut(planning, bound)
         if _whole(scene, planning):  # nothing cut: exact whatever is found, so searched without a bound
             return optimum(scene), scene, math.inf
@@ -117,7 +122,9 @@ def reference_optimum(planning):
         longest = max(lengths, default=math.inf)
         if opt is not None and longest <= bound:
             return opt, scene, bound
-        bound = max(GROW * bound, GROW * longest if math.isfinite(longest) else 0.0)
+        slack *= 2.0
+        if math.isfinite(longest):  # a path of that length exists: a bound a little above it holds it
+            slack = max(slack, (1.02 * longest - PAD) / straight - 1.0)
 
 
 _CORRIDORS: dict = {}

@@ -70,7 +70,7 @@ def test_the_corridor_s_optimum_is_the_whole_map_s_and_its_bound_grows_where_it_
     opt, cut, bound = corridor.reference_optimum(sc)
     assert cut.n_obstacles < sc.n_obstacles and whole.length <= bound
     assert opt.length == pytest.approx(whole.length, abs=1e-9) and opt.exact == whole.exact
-    monkeypatch.setattr(corridor, "FIRST_BOUND", 1.0)
+    monkeypatch.setattr(corridor, "FIRST_SLACK", 1e-6)
     monkeypatch.setattr(corridor, "PAD", 0.0)  # the straight line: every level's way round is longer
     short, cut2, bound2 = corridor.reference_optimum(sc)
     assert bound2 > math.dist(sc.start[:2], sc.goal[:2]) and short.length == pytest.approx(whole.length, abs=1e-9)
