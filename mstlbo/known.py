@@ -108,33 +108,6 @@ def _bends(points: np.ndarray) -> np.ndarray:
     return p[np.concatenate([[True], ~straight, [True]])]
 
 
-def _segment_ceilings(path: np.ndarray, scenario, level: float) -> np.ndarray:
-    """(S,) per segment of the polyline, the highest ceiling among the obstacles of ceilings up to ``level``
-    whose safe range it enters in plan (within optimum.OVERFLY_CLEARANCE); -inf where it enters none."""
-    import types
-
-    from .optimum import OVERFLY_CLEARANCE, _near_path, _near_prisms
-    from .polygons import prism_gaps
-    from .problem import segment_axis_distance
-
-    m = scenario.safety_margin
-    out = np.full(len(path) - 1, -math.inf)
-    poles = np.nonzero(scenario.heights + m <= level)[0]
-    poles = poles[_near_path(path, scenario.centers[poles], scenario.safe_radii[poles] + OVERFLY_CLEARANCE)]
-    if len(poles):
-        flat = np.column_stack([path[:, :2], np.zeros(len(path))])
-        d = segment_axis_distance(flat[:-1], flat[1:], scenario.centers[poles], np.full(len(poles), np.inf))
-        hit = d < (scenario.safe_radii[poles] + OVERFLY_CLEARANCE)
-        out = np.maximum(out, np.where(hit, (scenario.heights[poles] + m)[None], -math.inf).max(axis=1))
-    walls = [q for q in scenario.polygons if q.height + m <= level]
-    walls = [walls[k] for k in _near_prisms(path, walls, m + OVERFLY_CLEARANCE)]
-    if walls:
-        flat = np.column_stack([path[:, :2], np.full(len(path), -1.0)])  # below every ceiling
-        hit = prism_gaps(flat, types.SimpleNamespace(safety_margin=m, polygons=walls)) < OVERFLY_CLEARANCE
-        out = np.maximum(out, np.where(hit, np.array([q.height + m for q in walls])[None], -math.inf).max(axis=1))
-    return out
-
-
 def _upper_hull(s: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The upper concave hull of the points (s, z), left to right (for each s its highest point)."""
     order = np.lexsort((-z, s))
@@ -158,7 +131,7 @@ def _climbing(scenario, xy: np.ndarray, level: float) -> np.ndarray:
     crosses above its ceiling (plus optimum.OVERFLY_CLEARANCE, at most the band's top): the upper
     concave hull of start, goal and the crossed stretches' ceilings (a string pulled taut over them),
     on the polyline cut into pieces of at most optimum.UPPER_STEP; only its bends are kept."""
-    from .optimum import OVERFLY_CLEARANCE, _densified
+    from .optimum import OVERFLY_CLEARANCE, _densified, segment_ceilings
 
     start, goal = scenario.start, scenario.goal
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
@@ -167,7 +140,7 @@ def _climbing(scenario, xy: np.ndarray, level: float) -> np.ndarray:
     if level == -math.inf:
         return flat
     dense = _densified(flat)
-    ceil = _segment_ceilings(dense, scenario, level)
+    ceil = segment_ceilings(dense, scenario, level)
     if not np.isfinite(ceil).any():
         return flat
     sd = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(dense[:, :2], axis=0).T))])

@@ -349,29 +349,32 @@ def _length3(path) -> float:
 def _crossings(path: np.ndarray, scenario: Scenario, t: float):
     """(S,) which segments of the polyline enter (in plan, within OVERFLY_CLEARANCE) the safe range
     of an obstacle whose ceiling is at most ``t``, and the highest such ceiling they meet."""
+    ceil = segment_ceilings(path, scenario, t)
+    enter = np.isfinite(ceil)
+    return enter, float(ceil.max()) if enter.any() else -math.inf
+
+
+def segment_ceilings(path: np.ndarray, scenario: Scenario, t: float) -> np.ndarray:
+    """(S,) per segment of the polyline, the highest ceiling among the obstacles of ceilings up to ``t`` whose safe
+    range it enters in plan (within OVERFLY_CLEARANCE); -inf where it enters none."""
     import types
 
     m = scenario.safety_margin
-    enter, top = np.zeros(len(path) - 1, bool), -math.inf
+    out = np.full(len(path) - 1, -math.inf)
     poles = np.nonzero(scenario.heights + m <= t)[0]
     poles = poles[_near_path(path, scenario.centers[poles], scenario.safe_radii[poles] + OVERFLY_CLEARANCE)]
     if len(poles):
         flat = np.column_stack([path[:, :2], np.zeros(len(path))])
         d = segment_axis_distance(flat[:-1], flat[1:], scenario.centers[poles], np.full(len(poles), np.inf))
         hit = d < (scenario.safe_radii[poles] + OVERFLY_CLEARANCE)
-        enter |= hit.any(axis=1)
-        if hit.any():
-            top = max(top, float((scenario.heights[poles] + m)[hit.any(axis=0)].max()))
+        out = np.maximum(out, np.where(hit, (scenario.heights[poles] + m)[None], -math.inf).max(axis=1))
     walls = [q for q in scenario.polygons if q.height + m <= t]
     walls = [walls[k] for k in _near_prisms(path, walls, m + OVERFLY_CLEARANCE)]
     if walls:
         flat = np.column_stack([path[:, :2], np.full(len(path), -1.0)])  # below every ceiling
-        gaps = prism_gaps(flat, types.SimpleNamespace(safety_margin=m, polygons=walls))
-        hit = gaps < OVERFLY_CLEARANCE
-        enter |= hit.any(axis=1)
-        if hit.any():
-            top = max(top, max(q.height + m for q, h in zip(walls, hit.any(axis=0)) if h))
-    return enter, top
+        hit = prism_gaps(flat, types.SimpleNamespace(safety_margin=m, polygons=walls)) < OVERFLY_CLEARANCE
+        out = np.maximum(out, np.where(hit, np.array([q.height + m for q in walls])[None], -math.inf).max(axis=1))
+    return out
 
 
 def _near_path(path: np.ndarray, centers: np.ndarray, reach: np.ndarray) -> np.ndarray:
