@@ -2,8 +2,19 @@
 
 ``sitl_binary``: the ArduCopter SITL binary (``--sitl-binary`` given to pytest, else what
 ``sitl.find_binary`` finds: $ARDUCOPTER_SITL, PATH, the cache); tests that use it skip, saying
-how to get one, when there is none. SITL instances: tests/test_sitl_* use 2..7, mission tests 0..1, tests/test_logs_sitl.py 8..9,
-campaign tests 12..13.
+how to get one, when there is none.
+
+SITL instances and ports, the rule: no test names a fixed SITL instance or a port it binds, listens on or sends
+to. It claims them for its own length from tests/sitl_support.py: ``free_instance()`` / ``free_instances(n)``
+(n consecutive, for ``verify --jobs n``), ``free_port()`` (a UDP relay's or vehicle's port, a rerun sink) and
+``hold_port(P)`` for a port the code under test fixes (``--udp solo``'s 14550: waits, bounded, while another
+test holds it). A claim is a lock file in $TMPDIR/plan-and-fly-sitl (sitl.slots) taken only while the instance's
+TCP ports (5760+10*I, +2, +3) or the port are free, so no two tests in any two xdist workers, nor two test runs,
+nor ``verify --ray``'s flights, hold the same one at once, and what binds without a lock is stepped around.
+Claims are released as the test that made them ends (its setup, a module fixture's included:
+``pytest_runtest_protocol`` below). Tests claim instances 20-63 and ports 20000-29999 (outside the ephemeral
+range a bind to port 0 draws from). Ports a test asks the system for and keeps bound (``bind(("127.0.0.1",
+0))``, as tests/fakevehicle.py does) need no claim.
 
 The firmware matrix: with ``ARDUCOPTER_SITL_MATRIX=PATH:PATH:...`` (or pytest's ``--sitl-matrix``), every
 test in a module marked ``sitl_matrix`` (the mission and SoloLink flights) runs once per binary listed,
@@ -24,6 +35,14 @@ def pytest_addoption(parser):
     parser.addoption("--sitl-binary", default=None, help="ArduCopter SITL binary for the tests marked 'sitl'")
     parser.addoption("--sitl-matrix", default=None,
                      help=f"':'-separated SITL binaries the 'sitl_matrix' tests run on, each in turn (or ${MATRIX_VAR})")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    yield
+    from sitl_support import release_claims
+
+    release_claims()
 
 
 def pytest_configure(config):

@@ -1,6 +1,6 @@
 """rerun's own headless viewer stand-in: ``rerun --port P --save FILE`` takes a live stream on gRPC and
 appends what arrives to FILE, which rerun's RrdReader reads while it grows (no footer yet). For the
---live tests and scripts/live_latency.py; ports 9870-9899."""
+--live tests (each on a port it claims: tests/conftest.py) and scripts/live_latency.py (ports 9870-9899)."""
 from __future__ import annotations
 
 import contextlib

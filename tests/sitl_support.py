@@ -1,8 +1,8 @@
-"""Helpers for the SITL tests: who still runs in a directory, and a stand-in SITL program."""
+"""Helpers for the SITL tests: SITL instances and ports claimed for a test (the rule: tests/conftest.py), who
+still runs in a directory, bounded waits, and a stand-in SITL program."""
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -21,15 +21,6 @@ def cli_process(args):
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-
-
-def free_udp_port() -> int:
-    """A UDP port free on this machine now (the tests' vehicles and relays listen on such ports)."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("0.0.0.0", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def processes_in(directory: Path) -> list[int]:
@@ -126,14 +117,75 @@ def start_owner_and_kill_it(binary, workdir, instance) -> int:
     return pid
 
 
-def free_instance(candidates=(4, 5, 6, 7)) -> int:
-    """The first SITL instance among ``candidates`` whose port nobody holds (another test run or a
-    flight may be using one); skips the test if all are taken."""
+# Where tests claim from (sitl.slots): instances above those a flight run by hand defaults to (``--sitl``: 0,
+# ``verify --jobs J``: 0..J-1), ports below the kernel's ephemeral range (32768-60999 on Linux; a bind to port 0
+# never lands there) and above Ray's worker ports (10002-19999).
+TEST_INSTANCES = range(20, 64)
+TEST_PORTS = range(20000, 30000)
+_HELD: list = []  # sitl.slots.Claim: released when the test that claimed them ends (release_claims)
+
+
+def _hold(claim, what: str):
     import pytest
 
-    from sitl.process import BASE_PORT, _port_in_use
+    if claim is None:
+        pytest.skip(f"{what}: all taken on this machine (claimed by other tests or flights, or bound)")
+    _HELD.append(claim)
+    return claim.values
 
-    for i in candidates:
-        if not _port_in_use(BASE_PORT + 10 * i):
-            return i
-    pytest.skip(f"SITL instances {list(candidates)} are all in use on this machine")
+
+def free_instances(count: int, prefer=()) -> list[int]:
+    """``count`` consecutive SITL instances (``verify --instance I --jobs count`` flies I..I+count-1) claimed
+    for this test: no other test, in any worker or test run, nor ``verify --ray``'s flight, gets them until it
+    ends, and their ports are free now. Tried from ``prefer`` first, then TEST_INSTANCES; skips the test where
+    none is left."""
+    from sitl.slots import claim_instances
+
+    starts = [*prefer, *(i for i in TEST_INSTANCES if i not in prefer)]
+    return _hold(claim_instances(count, starts), f"{count} consecutive SITL instances of {TEST_INSTANCES}")
+
+
+def free_instance(prefer=()) -> int:
+    """One SITL instance claimed for this test (:func:`free_instances`)."""
+    return free_instances(1, prefer)[0]
+
+
+def free_port() -> int:
+    """A port claimed for this test, free for TCP and UDP now (a vehicle's or relay's UDP port, a rerun sink)."""
+    from sitl.slots import claim_port
+
+    return _hold(claim_port(TEST_PORTS), f"ports {TEST_PORTS.start}-{TEST_PORTS.stop - 1}")[0]
+
+
+free_udp_port = free_port  # the name the UDP tests know it by
+
+
+def hold_port(port: int, wait_s: float = 120.0) -> int:
+    """A fixed port (``--udp solo``'s 14550) claimed for this test: waits, bounded, while another test holds it
+    or something else has it bound, and skips the test after ``wait_s``."""
+    import pytest
+
+    from sitl.slots import claim_port
+
+    deadline = time.monotonic() + wait_s
+    while (claim := claim_port([port])) is None:
+        if time.monotonic() > deadline:
+            pytest.skip(f"port {port} was held by another test or in use on this machine for {wait_s:g} s")
+        time.sleep(0.5)
+    return _hold(claim, f"port {port}")[0]
+
+
+def release_claims() -> None:
+    """Release what this test claimed (tests/conftest.py calls it as each test ends)."""
+    while _HELD:
+        _HELD.pop().release()
+
+
+def wait_until(predicate, timeout: float, what: str, poll: float = 0.05):
+    """Wait until ``predicate()`` is true (and return it); fail, saying ``what``, after ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while not (result := predicate()):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what}: not within {timeout:g} s")
+        time.sleep(poll)
+    return result

@@ -271,14 +271,15 @@ def test_auto_allowance_stops_where_the_allowance_leaves_no_scenario(tmp_path):
 def test_a_sitl_that_will_not_start_is_recorded(tmp_path):
     """A stand-in arducopter that exits at once (tests/sitl_support.py): every run is recorded as failed
     with SITL's own words, the campaign files are written, and the planned disturbance seeds are kept."""
-    from sitl_support import make_fake_sitl
+    from sitl_support import free_instances, make_fake_sitl
 
     binary = make_fake_sitl(tmp_path)
+    instance = free_instances(2)[0]
     plan = write_plan(tmp_path / "in", AROUND)
     out = tmp_path / "camp"
     env = {**os.environ, "PYTHONPATH": str(ROOT / "tests"), "FAKE_SITL_MODE": "exit"}
     r = subprocess.run([sys.executable, "-m", "mission.cli", "verify", "--runs", "3", "--jobs", "2", "--plan", str(plan),
-                        "--sitl-binary", str(binary), "--instance", "30", "--out", str(out), "--no-progress",
+                        "--sitl-binary", str(binary), "--instance", str(instance), "--out", str(out), "--no-progress",
                         "--wind", "4", "--gps", "rtk"], capture_output=True, text=True, timeout=120, cwd=ROOT, env=env)
     assert r.returncode == 1, r.stdout + r.stderr
     doc = json.loads((out / "campaign.json").read_text())
@@ -294,17 +295,18 @@ def test_a_sitl_that_will_not_start_is_recorded(tmp_path):
 
 
 def test_a_taken_sitl_port_is_refused_before_planning(tmp_path, capsys, monkeypatch):
-    from sitl_support import make_fake_sitl
+    from sitl_support import free_instances, make_fake_sitl
 
+    first, second = free_instances(2)
     with socket.socket() as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        s.bind(("0.0.0.0", 5760 + 10 * 31))  # instance 31
+        s.bind(("0.0.0.0", 5760 + 10 * second))
         s.listen(1)
-        code = main(["verify", "--runs", "2", "--jobs", "2", "--instance", "30", "--sitl-binary", str(make_fake_sitl(tmp_path)),
+        code = main(["verify", "--runs", "2", "--jobs", "2", "--instance", str(first), "--sitl-binary", str(make_fake_sitl(tmp_path)),
                      "--out", str(tmp_path / "c"), "--no-progress"])
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "6070" in err[0] and "instance 31" in err[0]
+    assert len(err) == 1 and str(5760 + 10 * second) in err[0] and f"instance {second}" in err[0]
     assert not (tmp_path / "c").exists()
 
 

@@ -2,7 +2,7 @@
 
 Against the real parts: the CLI flying the loopback test vehicle (tests/fakevehicle.py, its clock 2x the
 wall so that a flight lasts seconds), and rerun's own ``rerun --port P --save FILE`` as the viewer
-(tests/rerun_sink.py), read while it writes. Ports 9880-9889.
+(tests/rerun_sink.py), read while it writes, on a port the test claims (tests/conftest.py's rule).
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from mission.flown import read_flown
 from mission_plans import AROUND, HOME, plan_doc, write_plan
 from mstlbo.scenario import scenario_from_dict
 from rerun_sink import flight_times, rerun_sink, static_entities, url
-from sitl_support import cli_process
+from sitl_support import cli_process, free_port
 
 TIME_SCALE = 2.0
 
@@ -78,9 +78,9 @@ class Poller:
 
 
 def test_the_stream_reaches_the_viewer_while_the_vehicle_flies(tmp_path):
-    sink_file = tmp_path / "sink.rrd"
-    with rerun_sink(9881, sink_file), vehicle() as v, Poller(v, sink_file) as poller:
-        code, out, run, _ = fly(v, tmp_path, "--live", url(9881))
+    sink_file, port = tmp_path / "sink.rrd", free_port()
+    with rerun_sink(port, sink_file), vehicle() as v, Poller(v, sink_file) as poller:
+        code, out, run, _ = fly(v, tmp_path, "--live", url(port))
     assert code == 0, run.get("error")
     streamed = flight_times(sink_file)
     in_flight = streamed[streamed > 0]
@@ -125,8 +125,8 @@ def test_a_viewer_that_stops_reading_does_not_delay_the_flight(tmp_path):
     with vehicle() as v:
         code, _, base, base_wall = fly(v, tmp_path / "base", "--no-viewer")
     assert code == 0 and "live" not in base
-    sink_file = tmp_path / "sink.rrd"
-    with rerun_sink(9882, sink_file) as sink, vehicle() as v:
+    sink_file, port = tmp_path / "sink.rrd", free_port()
+    with rerun_sink(port, sink_file) as sink, vehicle() as v:
         stopped = []
 
         def stop_the_viewer(armed, size):  # decodes only until the first sample is there: a small file
@@ -135,7 +135,7 @@ def test_a_viewer_that_stops_reading_does_not_delay_the_flight(tmp_path):
                 stopped.append(size)
 
         with Poller(v, sink_file, stop_the_viewer):
-            code, out, run, wall = fly(v, tmp_path / "stopped", "--live", url(9882))
+            code, out, run, wall = fly(v, tmp_path / "stopped", "--live", url(port))
     assert code == 0 and stopped, "the viewer was stopped mid-flight"
     assert run["flight"]["wall_s"] <= 1.5 * base["flight"]["wall_s"] + 1.0, (run["flight"]["wall_s"], base["flight"]["wall_s"])
     assert run["flight"]["samples"] >= 0.8 * base["flight"]["samples"]
@@ -145,14 +145,14 @@ def test_a_viewer_that_stops_reading_does_not_delay_the_flight(tmp_path):
 
 def test_an_absent_viewer_leaves_the_flight_and_the_exit_alone(tmp_path):
     """Nothing listens at the URL: the flight flies, the process exits (rerun's own exit flush must not hang it)."""
-    plan = write_plan(tmp_path / "in", AROUND)
+    plan, port = write_plan(tmp_path / "in", AROUND), free_port()  # claimed: no other test's sink listens there
     with vehicle() as v, cli_process([sys.executable, "-m", "mission.cli", "--connect", v.url, "--plan", str(plan),
-                                      "--out", str(tmp_path / "run"), "--no-progress", "--yes", "--live", url(9889)]) as proc:
+                                      "--out", str(tmp_path / "run"), "--no-progress", "--yes", "--live", url(port)]) as proc:
         out, _ = proc.communicate(timeout=180)
     assert proc.returncode == 0, out
     run = json.loads((tmp_path / "run" / "run.json").read_text())
-    assert run["status"] == "ok" and run["live"]["target"] == url(9889)
-    assert "live: streaming the flight to " + url(9889) in out
+    assert run["status"] == "ok" and run["live"]["target"] == url(port)
+    assert "live: streaming the flight to " + url(port) in out
 
 
 @pytest.mark.parametrize("extra, says", [
@@ -223,7 +223,7 @@ def test_a_screenshot_of_the_live_viewer_changes_as_the_vehicle_flies(tmp_path):
     missing = shots.missing_tools()
     if missing:
         pytest.skip(f"screenshots need {', '.join(missing)} (Debian: apt-get install xvfb imagemagick mesa-vulkan-drivers xdotool)")
-    first, second = shots.shoot(tmp_path / "live.png", 9887, 0.5, 30.0, [6.0, 10.0])
+    first, second = shots.shoot(tmp_path / "live.png", free_port(), 0.5, 30.0, [6.0, 10.0])
     a, b = imread(first)[..., :3], imread(second)[..., :3]
     assert a.shape[:2] == (1080, 1920) and a.std() > 0.05 and b.std() > 0.05  # not a black screen
     # The altitude plot (bottom right of the layout): its flown curve grows as the samples stream in.

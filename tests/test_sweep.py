@@ -23,9 +23,9 @@ from mission.cli import main
 from mission.cli.sweep import split_sweep
 from mission.cli.verify import run_seed
 from mission_plans import AROUND, write_plan
+from sitl_support import free_instances
 
 ROOT = Path(__file__).resolve().parents[1]
-INSTANCE = 46  # and 47 for the second job: TCP 6220, 6230
 DRIFT_S = 0.5  # metres of true-position drift per m/s of SIM_WIND_SPD
 
 STANDIN_SITL = '''#!{python}
@@ -86,7 +86,7 @@ def test_a_wind_sweep_flies_a_campaign_per_value_and_draws_the_curve(tmp_path):
     plan = write_plan(tmp_path / "in", AROUND)
     out = tmp_path / "sweep"
     r = run_cli(["verify", "--runs", "2", "--jobs", "2", "--plan", str(plan), "--out", str(out), "--no-progress",
-                 "--seed", "4", "--sitl-binary", str(standin_sitl(tmp_path)), "--instance", str(INSTANCE),
+                 "--seed", "4", "--sitl-binary", str(standin_sitl(tmp_path)), "--instance", str(free_instances(2)[0]),
                  "--speedup", "10", "--wind-dir", "0", "--wind", "4,0,2"])
     doc = json.loads((out / "campaign.json").read_text())
     sw = doc["sweep"]
@@ -141,7 +141,7 @@ def test_a_wind_sweep_flies_a_campaign_per_value_and_draws_the_curve(tmp_path):
 ])
 def test_a_bad_list_is_refused_in_one_line(option, text, why, tmp_path, capsys):
     other = ["--wind", "3"] if option != "--wind" else []  # a wind, so that its direction matters
-    code = main(["verify", "--runs", "2", "--sitl-binary", str(standin_sitl(tmp_path)), "--instance", str(INSTANCE),
+    code = main(["verify", "--runs", "2", "--sitl-binary", str(standin_sitl(tmp_path)), "--instance", str(free_instances(2)[0]),
                  "--out", str(tmp_path / "c"), "--no-progress", *other, option, text])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and why in err[0], err
@@ -163,7 +163,7 @@ def test_a_bad_list_is_refused_in_one_line(option, text, why, tmp_path, capsys):
     (["--plan-only", "--wind-dir", "0,90"], "--wind-dir 0,90: a list of values is a sweep"),
 ])
 def test_a_list_where_no_sweep_is_flown_is_refused(argv, why, tmp_path, capsys):
-    code = main([*argv, "--sitl-binary", str(standin_sitl(tmp_path)), "--instance", str(INSTANCE),
+    code = main([*argv, "--sitl-binary", str(standin_sitl(tmp_path)), "--instance", str(free_instances(2)[0]),
                  "--out", str(tmp_path / "c"), "--no-progress"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and why in err[0], err
@@ -217,7 +217,7 @@ def test_ctrl_c_stops_the_sweep_and_keeps_what_was_flown(tmp_path):
     plan = write_plan(tmp_path / "in", AROUND)
     out = tmp_path / "sweep"
     argv = [sys.executable, "-m", "mission.cli", "verify", "--runs", "2", "--plan", str(plan), "--out", str(out),
-            "--no-progress", "--sitl-binary", str(standin_sitl(tmp_path)), "--instance", str(INSTANCE), "--speedup", "1",
+            "--no-progress", "--sitl-binary", str(standin_sitl(tmp_path)), "--instance", str(free_instances(2)[0]), "--speedup", "1",
             "--wind", "0,4"]
     with cli_process(argv) as proc:
         deadline = time.monotonic() + 90
