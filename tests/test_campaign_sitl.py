@@ -1,6 +1,5 @@
 """In real ArduCopter SITL (skipped without a binary): a short campaign with wind and standard GPS error,
-two at once, with the truth columns present and sane; one calm flight whose truth and estimate agree.
-Uses SITL instances 12 and 13 (the other SITL tests use 0-7; campaigns of other sessions may run beside)."""
+two at once, with the truth columns present and sane; one calm flight whose truth and estimate agree."""
 import json
 import subprocess
 import sys
@@ -10,7 +9,7 @@ import numpy as np
 import pytest
 
 from mission.flown import read_flown
-from sitl_support import processes_in
+from sitl_support import free_instances, processes_in
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 CLI = [sys.executable, "-m", "mission.cli"]
@@ -18,7 +17,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def verify(binary, out, *extra, timeout=420):
-    r = subprocess.run([*CLI, "verify", "--sitl-binary", str(binary), "--instance", "12", "--speedup", "5", "--max-fes", "20000",
+    instance = free_instances(2)[0]  # --jobs 2 flies it and the next
+    r = subprocess.run([*CLI, "verify", "--sitl-binary", str(binary), "--instance", str(instance), "--speedup", "5", "--max-fes", "20000",
                         "--out", str(out), "--no-progress", *extra], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
     return r, json.loads((out / "campaign.json").read_text())
 

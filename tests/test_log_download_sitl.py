@@ -33,7 +33,7 @@ def link_cut(relay) -> None:
 
 
 def test_a_link_cut_flight_is_judged_complete_from_the_downloaded_log(sitl_binary, built_in_plan, tmp_path):  # noqa: F811
-    port, instance = free_udp_port(), free_instance((1, 0))
+    port, instance = free_udp_port(), free_instance()
     with solo_stand_in(sitl_binary, tmp_path / "solo", instance, START, dest_port=port, speedup=2) as relay:
         code, output, run = fly(relay, built_in_plan, tmp_path / "run", f"127.0.0.1:{port}", when=mid_mission,
                                 action=link_cut, timeout=600)
@@ -92,7 +92,7 @@ class TcpRelay:
 
 
 def test_a_link_cut_over_connect_is_judged_complete_from_the_log_over_mavlink2(sitl_binary, built_in_plan, tmp_path):  # noqa: F811
-    instance = free_instance((39, 38))
+    instance = free_instance()
     sitl = SitlProcess(sitl_binary, home=(START[0], START[1], 0.0, 0.0), instance=instance, speedup=2,
                        workdir=tmp_path / "sitl", params=[default_params()]).start()
     out = tmp_path / "run"

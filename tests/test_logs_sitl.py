@@ -1,6 +1,6 @@
 """A SITL flight judged three ways: from flown.csv (our own record), from the flight's own DataFlash log and
 from a telemetry log a second ground station recorded on SITL's SERIAL1 (TCP 5762+10*I) while it flew.
-Skipped without an ArduCopter SITL binary. Uses SITL instances 8 and 9 (the other SITL tests use 0..7)."""
+Skipped without an ArduCopter SITL binary."""
 import json
 import subprocess
 import sys
@@ -17,7 +17,7 @@ CLI = [sys.executable, "-m", "mission.cli"]
 
 @pytest.fixture(scope="module")
 def flown(sitl_binary, tmp_path_factory):
-    instance = free_instance((8, 9))
+    instance = free_instance()
     base = tmp_path_factory.mktemp("sitl-logs")
     out, tlog = base / "run", base / "flight.tlog"
     with TlogRecorder(5762 + 10 * instance, tlog) as rec:

@@ -11,7 +11,7 @@ import pytest
 
 from mission.flown import COLUMNS, read_flown
 from sitl.generations import binary_version
-from sitl_support import cli_process, processes_in, wait_gone
+from sitl_support import cli_process, free_instance, free_instances, processes_in, wait_gone
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow, pytest.mark.sitl_matrix]
 CLI = [sys.executable, "-m", "mission.cli"]
@@ -26,27 +26,28 @@ def sitl_cmd(binary, out, instance, *extra):
 def two_runs(sitl_binary, tmp_path_factory):
     base = tmp_path_factory.mktemp("sitl")
     procs = []
-    for i in (0, 1):
-        out = base / f"run{i}"
-        procs.append((out, subprocess.Popen(sitl_cmd(sitl_binary, out, i, "--max-fes", "20000", "--seed", str(i + 1)),
-                                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)))
+    for k, instance in enumerate(free_instances(2)):
+        out = base / f"run{k}"
+        procs.append((out, instance, subprocess.Popen(sitl_cmd(sitl_binary, out, instance, "--max-fes", "20000", "--seed",
+                                                               str(k + 1)),
+                                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)))
     results = []
-    for out, p in procs:
+    for out, instance, p in procs:
         try:
             output, _ = p.communicate(timeout=240)
         finally:
             if p.poll() is None:
                 p.kill()
-        results.append((out, p.returncode, output))
+        results.append((out, p.returncode, output, instance))
     return results
 
 
 @pytest.mark.parametrize("index", [0, 1])
 def test_flies_the_plan_and_lands_at_the_goal(two_runs, index, sitl_binary):
-    out, code, output = two_runs[index]
+    out, code, output, instance = two_runs[index]
     assert code == 0, output
     run = json.loads((out / "run.json").read_text())
-    assert run["status"] == "ok" and run["sitl"]["instance"] == index
+    assert run["status"] == "ok" and run["sitl"]["instance"] == instance
     assert run["verify"]["verified"] and run["verify"]["attempts"][-1]["differences"] == []
     version = binary_version(sitl_binary)  # the generation flown is the one the binary is
     assert version is None or ".".join(map(str, version)) in (run["autopilot"]["version"] or ""), run["autopilot"]
@@ -72,7 +73,7 @@ def test_flies_the_plan_and_lands_at_the_goal(two_runs, index, sitl_binary):
 def test_ctrl_c_mid_flight_leaves_loiter_and_the_recording(two_runs, sitl_binary, tmp_path):
     plan = two_runs[0][0] / "plan.json"
     out = tmp_path / "run"
-    with cli_process(sitl_cmd(sitl_binary, out, 0, "--plan", str(plan), "--speed", "3")) as proc:
+    with cli_process(sitl_cmd(sitl_binary, out, free_instance(), "--plan", str(plan), "--speed", "3")) as proc:
         deadline = time.monotonic() + 120
         while True:
             assert proc.poll() is None and time.monotonic() < deadline, "the flight never reached altitude"

@@ -1,13 +1,15 @@
 """In real ArduCopter SITL (skipped without a binary): a disturbed campaign flies again the same, to the
 centimetre, because the GPS error and the gusts are set inside the simulator on its own clock
 (sitl/disturbance_script.py); at
---speedup 5 twice and at 20, and on a local Ray instance. Uses SITL instances 16 and 17."""
+--speedup 5 twice and at 20, and on a local Ray instance."""
 import json
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from sitl_support import free_instances
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 CLI = [sys.executable, "-m", "mission.cli"]
@@ -18,7 +20,8 @@ DISTURBED = ("--runs", "2", "--jobs", "2", "--seed", "7", "--wind", "5", "--turb
 
 
 def campaign(binary, out, speedup, *extra):
-    r = subprocess.run([*CLI, "verify", "--sitl-binary", str(binary), "--instance", "16", "--speedup", str(speedup),
+    instance = free_instances(2)[0]  # --jobs 2 flies it and the next (--ray: each flight claims its own)
+    r = subprocess.run([*CLI, "verify", "--sitl-binary", str(binary), "--instance", str(instance), "--speedup", str(speedup),
                         "--max-fes", "20000", "--out", str(out), "--no-progress", *DISTURBED, *extra],
                        capture_output=True, text=True, timeout=600, cwd=ROOT)
     doc = json.loads((out / "campaign.json").read_text())

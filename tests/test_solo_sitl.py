@@ -5,7 +5,6 @@ the link cut, GPS lost, a battery failsafe, a mode change from a second MAVLink 
 what a safe ground station does; each is bounded in time and leaves no SITL running."""
 import json
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -16,24 +15,13 @@ import pytest
 
 from mission.flown import COLUMNS, read_flown
 from mstlbo.scenario import load_scenario
-from sitl_support import cli_process, free_instance, free_udp_port, processes_in
+from sitl_support import cli_process, free_instance, free_udp_port, hold_port, processes_in
 from sololink import gps_off, low_battery, solo_stand_in, version_of
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow, pytest.mark.sitl_matrix]
 CLI = [sys.executable, "-m", "mission.cli"]
 START = load_scenario(None).start_geo
 ALT_HOLD, LAND, RTL = 2, 9, 6
-
-
-def udp_port_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("0.0.0.0", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
 
 
 @pytest.fixture(scope="module")
@@ -84,9 +72,8 @@ def mid_mission(row):
 def test_solo_stand_in_flies_the_built_in_plan(sitl_binary, built_in_plan, tmp_path):
     """`--udp solo`: telemetry arrives at UDP 14550 as MAVLink 1 from 127.0.0.1 (the relay); the backend is
     chosen from the heartbeats (pymavlink, MAVLink 1), nothing MAVLink 2 is sent, the flight lands at the goal."""
-    if not udp_port_free(14550):
-        pytest.skip("UDP port 14550 is in use on this machine")
-    instance = free_instance((1, 0))
+    hold_port(14550)  # --udp solo's port
+    instance = free_instance()
     with solo_stand_in(sitl_binary, tmp_path / "solo", instance, START) as relay:
         code, output, run = fly(relay, built_in_plan, tmp_path / "run", "solo")
         dropped = relay.dropped_v2_from_gcs
@@ -110,9 +97,8 @@ def test_solo_stand_in_flies_the_built_in_plan(sitl_binary, built_in_plan, tmp_p
 
 def test_forced_mavlink2_is_refused_before_anything_is_sent(sitl_binary, built_in_plan, tmp_path):
     """The same flight forced onto MAVSDK: one line naming the cause, and not one frame sent to the vehicle."""
-    if not udp_port_free(14550):
-        pytest.skip("UDP port 14550 is in use on this machine")
-    instance = free_instance((1, 0))
+    hold_port(14550)  # --udp solo's port
+    instance = free_instance()
     with solo_stand_in(sitl_binary, tmp_path / "solo", instance, START) as relay:
         t0 = time.monotonic()
         code, output, run = fly(relay, built_in_plan, tmp_path / "run", "solo", "--mavlink", "2", timeout=90)
@@ -127,7 +113,7 @@ def test_link_cut_for_10_s_mid_flight(sitl_binary, built_in_plan, tmp_path):
     """Expected: ArduCopter (FS_GCS_ENABLE 0) flies its mission on without us; plan-and-fly commands
     nothing from stale state, keeps listening, records what it hears after the cut, and ends when it
     sees the vehicle landed and disarmed at the mission's end."""
-    instance = free_instance((1, 0))
+    instance = free_instance()
     port = free_udp_port()
 
     def cut(relay):
@@ -164,7 +150,7 @@ def watched_to_the_ground(code, output, run, tmp_path, modes):
 def test_gps_lost_mid_flight(sitl_binary, built_in_plan, tmp_path):
     """SIM_GPS1_ENABLE 0 (SIM_GPS_DISABLE 1 before 4.7): the vehicle's EKF failsafe takes over
     (FS_EKF_ACTION 1: LAND; ALT_HOLD on a Solo); plan-and-fly must not fight it."""
-    instance = free_instance((1, 0))
+    instance = free_instance()
     port = free_udp_port()
     with solo_stand_in(sitl_binary, tmp_path / "solo", instance, START, dest_port=port) as relay:
         code, output, run = fly(relay, built_in_plan, tmp_path / "run", f"127.0.0.1:{port}", when=mid_mission,
@@ -177,7 +163,7 @@ def test_battery_failsafe_mid_flight(sitl_binary, built_in_plan, tmp_path):
     """BATT_LOW_VOLT above the battery's voltage with BATT_FS_LOW_ACT 2 (RTL, a Solo's setting; 3.5's
     FS_BATT_VOLTAGE and FS_BATT_ENABLE 2): the vehicle returns by itself; plan-and-fly leaves it in RTL and
     records it home."""
-    instance = free_instance((1, 0))
+    instance = free_instance()
     port = free_udp_port()
 
     def low_battery_now(relay):
@@ -195,7 +181,7 @@ def test_battery_failsafe_mid_flight(sitl_binary, built_in_plan, tmp_path):
 
 def test_mode_change_from_a_second_client(sitl_binary, built_in_plan, tmp_path):
     """A second ground station (system 200) sends ALT_HOLD (a Solo's Pause), then LAND."""
-    instance = free_instance((1, 0))
+    instance = free_instance()
     port = free_udp_port()
 
     def pause_then_land(relay):
@@ -214,7 +200,7 @@ def test_second_ctrl_c_returns_by_smart_rtl(sitl_binary, built_in_plan, tmp_path
     """Ctrl-C mid-flight: LOITER (our own AUTO, so ours to change); Ctrl-C again a second later, while the
     program finishes: real ArduCopter takes SMART_RTL (LAND before 3.6, which has none), and the program
     has waited for it."""
-    instance = free_instance((1, 0))
+    instance = free_instance()
     port = free_udp_port()
 
     lines = []
