@@ -1,6 +1,5 @@
 """SitlProcess with the real ArduCopter SITL (marker ``sitl``; skipped, saying how to get one,
-without a binary). Instances 2..7 only (the mission tests use 0 and 1): 2 and 3 where the brief
-fixes them, otherwise the first of 4..7 that nothing else on the machine holds."""
+without a binary). Each test claims the instances it starts (tests/conftest.py's rule)."""
 from __future__ import annotations
 
 import asyncio
@@ -12,7 +11,7 @@ from pymavlink import mavutil
 
 from mstlbo.scenario import load_scenario
 from sitl import SitlError, SitlProcess, default_params, parse_version, version_from_autopilot_version
-from sitl_support import free_instance, processes_in, start_owner_and_kill_it, wait_gone
+from sitl_support import free_instance, free_instances, processes_in, start_owner_and_kill_it, wait_gone, wait_until
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 M = mavutil.mavlink
@@ -84,11 +83,11 @@ def finished_cleanly(sitl, workdir):
 
 def test_boots_at_home_reports_version_arms_and_stops_cleanly(sitl_binary, tmp_path):
     home = scenario_home()
-    work = tmp_path / "i2"
+    work, instance = tmp_path / "sitl", free_instance()
     t0 = time.monotonic()
-    with SitlProcess(sitl_binary, home, instance=2, speedup=10, workdir=work) as sitl:
+    with SitlProcess(sitl_binary, home, instance=instance, speedup=10, workdir=work) as sitl:
         started = time.monotonic() - t0
-        assert sitl.port == 5780 and sitl.running and started < 10
+        assert sitl.port == 5760 + 10 * instance and sitl.running and started < 10
         out = sitl.stdout_path.read_text()
         assert "Waiting for connection" in out and "Connection on serial port" not in out  # start() did not connect
         link = connect(sitl)
@@ -131,6 +130,9 @@ def test_boots_at_home_reports_version_arms_and_stops_cleanly(sitl_binary, tmp_p
         link.set_mode("GUIDED")
         assert command(link, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
         assert command(link, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
+        # Arming opened the DataFlash log; SITL's logger thread writes it in blocks, a moment later on a loaded
+        # machine. Stopped before its first block, SITL leaves it empty: wait for it while SITL runs.
+        wait_until(lambda: any(f.stat().st_size > 0 for f in sitl.log_files()), 60, "the DataFlash log written")
         link.close()
     finished_cleanly(sitl, work)
     assert sitl.returncode == 0  # SIGTERM: SITL shut down on its own, closing its log
@@ -140,10 +142,11 @@ def test_boots_at_home_reports_version_arms_and_stops_cleanly(sitl_binary, tmp_p
 
 
 def test_two_instances_answer_on_their_own_ports(sitl_binary, tmp_path):
-    homes = {2: scenario_home(), 3: scenario_home(north_m=100, east_m=50)}
-    with SitlProcess(sitl_binary, homes[2], 2, 10, tmp_path / "a") as a, \
-            SitlProcess(sitl_binary, homes[3], 3, 10, tmp_path / "b") as b:
-        assert (a.port, b.port) == (5780, 5790) and a.pid != b.pid
+    i, j = free_instances(2)
+    homes = {i: scenario_home(), j: scenario_home(north_m=100, east_m=50)}
+    with SitlProcess(sitl_binary, homes[i], i, 10, tmp_path / "a") as a, \
+            SitlProcess(sitl_binary, homes[j], j, 10, tmp_path / "b") as b:
+        assert (a.port, b.port) == (5760 + 10 * i, 5760 + 10 * j) and a.pid != b.pid
         for sitl in (a, b):
             link = connect(sitl)
             command(link, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
