@@ -19,6 +19,7 @@ obstacles that cannot be flown over (extremitypathfinder, in its own environment
 scripts/scale_benchmark.py) beside ours of the same geometry. Not a timed test: the machine's load is
 printed with every round. Run:
 
+    python scripts/town_benchmark.py --compare-random-runs 400 [--compare-seed 3340] [--compare-towns 6]
     python scripts/town_benchmark.py [--sizes 1000 10000 50000] [--seed 3301] [--repeats 3] [--long-up-to 10000]
         [--short-blocks 4 3] [--peer-python /tmp/ext-venv/bin/python] [--peer-up-to 10000] [--peer-timeout 600]
         [--peer-most 800] [--out DIR]
@@ -135,6 +136,38 @@ def peer(python: str, scenario_file: Path, timeout: float, most: int) -> dict | 
             **({} if theirs is None else {"peer_m": theirs["length"], "peer_s": theirs["total_s"]})}
 
 
+def compare_random_runs(size: int, first_seed: int, towns: int) -> None:
+    """The corridor's default plan with and without runs from random paths (mstlbo.corridor.random_runs), on
+    ``towns`` unseen towns of ``size`` obstacles, a corner-to-corner flight and a short one each: the plan's length,
+    the evaluations and the seconds (in this process, two workers)."""
+    from mstlbo import corridor, planning
+    from mstlbo.planning import optimise, with_allowance
+    from mstlbo.routes import with_waypoints
+    from mstlbo.scenario import scenario_from_dict
+
+    print(f"runs from random paths on a map's corridor, {towns} towns of {size} obstacles from seed {first_seed} ({load()})")
+    same = 0
+    for seed in range(first_seed, first_seed + towns):
+        d0 = street_grid_dict(size, seed)
+        nx, ny = (int(v) for v in d0["description"].split(": ")[1].split(" blocks")[0].split(" x "))
+        for a, b in (((0, 0), (nx, ny)), ((1, 1), (min(nx, 5), min(ny, 4)))):
+            sc = scenario_from_dict({**street_grid_dict(size, seed, start_corner=a, goal_corner=b), "waypoints": "auto"}, "t")
+            sc = with_waypoints(sc, None, with_allowance(sc, planning.DEFAULT_FLIGHT_ALLOWANCE))
+            grown = with_allowance(sc, planning.DEFAULT_FLIGHT_ALLOWANCE)
+            lane = corridor.corridor(grown)
+            out = []
+            for rr in (True, False):
+                t = time.perf_counter()
+                _, r = optimise(corridor.with_waypoints(lane.planning, grown.n_waypoints), seed=1, restarts=planning.DEFAULT_RESTARTS,
+                                workers=2, seeds=lambda p: corridor.seeds(lane, p), stall=planning.MAP_STALL, random_runs=rr)
+                out.append((float(r.terms["length"]), r.fes, time.perf_counter() - t))
+            same += out[0][0] == out[1][0]
+            print(f"  seed {seed} {a}->{b}: best known {lane.known.length:.3f} m; with runs from random paths "
+                  f"{out[0][0]:.3f} m, {out[0][1]} evaluations, {out[0][2]:.2f} s; without {out[1][0]:.3f} m, {out[1][1]}, "
+                  f"{out[1][2]:.2f} s", flush=True)
+    print(f"  the same plan with and without them: {same} of {2 * towns}")
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000, 50000])
@@ -148,7 +181,14 @@ def main() -> int:
     p.add_argument("--peer-timeout", type=float, default=600.0, help="seconds the peer may take per case")
     p.add_argument("--peer-most", type=int, default=800, help="the most obstacles the peer is given (more: not tried)")
     p.add_argument("--out", type=Path, default=Path("runs/towns"))
+    p.add_argument("--compare-random-runs", type=int, metavar="SIZE",
+                   help="instead: the corridor's plan with and without runs from random paths on towns of SIZE obstacles")
+    p.add_argument("--compare-seed", type=int, default=3340)
+    p.add_argument("--compare-towns", type=int, default=6)
     args = p.parse_args()
+    if args.compare_random_runs:
+        compare_random_runs(args.compare_random_runs, args.compare_seed, args.compare_towns)
+        return 0
     if args.repeats < 1 or any(n < 1 for n in args.sizes):
         p.error("--repeats and --sizes must be positive")
     out = args.out.resolve()
