@@ -1,19 +1,20 @@
 """The best feasible path the tool knows before MS-TLBO runs, as waypoints the plan can start from.
 
-On a map the reference optimum (mstlbo.optimum) finds, beside its lower bound, a feasible 3D path: a 2D
-path of its branch and bound, round the obstacles it cannot fly over and climbing over the others it
-crosses (``Optimum.upper_path``, a polyline of thousands of points, 0.25 m apart). A plan that is longer
-than that path is one a user can see is not the best (issue 33). This module turns it into the fewest
-waypoints that keep it collision-free and within ``TOLERANCE`` of its length, so that the plan's runs
-start from it (mstlbo.planning) and ``--waypoints auto`` can follow its corners:
+On a map the reference optimum (mstlbo.optimum) searches exact 2D paths at several levels of its branch and
+bound: round the obstacles whose ceiling is above the level, through the safe ranges of the others. Each is
+a feasible 3D path once it climbs over what it crosses, and a plan longer than the shortest of them is one a
+user can see is not the best (issue 33). This module turns such a 2D path into few waypoints that keep it
+collision-free and within ``TOLERANCE`` of its length, so that the plan's runs start from it and
+``--waypoints auto`` can follow its corners (mstlbo.corridor picks the shortest; mstlbo.planning plans):
 
 * each arc of the 2D path round a safe circle becomes the apexes of a polygon circumscribing it (a
   polyline through points of the arc would cut its chords): an apex per quarter turn or less, and more
-  on the arcs where they shorten the polygon most, until its excess over the arcs is within the
+  on the arcs where they shorten the polygon most, until its excess over the arcs is within half the
   tolerance (an arc of radius r and angle a split into n costs r (2 n tan(a / 2n) - a));
-* the altitude is the reference path's: linear from start to goal, or up to just above the highest
-  ceiling it crosses before the first obstacle crossed and level to the last (optimum._upper_bound),
-  computed on this polyline, and only the points where the 3D polyline bends are kept;
+* the altitude: linear from start to goal where the polyline crosses nothing it may fly over, else the
+  shortest over this plan view that passes each stretch it crosses above that obstacle's ceiling (plus
+  optimum.OVERFLY_CLEARANCE): a string pulled taut over those ceilings (their upper concave hull with start
+  and goal); only the points where the 3D polyline bends are kept;
 * the result is checked (problem.check_path); where a polygon's corner bulges into a neighbouring safe
   range, the arcs are split finer and it is built again.
 """
