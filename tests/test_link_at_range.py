@@ -8,6 +8,7 @@ import json
 import pytest
 
 from fakevehicle import FakeVehicle
+from logvehicle import LogVehicle
 from mission.cli import main
 from mission_plans import AROUND, HOME, write_plan
 from sitl.linkloss import Channel, LossyRelay
@@ -38,9 +39,8 @@ def fly_at_range(tmp_path, down, up, *extra, vehicle_cls=FakeVehicle, faults: di
     return code, out, json.loads((out / "run.json").read_text()), vehicle, stats
 
 
-@pytest.mark.parametrize("loss", [0.1, 0.3])
-def test_a_whole_flight_through_a_lossy_latent_link(tmp_path, loss):
-    down, up = lossy(loss)
+def test_a_whole_flight_through_a_link_losing_30_percent_each_way(tmp_path):
+    down, up = lossy(0.3)
     code, out, run, vehicle, stats = fly_at_range(tmp_path, down, up, "--yes", "--no-log-download")
     assert stats["vehicle_to_gcs"]["lost"] > 0 and stats["gcs_to_vehicle"]["lost"] > 0  # the link did lose frames
     assert code == 0, run.get("error")
@@ -111,3 +111,48 @@ def test_link_health_counts_lost_frames_from_sequence_numbers():
     for i in range(300):
         clean.frame(i % 256, now=i * 0.01)
     assert assess(clean) == ("ok", None)
+
+
+def _served_logs(tmp_path) -> dict[int, bytes]:
+    from test_log_download import logs
+
+    return logs(tmp_path)
+
+
+def test_the_log_comes_whole_through_burst_loss_and_the_analysis_checks_it(tmp_path):
+    served = _served_logs(tmp_path)
+    down, up = lossy(0.1, delay=0.05)
+    code, out, run, vehicle, stats = fly_at_range(tmp_path, down, up, "--yes", vehicle_cls=LogVehicle, logs=served,
+                                                  log_rate=2000.0)
+    assert code == 0, run.get("error")
+    got = run["log_download"]
+    assert got["complete"] and (out / "log2.BIN").read_bytes() == served[2]
+    assert stats["vehicle_to_gcs"]["lost"] > 0
+    # Rounds, not a round trip per hole: far fewer requests than the chunks the link lost.
+    assert len(vehicle.log_requests) < 0.5 * stats["vehicle_to_gcs"]["lost"]
+    assert json.loads((out / "report.json").read_text())["dataflash_check"]["mission_matches_upload"] is True
+    assert run["link_health"]["downlink_loss"] > 0.02
+
+
+def test_the_log_download_pauses_at_its_budget_and_fetch_log_goes_on(tmp_path, capsys):
+    served = _served_logs(tmp_path)
+    plan = write_plan(tmp_path / "in", AROUND)
+    out = tmp_path / "run"
+    gcs_port = free_udp_port()
+    down, up = lossy(0.1, delay=0.05)
+    with LossyRelay(gcs_port, down, up, udp=True, time_scale=SPEEDUP, mavlink1_only=True) as relay:
+        with LogVehicle(home=HOME, time_scale=SPEEDUP, udp_to=("127.0.0.1", relay.vehicle_port), mavlink1=True, logs=served,
+                        log_rate=150.0) as vehicle:
+            code = main(["--udp", f"127.0.0.1:{gcs_port}", "--plan", str(plan), "--out", str(out), "--no-progress", "--yes",
+                         "--log-budget", "1"])
+            run = json.loads((out / "run.json").read_text())
+            text = capsys.readouterr().out
+            assert code == 0, run.get("error")
+            paused = run["log_download"]
+            assert paused["complete"] is False and paused["paused"] and 0 < paused["received_bytes"] < len(served[2])
+            assert (out / "log2.BIN.part").exists() and "fetch-log" in text and (out / "report.json").exists()
+            vehicle.log_rate = 3000.0
+            assert main(["fetch-log", str(out), "--udp", f"127.0.0.1:{gcs_port}"]) == 0
+    run = json.loads((out / "run.json").read_text())
+    assert run["log_download"]["complete"] and run["log_download"]["resumed_from_bytes"] >= paused["received_bytes"]
+    assert (out / "log2.BIN").read_bytes() == served[2]

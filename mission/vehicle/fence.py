@@ -25,6 +25,7 @@ from .upload import UploadError, upload_verified
 FENCE_TYPE_ALT_MAX, FENCE_TYPE_CIRCLE, FENCE_TYPE_POLYGON = 1, 2, 4
 CIRCLE_MARGIN_M = 10.0  # the circle fallback: the farthest corner from the start, plus the home distance allowed
 FENCE_ACTION_LAND = 2
+FENCE_TOTAL_PROBE_S = 5.0
 POINT_ROUNDS = 3  # FENCE_POINT sends (and read-backs) of a point before its fence counts as not verified
 POINT_TOLERANCE_DEG = 1e-5  # FENCE_POINT carries float32 degrees
 
@@ -176,7 +177,9 @@ async def clear_fence(link: Link) -> None:
 # ---------------------------------------------------------------- FENCE_POINT (before 4.0, MAVLink 1)
 
 async def download_points(link: Link) -> list[list[float]]:
-    total = int(await link.get_param("FENCE_TOTAL"))
+    # Also the probe for FENCE_POINT support: a firmware without it has no FENCE_TOTAL and never answers, so
+    # this read is given less time than a parameter that must exist (a miss falls back to altitude and circle).
+    total = int(await link.get_param("FENCE_TOTAL", timeout=FENCE_TOTAL_PROBE_S))
     return [await _fetch_point(link, idx) for idx in range(total)]
 
 
