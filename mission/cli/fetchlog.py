@@ -12,8 +12,9 @@ from pathlib import Path
 
 from mstlbo.scenario import ScenarioError
 
-from ..vehicle.logdownload import BUDGET_S
 from .common import EXIT_FAILED, EXIT_OK, die, say
+
+BUDGET_S = 60.0  # after landing, the log download's time before the report is written (the rest: fetch-log)
 
 
 def add_options(group) -> None:

@@ -32,7 +32,6 @@ DUE_RTTS, DUE_MARGIN_S = 2.0, 0.05  # a request's answer is overdue its stream's
 MERGE_CHUNKS, MERGE_MAX_CHUNKS = 4, 12  # holes closer than 4..12 chunks (by what a request costs) go as one range
 SPACING_MARGIN = 1.05  # a request's stream is given 5 % more than the measured rate says before the next one
 RATE_RUN_GAP = 8 * CHUNK  # offsets jumping further than this start a new stream for the rate measurement
-BUDGET_S = 60.0  # after landing, the log download's time before the report is written (the rest: fetch-log)
 SETTLE_S = 1.0  # between two listings that must agree on the newest log's size
 LIST_TRIES, LIST_RETRY_S = 6, 1.5  # LOG_REQUEST_LIST asked again while no LOG_ENTRY answers (a vehicle with no log says so)
 PROGRESS_EVERY_S = 2.0
