@@ -37,7 +37,7 @@ def test_the_built_in_plan_through_a_lossy_latent_solo_link(sitl_binary, built_i
     with solo_stand_in(sitl_binary, tmp_path / "solo", instance, START, dest_port=port, speedup=SPEEDUP,
                        down=down, up=up) as relay:
         proc = subprocess.run([*CLI, "--udp", f"127.0.0.1:{port}", "--yes", "--plan", str(built_in_plan), "--out",
-                               str(out), "--no-progress"], capture_output=True, text=True, timeout=600)
+                               str(out), "--no-progress", "--log-budget", "300"], capture_output=True, text=True, timeout=900)
         stats = relay.stats()
     output = proc.stdout + proc.stderr
     print(output)

@@ -26,9 +26,10 @@ CHUNK = 90  # LOG_DATA's payload
 WINDOW = CHUNK * 512  # bytes asked for per LOG_REQUEST_DATA (a hole is asked for in windows of this)
 STALL_S = 0.5  # at most this long without LOG_DATA after a round's last request: the round is over
 MAX_STALLS = 60  # STALL_S times this without a byte: the link is gone, keep the partial file and stop
+PACE_STEP_S = 0.001  # the requests of a sweep are slept for in steps of at least this
 REQUEST_OVERHEAD_S = 0.001  # a request's own cost (sending, scheduling), until measured
-MIN_QUIET_S, QUIET_RTTS, DEFAULT_RTT_S = 0.1, 3.0, 0.1  # the first stream ends after max(MIN_QUIET_S, 3 round trips) of quiet
-DUE_RTTS, DUE_MARGIN_S = 2.0, 0.05  # a request's answer is overdue its stream's time + 2 round trips + this
+MIN_QUIET_S, QUIET_RTTS, DEFAULT_RTT_S = 0.08, 3.0, 0.1  # the first stream ends after max(MIN_QUIET_S, 3 round trips) of quiet
+DUE_RTTS, DUE_MARGIN_S = 2.0, 0.02  # a request's answer is overdue its stream's time + 2 round trips + this
 MERGE_CHUNKS, MERGE_MAX_CHUNKS = 4, 12  # holes closer than 4..12 chunks (by what a request costs) go as one range
 SPACING_MARGIN = 1.05  # a request's stream is given 5 % more than the measured rate says before the next one
 RATE_RUN_GAP = 8 * CHUNK  # offsets jumping further than this start a new stream for the rate measurement
@@ -281,12 +282,21 @@ async def _fetch(link, q, fh, log_id, size, ranges: Ranges, ranges_path: Path, s
             # One sweep over the holes as they are now, each request when the one before should be served.
             # Holes closer than what the vehicle streams in one request's overhead go as one.
             requests = merged(holes, min(MERGE_MAX_CHUNKS * CHUNK, max(MERGE_CHUNKS * CHUNK, int(rx.rate * overhead))))
-            swept = time.monotonic()
+            swept = due = time.monotonic()
             for a, b in requests:
                 if budget_s is not None and time.monotonic() - t0 > budget_s:
                     break
                 await link.send("LOG_REQUEST_DATA", {**_target(link), "id": log_id, "ofs": a, "count": b - a})
-                await asyncio.sleep((b - a) / rx.rate * SPACING_MARGIN)
+                # Paced to the schedule the measured rate gives, slept in steps of a millisecond or more: a
+                # sleep per tiny hole would cost more than its stream.
+                due += (b - a) / rx.rate * SPACING_MARGIN
+                ahead = due - time.monotonic()
+                if ahead > PACE_STEP_S:
+                    await asyncio.sleep(ahead)
+                else:
+                    await asyncio.sleep(0)  # the receiver's turn
+                    if ahead < -PACE_STEP_S:
+                        due = time.monotonic()  # behind schedule (a busy machine): no burst to catch up
                 progress.tick()
             if len(requests) > 10:  # what one request costs here beyond its stream
                 streamed = sum(b - a for a, b in requests) / rx.rate * SPACING_MARGIN
