@@ -2,6 +2,7 @@
 
     python scripts/link_benchmark.py --sitl-binary B [--losses 0,0.1,0.3,0.5] [--delay 0.1] [--rate 150000] [--runs 1]
     python scripts/link_benchmark.py                  # no SITL: the loopback test vehicle (a protocol double)
+    python scripts/link_benchmark.py --sitl-binary B --log-only [--log-s 15]   # the log download alone
 
 Each run is one `plan-and-fly --udp` flight, in process, through sitl.linkloss.LossyRelay: SITL (SERIAL0
 MAVLink 1 behind the SoloLink stand-in, tests/sololink.py) at speed-up --speedup, or the loopback test
@@ -11,6 +12,9 @@ losses are flown in turn within each repetition (side by side on one machine), a
 medians over --runs: the mission upload and verification, the DataFlash log's throughput (the whole log,
 --log-budget 600 so that it completes), the whole run's wall time, each against the clean link's (loss 0).
 Every channel is seeded (--seed); the same seed drops the same frames.
+
+With ``--log-only``: no flight; SITL logs while disarmed (LOG_DISARMED 1) for --log-s wall seconds, then that
+log is downloaded through the same link, at each loss in turn: the downloader's throughput alone.
 """
 from __future__ import annotations
 
@@ -69,6 +73,43 @@ def one_flight(args, loss: float, seed: int, work: Path) -> dict:
             "lost_down": stats["vehicle_to_gcs"]["lost"], "lost_up": stats["gcs_to_vehicle"]["lost"]}
 
 
+def one_log(args, loss: float, seed: int, work: Path) -> dict:
+    """SITL logs while disarmed, then its log comes through the lossy link: throughput of the download alone."""
+    import asyncio
+    import time
+
+    from mission.vehicle.connect import open_link
+    from mission.vehicle.logdownload import download_log, list_logs
+    from mstlbo.scenario import load_scenario
+    from sitl.linkloss import Channel
+    from sitl_support import free_udp_port
+    from sololink import solo_stand_in
+
+    down = Channel(loss=loss, burst=3, delay=args.delay, jitter=0.2 * args.delay, seed=seed, rate=args.rate)
+    up = Channel(loss=loss, burst=3, delay=args.delay, jitter=0.2 * args.delay, seed=seed + 1)
+    port = free_udp_port()
+
+    async def session():
+        link = await open_link(f"udpin://127.0.0.1:{port}", 60.0, mavlink="1", say=lambda *a: None)
+        try:
+            await link.set_param("LOG_DISARMED", 1)
+            await asyncio.sleep(args.log_s)
+            await link.set_param("LOG_DISARMED", 0)
+            await asyncio.sleep(2.0)
+            entry = (await list_logs(link))[-1]
+            t = time.monotonic()
+            got = await download_log(link, entry, work / "log", say=lambda *a: None, budget_s=600)
+            return {"loss": loss, "size": entry["size"], "seconds": time.monotonic() - t, "complete": got["complete"]}
+        finally:
+            await link.close()
+
+    with solo_stand_in(args.sitl_binary, work / "solo", args.instance, load_scenario(None).start_geo, dest_port=port,
+                       speedup=args.speedup, down=down, up=up):
+        r = asyncio.run(session())
+    r["log_kB_s"] = round(r["size"] / r["seconds"] / 1000, 1) if r["complete"] else None
+    return r
+
+
 def plan_file(work: Path) -> Path:
     from mission_plans import AROUND, write_plan
 
@@ -80,6 +121,19 @@ def plan_file(work: Path) -> Path:
                         "--no-progress"], check=True, capture_output=True, timeout=300)
         return out / "plan.json"
     return write_plan(work / "plan", AROUND)
+
+
+def side_by_side(args, losses, work_dir: Path, one, line) -> dict[float, list[dict]]:
+    """Every loss in turn within each repetition (the same machine, minutes apart), each run's line printed."""
+    rows: dict[float, list[dict]] = {loss: [] for loss in losses}
+    for rep in range(args.runs):
+        for loss in losses:
+            work = work_dir / f"r{rep}-{loss}"
+            work.mkdir()
+            r = one(args, loss, args.seed + 10 * rep, work)
+            rows[loss].append(r)
+            print(f"run {rep + 1}/{args.runs}, loss {loss:.0%}: {line(r)}", flush=True)
+    return rows
 
 
 def med(rows, key):
@@ -98,20 +152,17 @@ def main(argv=None) -> int:
     p.add_argument("--runs", type=int, default=1)
     p.add_argument("--seed", type=int, default=11)
     p.add_argument("--instance", type=int, default=14, help="SITL instance (TCP 5760+10*I; default 14)")
+    p.add_argument("--log-only", action="store_true", help="with --sitl-binary: the log download alone, no flight")
+    p.add_argument("--log-s", type=float, default=15.0, help="with --log-only: wall seconds SITL logs before the download")
     args = args_global = p.parse_args(argv)
+    if args.log_only:
+        return log_only(args)
     losses = [float(x) for x in args.losses.split(",")]
-    rows: dict[float, list[dict]] = {loss: [] for loss in losses}
     with tempfile.TemporaryDirectory(prefix="link-bench-") as d:
         args.plan = plan_file(Path(d))
-        for rep in range(args.runs):
-            for loss in losses:
-                work = Path(d) / f"r{rep}-{loss}"
-                work.mkdir()
-                r = one_flight(args, loss, args.seed + 10 * rep, work)
-                rows[loss].append(r)
-                print(f"run {rep + 1}/{args.runs}, loss {loss:.0%}: exit {r['code']} ({r['status']}), upload {r['upload_s']} s, "
-                      f"log {r['log_kB_s']} kB/s, wall {r['wall_s']} s, analysis passed {r['passed']}"
-                      + (f"; {r['error']}" if r["error"] else ""), flush=True)
+        rows = side_by_side(args, losses, Path(d), one_flight, lambda r: (
+            f"exit {r['code']} ({r['status']}), upload {r['upload_s']} s, log {r['log_kB_s']} kB/s, wall {r['wall_s']} s, "
+            f"analysis passed {r['passed']}" + (f"; {r['error']}" if r["error"] else "")))
     vehicle = f"SITL {args.sitl_binary}" if args.sitl_binary else "the loopback test vehicle (1 MB log)"
     print(f"\n{vehicle}, speed-up {args.speedup:g}, delay {args.delay * 1000:.0f} ms +- 20 % each way (vehicle time), "
           f"link rate {args.rate / 1000:.0f} kB/s, bursts of 3 frames; medians over {args.runs} run(s)")
@@ -127,6 +178,25 @@ def main(argv=None) -> int:
         print(f"| {loss:.0%} | {ok}/{len(rs)}" + (f" ({len(refused)} refused before take-off)" if refused else "")
               + f" | {med(rs, 'upload_s')} | {lg} | {'' if not (lg and c_log) else f'{lg / c_log:.2f}'} | {wall} | "
               f"{'' if not (wall and c_wall) else f'{wall / c_wall:.2f}'} |")
+    return 0
+
+
+def log_only(args) -> int:
+    if not args.sitl_binary:
+        print("link_benchmark: --log-only needs --sitl-binary", file=sys.stderr)
+        return 2
+    losses = [float(x) for x in args.losses.split(",")]
+    with tempfile.TemporaryDirectory(prefix="link-bench-log-") as d:
+        rows = side_by_side(args, losses, Path(d), one_log,
+                            lambda r: f"{r['size'] / 1e6:.2f} MB in {r['seconds']:.1f} s, {r['log_kB_s']} kB/s")
+    print(f"\nthe log download alone, SITL {args.sitl_binary}, speed-up {args.speedup:g}, delay {args.delay * 1000:.0f} ms "
+          f"+- 20 % each way, link rate {args.rate / 1000:.0f} kB/s; medians over {args.runs} run(s)")
+    print("| loss each way | log kB/s | vs clean |")
+    print("|---|---|---|")
+    clean = med(rows.get(0.0) or rows[losses[0]], "log_kB_s")
+    for loss in losses:
+        lg = med(rows[loss], "log_kB_s")
+        print(f"| {loss:.0%} | {lg} | {'' if not (lg and clean) else f'{lg / clean:.2f}'} |")
     return 0
 
 
