@@ -411,3 +411,19 @@ def test_older_log_formats_are_read(tmp_path):
     assert log.modes[0]["mode"] == "LOITER" and log.modes[0]["reason"] is None
     assert np.all(log.gps["fix"] == 3) and np.all(log.gps["nsats"] == 11) and np.allclose(log.gps["hdop"], 0.9)
     assert np.allclose(log.gps["alt"], 5.0) and log.mission is None and log.vehicle == "APM:Copter V3.5.4 (284349c3)"
+
+
+def test_a_float32_log_mission_is_compared_to_its_own_resolution():
+    """3.5.4's CMD log on a scene near Canberra: items 3-7 a float32 step (3.8e-6 deg at 35 deg) off the sent
+    integers are this mission (issue 29: it was called another one); three steps off is not."""
+    from mission.analysis.logcheck import _through_float32, float32_step_e7
+    from mission.items import Item
+
+    sent = Item(seq=3, frame=3, command=16, x=-353071234, y=1491254321, z=10.0)
+    step_x, step_y = float32_step_e7(sent.x), float32_step_e7(sent.y)
+    assert 30 < step_x < 40 and 140 < step_y < 160  # 3.8e-6 deg at 35 deg, 1.5e-5 deg at 149 deg
+    one_off = Item(seq=3, frame=3, command=16, x=sent.x + round(1.2 * step_x), y=sent.y - round(step_y), z=10.0)
+    seen = _through_float32(sent, one_off)
+    assert (seen.x, seen.y) == (one_off.x, one_off.y)  # within the log's precision: the same item
+    far = Item(seq=3, frame=3, command=16, x=sent.x + round(3 * step_x), y=sent.y, z=10.0)
+    assert _through_float32(sent, far).x == sent.x  # beyond it: kept as sent, so compare() reports the difference

@@ -10,7 +10,8 @@
 How the mission is compared: the items the plan's waypoints make (:func:`mission.items.build_mission`) with
 the speed and end action the log's own mission has (its DO_CHANGE_SPEED and its last item: they are how it
 was flown, not where), against the log's items from seq 1 on (seq 0 is the vehicle's home) with
-:func:`mission.items.compare`: the same commands and frames, latitude/longitude to 1e-7 deg, altitude to 1 cm.
+:func:`mission.items.compare`: the same commands and frames, latitude/longitude to 1e-7 deg (to two float32
+steps where the log carries float32 degrees: its own precision), altitude to 1 cm.
 """
 from __future__ import annotations
 
@@ -76,7 +77,9 @@ def check_mission(vlog: VehicleLog, doc: dict) -> dict:
         raise VehicleLogError(vlog.path, "mission", f"not this plan's mission: {diffs[0]}{more}")
     return {"checked": True, "matches": True, "items": len(items), "speed_m_s": float(speed), "end": end,
             "compared": "commands, " + ("frames, " if all(i.frame != FRAME_NOT_LOGGED for i in items) else "")
-                        + "lat/lon to 1e-7 deg" + (" (float32 MISSION_ITEM)" if vlog.mission_float else "")
+                        + ("lat/lon to the log's float32 resolution (two steps: "
+                           f"{FLOAT32_STEPS * float32_step_e7(max(abs(i.x) for i in items)) * 1e-7:.1e} deg here)"
+                           if vlog.mission_float else "lat/lon to 1e-7 deg")
                         + ", altitudes to 1 cm, from seq 1; the speed and the end action are the log's own",
             "warnings": [] if end else [f"the mission ends with command {items[-1].command}, which plan-and-fly does not make: "
                                         "compared up to the goal"]}
@@ -89,17 +92,25 @@ def _as_log_difference(text: str) -> str:
 
 
 def _through_float32(item, got):
-    """``item`` with its lat/lon as float32 degrees read back to 1e-7 integers, rounded as ``got`` was: once
-    (float32 of the degrees) or twice, as ArduPilot computes them, ``(float)lat * 1.0e-7f`` (its MISSION_ITEM
-    and ArduCopter 3.5's CMD log: one float32 step apart, seen in a 3.5.4 SITL log)."""
+    """``item`` with its lat/lon taken as ``got``'s where they agree to the resolution of float32 degrees (the
+    log's own precision: MISSION_ITEM and ArduCopter 3.5's CMD log carry float32 degrees, ArduPilot computing
+    them as ``(float)lat * 1.0e-7f``, two roundings; at 35 degrees one float32 step is 3.8e-6 degrees, so the
+    same mission reads back up to a step or two away from the 1e-7 integers sent). Beyond that it is another
+    mission, and compare() says so."""
     from dataclasses import replace
 
     def read(v: int, seen: int) -> int:
-        once = int(round(float(np.float32(v / 1e7)) * 1e7))
-        twice = int(round(float(np.float32(np.float32(v) * np.float32(1e-7))) * 1e7))
-        return twice if seen == twice else once
+        return seen if abs(seen - v) <= FLOAT32_STEPS * float32_step_e7(v) else v
 
     return replace(item, x=read(item.x, got.x), y=read(item.y, got.y))
+
+
+FLOAT32_STEPS = 2.0  # two roundings (the integer to float32, then the product): within two float32 steps
+
+
+def float32_step_e7(v: int) -> float:
+    """One float32 step of ``v`` 1e-7 degrees, in 1e-7 degrees."""
+    return float(np.spacing(np.float32(abs(v) / 1e7))) * 1e7
 
 
 # ---------------------------------------------------------------- what only a log has
