@@ -156,3 +156,14 @@ def test_the_log_download_pauses_at_its_budget_and_fetch_log_goes_on(tmp_path, c
     run = json.loads((out / "run.json").read_text())
     assert run["log_download"]["complete"] and run["log_download"]["resumed_from_bytes"] >= paused["received_bytes"]
     assert (out / "log2.BIN").read_bytes() == served[2]
+
+
+def test_a_vehicle_that_disarms_itself_while_a_slow_link_starts_it_is_armed_and_started_again(tmp_path):
+    """Seen on V4.7.0-dev SITL at 30 % loss: armed, the mode change's acks lost, ArduCopter's auto-disarm (10 s on
+    the ground; 2 s of wall time at speed-up 5) came first, and five ACCEPTED MISSION_STARTs of a disarmed vehicle
+    showed nothing. Now: armed again, started again, flown."""
+    code, out, run, vehicle, _ = fly_at_range(tmp_path, Channel(), Channel(), "--yes", "--no-log-download",
+                                              faults=dict(lose_command_acks={176: 3}, auto_disarm_s=3.0))
+    assert code == 0, run.get("error")
+    assert run["flight"]["start"]["attempts"] == 2 and len(vehicle.commands(400)) >= 2
+    assert run["flight"]["done"] and not vehicle.armed

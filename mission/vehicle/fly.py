@@ -19,7 +19,7 @@ import time
 from dataclasses import asdict, dataclass, field
 
 from ..items import END_OF, Item
-from .link import (AUTO, LOITER, MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_ACCEPTED, MAV_RESULT_NAMES,
+from .link import (AUTO, LOITER, DisarmedBeforeStart, MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_ACCEPTED, MAV_RESULT_NAMES,
                    MSG_GLOBAL_POSITION_INT, MSG_MISSION_CURRENT, RTL, Link, LinkError, TransferError)
 
 POSITION_RATE_HZ = 20.0  # asked of the vehicle; flown.csv needs >= 10 Hz
@@ -32,6 +32,7 @@ GOAL_RADIUS_M = 1.5
 LAND, SMART_RTL, AUTO_RTL = 9, 21, 27  # ArduCopter custom modes
 FLIGHT_WATCHED = ("GLOBAL_POSITION_INT", "MISSION_CURRENT", "MISSION_ITEM_REACHED", "HEARTBEAT", "SIM_STATE")
 PROGRESS_EVERY_S = 1.0
+START_ATTEMPTS = 2  # arm and start again once where the vehicle disarmed itself before the start showed
 
 
 class FlightError(Exception):
@@ -154,12 +155,22 @@ async def _start(link: Link, recorder, state: FlightState, say) -> None:
     gpi = await link.wait_message("GLOBAL_POSITION_INT", timeout=TELEMETRY_SILENCE_S)
     recorder.open(gpi["time_boot_ms"])  # t = 0: the last vehicle time before MISSION_START
     state.started_wall = time.monotonic()
-    try:
-        state.start = await link.start_mission()
-    except TransferError as exc:
-        raise FlightError(f"the vehicle refused to start the mission ({exc.result})" + _last_warning(link, state)) from None
-    except TimeoutError:
-        raise FlightError("the vehicle did not answer the mission start") from None
+    for attempt in range(1, START_ATTEMPTS + 1):
+        try:
+            state.start = await link.start_mission()
+            break
+        except DisarmedBeforeStart as exc:
+            # ArduCopter disarms itself after DISARM_DELAY on the ground (10 s; 2 s of wall time at SITL's
+            # speed-up 5), and a slow link's mode change and start can take that long: arm again, start again.
+            if attempt == START_ATTEMPTS:
+                raise FlightError(f"{exc.result} ({attempt} times)" + _last_warning(link, state)) from None
+            say(f"{exc.result}" + _last_warning(link, state) + ": arming again")
+            await arm(link, say=say)
+        except TransferError as exc:
+            raise FlightError(f"the vehicle refused to start the mission ({exc.result})" + _last_warning(link, state)) from None
+        except TimeoutError:
+            raise FlightError("the vehicle did not answer the mission start") from None
+    state.start["attempts"] = attempt
     state.our_mode = "AUTO"
     tries = state.start["tries"]
     say(f"mission started: taking off ({state.start['shown_by']}" + (f"; MISSION_START asked {tries} times)" if tries > 1 else ")"))

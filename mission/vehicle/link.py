@@ -76,6 +76,10 @@ class TransferError(Exception):
         self.operation, self.result = operation, result
 
 
+class DisarmedBeforeStart(TransferError):
+    """The vehicle disarmed itself (ArduCopter's auto-disarm on the ground) before the mission start showed."""
+
+
 # MAV_MISSION_RESULT names, for MISSION_ACKs read off the wire.
 MISSION_RESULTS = {0: "SUCCESS", 1: "ERROR", 2: "UNSUPPORTED_FRAME", 3: "UNSUPPORTED", 4: "NO_SPACE", 5: "INVALID",
                    13: "INVALID_SEQUENCE", 14: "DENIED", 15: "OPERATION_CANCELLED"}
@@ -334,6 +338,10 @@ class Link:
             cmd = asyncio.create_task(self.command(MAV_CMD_MISSION_START, 0, 0,
                                                    timeout=max(0.01, min(COMMAND_TIMEOUT_S, deadline - time.monotonic()))))
             while not cmd.done():  # the flight may show before any ack gets through
+                if self._disarmed_now():
+                    cmd.cancel()
+                    await asyncio.gather(cmd, return_exceptions=True)
+                    raise DisarmedBeforeStart("start_mission", "the vehicle disarmed itself before the mission started")
                 evidence = self.mission_running(alt0)
                 if evidence:
                     cmd.cancel()
@@ -346,17 +354,25 @@ class Link:
                 result = str(exc)
             results.append(MAV_RESULT_NAMES.get(result, result))
             if isinstance(result, int) and result != MAV_RESULT_ACCEPTED and not self.mission_running(alt0):
+                if self._disarmed_now():
+                    raise DisarmedBeforeStart("start_mission", "the vehicle disarmed itself before the mission started")
                 raise TransferError("start_mission", f"{MAV_RESULT_NAMES.get(result, str(result))} (try {tries})")
             shown_by = time.monotonic() + START_SHOWN_S  # accepted, or no ack: the flight must show it
             while True:
                 evidence = self.mission_running(alt0)
                 if evidence:
                     return {"tries": tries, "acks": results, "shown_by": evidence}
+                if self._disarmed_now():
+                    raise DisarmedBeforeStart("start_mission", "the vehicle disarmed itself before the mission started")
                 if time.monotonic() >= min(shown_by, deadline):
                     break
                 await asyncio.sleep(0.1)
         raise TransferError("start_mission", f"MAV_CMD_MISSION_START sent {tries} times in {timeout:g} s (answers: "
                             f"{', '.join(map(str, results)) or 'none'}), and no climb or mission progress showed the start")
+
+    def _disarmed_now(self) -> bool:
+        """A fresh HEARTBEAT shows the vehicle disarmed."""
+        return self.armed is False and self.fresh_mode() is not None
 
     def mission_running(self, alt0: float | None) -> str | None:
         """What shows a started mission, if anything does: a MISSION_ITEM_REACHED since the start was asked
