@@ -458,6 +458,9 @@ class FakeVehicle:
             self.armed = False
             self.running_mission = False
             return mavlink.MAV_RESULT_ACCEPTED
+        if self.mode == COPTER_MODES["AUTO"]:  # ArduCopter: AUTO is not armable (AUTO_OPTIONS aside)
+            self.statustext("Arm: Mode not armable", mavlink.MAV_SEVERITY_CRITICAL)
+            return mavlink.MAV_RESULT_FAILED
         if not self.ready or self.prearm_failures > 0:
             self.prearm_failures = max(0, self.prearm_failures - 1)
             self.statustext("PreArm: EKF3 not started", mavlink.MAV_SEVERITY_CRITICAL)

@@ -155,6 +155,7 @@ async def _start(link: Link, recorder, state: FlightState, say) -> None:
     gpi = await link.wait_message("GLOBAL_POSITION_INT", timeout=TELEMETRY_SILENCE_S)
     recorder.open(gpi["time_boot_ms"])  # t = 0: the last vehicle time before MISSION_START
     state.started_wall = time.monotonic()
+    armed_in = link.mode  # the vehicle's own mode when it armed: AUTO is not armable, so it is armed again in this
     for attempt in range(1, START_ATTEMPTS + 1):
         try:
             state.start = await link.start_mission()
@@ -164,7 +165,9 @@ async def _start(link: Link, recorder, state: FlightState, say) -> None:
             # speed-up 5), and a slow link's mode change and start can take that long: arm again, start again.
             if attempt == START_ATTEMPTS:
                 raise FlightError(f"{exc.result} ({attempt} times)" + _last_warning(link, state)) from None
-            say(f"{exc.result}" + _last_warning(link, state) + ": arming again")
+            say(f"{exc.result}" + _last_warning(link, state) + f": arming again (in {link.mode_name(armed_in)})")
+            if armed_in is not None and link.mode != armed_in and not await link.set_mode(armed_in):
+                raise FlightError(f"{exc.result}, and it did not go back to {link.mode_name(armed_in)} to be armed again") from None
             await arm(link, say=say)
         except TransferError as exc:
             raise FlightError(f"the vehicle refused to start the mission ({exc.result})" + _last_warning(link, state)) from None
