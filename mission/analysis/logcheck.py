@@ -77,9 +77,7 @@ def check_mission(vlog: VehicleLog, doc: dict) -> dict:
         raise VehicleLogError(vlog.path, "mission", f"not this plan's mission: {diffs[0]}{more}")
     return {"checked": True, "matches": True, "items": len(items), "speed_m_s": float(speed), "end": end,
             "compared": "commands, " + ("frames, " if all(i.frame != FRAME_NOT_LOGGED for i in items) else "")
-                        + ("lat/lon to the log's float32 resolution (two steps: "
-                           f"{FLOAT32_STEPS * float32_step_e7(max(abs(i.x) for i in items)) * 1e-7:.1e} deg here)"
-                           if vlog.mission_float else "lat/lon to 1e-7 deg")
+                        + (_float32_tolerance(items) if vlog.mission_float else "lat/lon to 1e-7 deg")
                         + ", altitudes to 1 cm, from seq 1; the speed and the end action are the log's own",
             "warnings": [] if end else [f"the mission ends with command {items[-1].command}, which plan-and-fly does not make: "
                                         "compared up to the goal"]}
@@ -106,6 +104,12 @@ def _through_float32(item, got):
 
 
 FLOAT32_STEPS = 2.0  # two roundings (the integer to float32, then the product): within two float32 steps
+
+
+def _float32_tolerance(items) -> str:
+    """What a float32 log mission was compared to, for the report."""
+    steps = [FLOAT32_STEPS * float32_step_e7(v) * 1e-7 for v in (max(abs(i.x) for i in items), max(abs(i.y) for i in items))]
+    return f"lat/lon to the log's float32 resolution (two steps: {steps[0]:.1e} deg in latitude, {steps[1]:.1e} in longitude here)"
 
 
 def float32_step_e7(v: int) -> float:
@@ -266,7 +270,13 @@ def check_run_log(run_dir: Path, a: Analysis, run_info: dict, thresholds: Thresh
     out = {"file": path.name}
     rows = run_info.get("mission_items")
     if vlog.mission and isinstance(rows, list) and rows:
-        diffs = compare(items_from_dicts(rows), vlog.mission)
+        sent, got = items_from_dicts(rows), vlog.mission
+        if got[-1].command == NAV_LAND and got[-1].param4 == 0:  # as plan-and-fly uploads it to 3.5 (upload.py)
+            sent = land_without_direction(sent)
+        if vlog.mission_float:  # the log's float32 degrees (3.5 to 4.0's CMD): to that float's own resolution
+            sent = [_through_float32(e, g) for e, g in zip(sent, vlog.mission)] + sent[len(vlog.mission):]
+            out["mission_compared"] = _float32_tolerance(vlog.mission)
+        diffs = compare(sent, vlog.mission)
         out["mission_matches_upload"] = not diffs
         if diffs:
             out["mission_differences"] = diffs[:5]

@@ -126,7 +126,8 @@ def _dataflash_section(dc: dict) -> str:
     rows = [[src, _m(ct[key]["mean"], 3), _m(ct[key]["rms"], 3), _m(ct[key]["p95"], 3), _m(ct[key]["max"], 3)]
             for key, src in (("flown_csv", "flown.csv"), ("dataflash", "the DataFlash log"))]
     gaps = ", ".join(f"{a:.2f}-{b:.2f} s" for a, b in g["intervals"]) or "none"
-    mission = {True: "the mission in the log is the one uploaded.", False: "**the mission in the log differs from the upload**: "
+    mission = {True: "the mission in the log is the one uploaded"
+               + (f" ({dc['mission_compared']})." if dc.get("mission_compared") else "."), False: "**the mission in the log differs from the upload**: "
                + "; ".join(dc.get("mission_differences", []))}.get(dc.get("mission_matches_upload"), "")
     truth = dc.get("truth_difference")
     truth_txt = (f" Truth in flown.csv vs the log's SIM: horizontal max {_m(truth['horizontal']['max'], 3)} m, vertical max "
