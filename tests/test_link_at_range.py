@@ -23,13 +23,16 @@ def lossy(loss: float, delay: float = 0.1, seed: int = 0) -> tuple[Channel, Chan
             Channel(loss=loss, burst=3, delay=delay, jitter=0.2 * delay, seed=seed + 1))
 
 
-def fly_at_range(tmp_path, down, up, *extra, vehicle_cls=FakeVehicle, faults: dict | None = None, **vehicle_kw):
-    """A flight of the small plan through the relay; ``faults``: the test vehicle's fault attributes."""
+def fly_at_range(tmp_path, down, up, *extra, vehicle_cls=FakeVehicle, faults: dict | None = None, speedup=SPEEDUP,
+                 **vehicle_kw):
+    """A flight of the small plan through the relay; ``faults``: the test vehicle's fault attributes. A test that
+    waits on the ground flies at a lower ``speedup``: a busy machine's stall of a tenth of a second would be a
+    second-long telemetry gap of the test vehicle's clock at 10x."""
     plan = write_plan(tmp_path / "in", AROUND)
     out = tmp_path / "run"
     gcs_port = free_udp_port()
-    with LossyRelay(gcs_port, down, up, udp=True, time_scale=SPEEDUP, mavlink1_only=True) as relay:
-        vehicle = vehicle_cls(home=HOME, time_scale=SPEEDUP, udp_to=("127.0.0.1", relay.vehicle_port), mavlink1=True,
+    with LossyRelay(gcs_port, down, up, udp=True, time_scale=speedup, mavlink1_only=True) as relay:
+        vehicle = vehicle_cls(home=HOME, time_scale=speedup, udp_to=("127.0.0.1", relay.vehicle_port), mavlink1=True,
                               **vehicle_kw)
         for name, value in (faults or {}).items():
             setattr(vehicle, name, value)
@@ -70,7 +73,7 @@ def test_a_start_whose_acks_are_lost_counts_once_the_flight_shows(tmp_path):
 def test_an_accepted_start_that_never_shows_is_asked_again(tmp_path):
     """As seen at 30 % loss: ACCEPTED, and the vehicle sat armed in AUTO on the ground."""
     code, out, run, vehicle, _ = fly_at_range(tmp_path, Channel(), Channel(), "--yes", "--no-log-download",
-                                              faults=dict(ignore_starts=1))
+                                              faults=dict(ignore_starts=1), speedup=3.0)
     assert code == 0, run.get("error")
     assert run["flight"]["start"]["tries"] == 2 and len(vehicle.commands(300)) >= 2
 
@@ -163,7 +166,7 @@ def test_a_vehicle_that_disarms_itself_while_a_slow_link_starts_it_is_armed_and_
     the ground; 2 s of wall time at speed-up 5) came first, and five ACCEPTED MISSION_STARTs of a disarmed vehicle
     showed nothing. Now: armed again, started again, flown."""
     code, out, run, vehicle, _ = fly_at_range(tmp_path, Channel(), Channel(), "--yes", "--no-log-download",
-                                              faults=dict(lose_command_acks={176: 3}, auto_disarm_s=3.0))
+                                              faults=dict(lose_command_acks={176: 3}, auto_disarm_s=6.0), speedup=3.0)
     assert code == 0, run.get("error")
     assert run["flight"]["start"]["attempts"] == 2 and len(vehicle.commands(400)) >= 2
     assert run["flight"]["done"] and not vehicle.armed
