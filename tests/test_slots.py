@@ -14,6 +14,7 @@ from sitl.slots import claim_instances, claim_port
 from sitl_support import TEST_INSTANCES, free_instance, free_instances, free_port
 
 TESTS = Path(__file__).resolve().parent
+SHARED_LOCKS = sitl.slots.LOCK_DIR  # where the rest of the suite claims (this file's own claims go elsewhere)
 # A worker of its own: claims as a test does, says what it got, holds it until its stdin closes.
 WORKER = """
 import sys
@@ -79,18 +80,20 @@ def test_a_dead_holders_claim_is_gone(lock_dir):
 
 
 def test_a_block_is_consecutive_unclaimed_and_free(tmp_path):
-    with claim_instances(1, [3], lock_dir=tmp_path) as held:
-        assert held.values == [3]
-        with claim_instances(2, range(2, 10), lock_dir=tmp_path) as block:
-            assert block.values == [4, 5]  # no block of two may hold 3
-        with socket.socket() as s:  # something that takes no lock has instance 6's SERIAL1 (TCP 5822)
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            s.bind(("127.0.0.1", 5760 + 10 * 6 + 2))
-            s.listen(1)
-            with claim_instances(2, range(5, 10), lock_dir=tmp_path) as block:
-                assert block.values == [7, 8]
-    with claim_instances(2, range(2, 10), lock_dir=tmp_path) as block:
-        assert block.values == [2, 3]  # released
+    with claim_instances(6, TEST_INSTANCES, lock_dir=SHARED_LOCKS) as ours:  # no other test starts SITL on these
+        i = ours.values[0]
+        with claim_instances(1, [i + 1], lock_dir=tmp_path) as held:
+            assert held.values == [i + 1]
+            with claim_instances(2, range(i, i + 3), lock_dir=tmp_path) as block:
+                assert block.values == [i + 2, i + 3]  # no block of two may hold i + 1
+            with socket.socket() as s:  # something that takes no lock has SERIAL1 of i + 3 (TCP 5762 + 10 * I)
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                s.bind(("127.0.0.1", 5760 + 10 * (i + 3) + 2))
+                s.listen(1)
+                with claim_instances(2, range(i + 2, i + 5), lock_dir=tmp_path) as block:
+                    assert block.values == [i + 4, i + 5]
+        with claim_instances(2, [i], lock_dir=tmp_path) as block:
+            assert block.values == [i, i + 1]  # released
     assert claim_instances(1, [64], lock_dir=tmp_path) is None  # beyond the instances a machine runs
 
 
