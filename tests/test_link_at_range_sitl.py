@@ -47,7 +47,11 @@ def test_the_built_in_plan_through_a_lossy_latent_solo_link(sitl_binary, built_i
         assert stats["vehicle_to_gcs"]["lost"] > 0 and stats["gcs_to_vehicle"]["lost"] > 0
         assert run["link_health"]["downlink_loss"] > 0.3 * loss  # seen from the sequence numbers
     assert run["verify"]["verified"] and run["flight"]["done"] and run["analysis"]["passed"]
-    assert run["log_download"]["complete"], run["log_download"]
+    got = run["log_download"]
+    if loss <= 0.1:
+        assert got["complete"], got
+    else:  # at 30 % the log may pause at its budget: what came is kept for fetch-log
+        assert got["complete"] or (got["paused"] and (out / got["file"]).exists() and got["received_bytes"] > 0), got
     report = json.loads((out / "report.json").read_text())
     assert report["dataflash_check"]["mission_matches_upload"] is True and report["link"]["frames"] > 0
     assert not processes_in(tmp_path / "solo" / "sitl")

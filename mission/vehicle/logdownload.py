@@ -32,7 +32,6 @@ MIN_QUIET_S, QUIET_RTTS, DEFAULT_RTT_S = 0.08, 3.0, 0.1  # the first stream ends
 DUE_RTTS, DUE_MARGIN_S = 2.0, 0.02  # a request's answer is overdue its stream's time + 2 round trips + this
 MERGE_CHUNKS, MERGE_MAX_CHUNKS = 4, 12  # holes closer than 4..12 chunks (by what a request costs) go as one range
 SPACING_MARGIN = 1.05  # a request's stream is given 5 % more than the measured rate says before the next one
-RATE_RUN_GAP = 8 * CHUNK  # offsets jumping further than this start a new stream for the rate measurement
 SETTLE_S = 1.0  # between two listings that must agree on the newest log's size
 LIST_TRIES, LIST_RETRY_S = 6, 1.5  # LOG_REQUEST_LIST asked again while no LOG_ENTRY answers (a vehicle with no log says so)
 PROGRESS_EVERY_S = 2.0
@@ -207,8 +206,7 @@ class _Receiver:
         self.last_data = time.monotonic()
         self.got = 0  # bytes newly received
         self.rate: float | None = None  # bytes a second the vehicle streams
-        self._run_start: tuple[float, int] | None = None  # (time, offset) of the first chunk of a contiguous run
-        self._last_ofs = -1
+        self._stream: tuple[float, int] | None = None  # (when, offset) a lone streaming request was sent
 
     async def run(self) -> None:
         while True:
@@ -227,14 +225,17 @@ class _Receiver:
             self.got += self.ranges.received - before
             self._measure(now, ofs)
 
+    def begin_stream(self, ofs: int) -> None:
+        """A request that streams alone from ``ofs``: its offsets, lost chunks included, give the vehicle's rate."""
+        self._stream = (time.monotonic(), ofs)
+
     def _measure(self, now: float, ofs: int) -> None:
-        if self._run_start is None or ofs <= self._last_ofs or ofs - self._last_ofs > RATE_RUN_GAP:
-            self._run_start = (now, ofs)  # a new request's stream (or a jump): measure from here
-        self._last_ofs = ofs
-        t0, o0 = self._run_start
-        if now - t0 > 0.2 and ofs - o0 > 20 * CHUNK:
-            rate = (ofs - o0) / (now - t0)
-            self.rate = rate if self.rate is None else 0.8 * self.rate + 0.2 * rate
+        if self._stream is None:
+            return
+        t0, o0 = self._stream
+        if ofs > o0 and now - t0 > 0.2 and ofs - o0 > 20 * CHUNK:
+            rate = (ofs - o0) / (now - t0)  # from the request's first offset: the round trip is a small part of it
+            self.rate = rate if self.rate is None else max(self.rate, rate)
 
 
 def _within(holes: list[tuple[int, int]], wanted: list[tuple[int, int]]) -> list[tuple[int, int]]:
@@ -276,6 +277,7 @@ async def _fetch(link, q, fh, log_id, size, ranges: Ranges, ranges_path: Path, s
             rtt = getattr(getattr(link, "health", None), "rtt_median_s", None) or DEFAULT_RTT_S
             if rx.rate is None:  # nothing measured yet: one request streams alone, to its end
                 a, b = holes[0]
+                rx.begin_stream(a)
                 await link.send("LOG_REQUEST_DATA", {**_target(link), "id": log_id, "ofs": a, "count": b - a})
                 await _until_quiet(rx, time.monotonic(), max(MIN_QUIET_S, QUIET_RTTS * rtt), progress.tick)
                 continue
