@@ -84,7 +84,7 @@ async def configure_streams(link: Link, say=print) -> dict:
         except LinkError as exc:
             result = str(exc)
         out[str(mid)] = {"hz": hz, "result": MAV_RESULT_NAMES.get(result, result)}
-        if isinstance(result, str) and result.startswith("REQUEST_DATA_STREAM"):
+        if isinstance(result, str) and result.startswith("REQUEST_DATA_STREAM") and "did not show" not in result:
             continue
         if result != MAV_RESULT_ACCEPTED:
             say(f"WARNING: the vehicle did not accept message {mid} at {hz:g} Hz ({out[str(mid)]['result']})")
@@ -152,7 +152,11 @@ async def fly(link: Link, items: list[Item], recorder, limit_s: float, goal: dic
 
 
 async def _start(link: Link, recorder, state: FlightState, say) -> None:
-    gpi = await link.wait_message("GLOBAL_POSITION_INT", timeout=TELEMETRY_SILENCE_S)
+    try:
+        gpi = await link.wait_message("GLOBAL_POSITION_INT", timeout=TELEMETRY_SILENCE_S)
+    except TimeoutError:
+        raise FlightError(f"no position (GLOBAL_POSITION_INT) from the vehicle within {TELEMETRY_SILENCE_S:g} s of "
+                          "arming: the mission is not started blind") from None
     recorder.open(gpi["time_boot_ms"])  # t = 0: the last vehicle time before MISSION_START
     state.started_wall = time.monotonic()
     armed_in = link.mode  # the vehicle's own mode when it armed: AUTO is not armable, so it is armed again in this

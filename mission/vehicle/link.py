@@ -48,6 +48,9 @@ MAV_DATA_STREAM_EXTENDED_STATUS, MAV_DATA_STREAM_POSITION, MAV_DATA_STREAM_EXTRA
 STREAM_OF = {MSG_SYS_STATUS: MAV_DATA_STREAM_EXTENDED_STATUS, MSG_GPS_RAW_INT: MAV_DATA_STREAM_EXTENDED_STATUS,
              MSG_MISSION_CURRENT: MAV_DATA_STREAM_EXTENDED_STATUS, MSG_GLOBAL_POSITION_INT: MAV_DATA_STREAM_POSITION,
              MSG_EKF_STATUS_REPORT: MAV_DATA_STREAM_EXTRA3}
+MESSAGE_NAMES = {MSG_SYS_STATUS: "SYS_STATUS", MSG_GPS_RAW_INT: "GPS_RAW_INT", MSG_MISSION_CURRENT: "MISSION_CURRENT",
+                 MSG_GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT", MSG_EKF_STATUS_REPORT: "EKF_STATUS_REPORT"}
+STREAM_TRIES = 5  # REQUEST_DATA_STREAM (no answer in that protocol) sent again while its stream does not show
 FRESH_HEARTBEAT_S = 3.0  # a HEARTBEAT older than this says nothing about the vehicle now
 # A request unanswered this long is sent again (MAVLink's command and mission protocols resend on a timeout;
 # a Solo at range loses frames in bursts and adds a hundred milliseconds or more each way).
@@ -402,9 +405,29 @@ class Link:
         has no answer. Returns the MAV_RESULT, or a sentence for the unanswered request."""
         result = MAV_RESULT_UNSUPPORTED if self.lacks("message_interval") else await self.set_message_interval(message_id, hz)
         if result == MAV_RESULT_UNSUPPORTED and message_id in STREAM_OF:
-            await self.request_data_stream(STREAM_OF[message_id], hz)
-            return "REQUEST_DATA_STREAM sent (no answer in that protocol)"
+            # No answer in that protocol: the stream itself is the answer, and the request is sent again
+            # (STREAM_TRIES in all) until the message comes at half the rate asked or more.
+            for tries in range(1, STREAM_TRIES + 1):
+                await self.request_data_stream(STREAM_OF[message_id], hz)
+                if await self._streaming(MESSAGE_NAMES[message_id], hz):
+                    return f"REQUEST_DATA_STREAM sent {tries} time(s), the stream shows"
+            return f"REQUEST_DATA_STREAM sent {STREAM_TRIES} times and the stream did not show at {hz:g} Hz"
         return result
+
+    async def _streaming(self, name: str, hz: float, window: float = 1.0) -> bool:
+        """Whether ``name`` arrives at half of ``hz`` (of 5 Hz at most: older firmware caps its streams, 3.5's
+        positions at 5 Hz) or more over ``window`` seconds (wall: the vehicle's clock runs at least as fast)."""
+        n = 0
+        with self.listen(name) as q:
+            deadline = time.monotonic() + window
+            while time.monotonic() < deadline:
+                try:
+                    async with asyncio.timeout(max(0.01, deadline - time.monotonic())):
+                        await q.get()
+                    n += 1
+                except TimeoutError:
+                    break
+        return n >= 0.5 * min(hz, 5.0) * window
 
     async def request_data_stream(self, stream_id: int, hz: float) -> None:
         """Older firmware's stream rates (no SET_MESSAGE_INTERVAL before ArduCopter 4.0)."""
