@@ -166,7 +166,7 @@ def test_a_vehicle_that_disarms_itself_while_a_slow_link_starts_it_is_armed_and_
     the ground; 2 s of wall time at speed-up 5) came first, and five ACCEPTED MISSION_STARTs of a disarmed vehicle
     showed nothing. Now: armed again, started again, flown."""
     code, out, run, vehicle, _ = fly_at_range(tmp_path, Channel(), Channel(), "--yes", "--no-log-download",
-                                              faults=dict(lose_command_acks={176: 3}, auto_disarm_s=6.0), speedup=3.0)
+                                              faults=dict(lose_command_acks={176: 10}, auto_disarm_s=6.0), speedup=3.0)
     assert code == 0, run.get("error")
     assert run["flight"]["start"]["attempts"] == 2 and len(vehicle.commands(400)) >= 2
     assert run["flight"]["done"] and not vehicle.armed

@@ -55,6 +55,7 @@ FRESH_HEARTBEAT_S = 3.0  # a HEARTBEAT older than this says nothing about the ve
 # A request unanswered this long is sent again (MAVLink's command and mission protocols resend on a timeout;
 # a Solo at range loses frames in bursts and adds a hundred milliseconds or more each way).
 RETRY_S = 1.5
+MIN_RETRY_S = 0.3
 COMMAND_TIMEOUT_S = 10.0  # a command is resent (confirmation counting up) this long before it counts as unanswered
 PARAM_TIMEOUT_S = 10.0
 MODE_TIMEOUT_S, MODE_TRIES = 15.0, 3  # a mode change asked again while no fresh HEARTBEAT shows it
@@ -238,6 +239,14 @@ class Link:
             self.heard.texts.append((fields["_rx"], str(fields.get("text", ""))))
         for q in self._listeners.get(name, ()):
             q.put_nowait((name, fields))
+
+    def retry_s(self) -> float:
+        """How long an unanswered request waits before it is sent again: RETRY_S, or four measured round trips
+        where they are shorter (at least MIN_RETRY_S): over a fast, lossy link a lost frame costs a round trip
+        or two, not 1.5 s (ArduCopter disarms itself 10 s after arming on the ground: 2 s of wall time at
+        SITL's speed-up 5)."""
+        rtt = self.health.rtt_median_s
+        return RETRY_S if rtt is None else min(RETRY_S, max(MIN_RETRY_S, 4.0 * rtt))
 
     async def timesync(self) -> None:
         """A TIMESYNC request (tc1 0): the autopilot's answer gives a round-trip time (LinkHealth)."""
@@ -482,7 +491,7 @@ class Link:
                 tries += 1
                 left = deadline - time.monotonic()
                 try:
-                    async with asyncio.timeout(max(0.01, min(RETRY_S, left))):
+                    async with asyncio.timeout(max(0.01, min(self.retry_s(), left))):
                         while True:
                             _, m = await q.get()
                             if matches(m):

@@ -81,7 +81,7 @@ class PymavlinkLink(Link):
                 sent = time.monotonic()
                 left = deadline - sent
                 try:
-                    async with asyncio.timeout(max(0.01, min(RETRY_S, left))):
+                    async with asyncio.timeout(max(0.01, min(self.retry_s(), left))):
                         while True:
                             _, m = await q.get()
                             if int(m["command"]) == command and int(m["result"]) != 5:  # 5: IN_PROGRESS, wait on
@@ -190,7 +190,7 @@ class PymavlinkLink(Link):
                 if left <= 0:
                     raise TimeoutError
                 try:
-                    async with asyncio.timeout(min(RETRY_S, left)):
+                    async with asyncio.timeout(min(self.retry_s(), left)):
                         while True:
                             got, m = await q.get()
                             if got == "MISSION_ACK" and int(m["type"]) != 0:
