@@ -109,7 +109,7 @@ def test_link_health_counts_lost_frames_from_sequence_numbers():
     for answered in [True] * 6 + [False] * 4:
         h.request(answered)
     assert h.up_loss == pytest.approx(1 - 0.6 / 0.9, abs=0.01)
-    assert assess(h)[0] == "refuse"  # ~33 % up: past REFUSE, short of NEVER
+    assert assess(h) == ("ok", None)  # the measured 10 % is not over WARN, and the uplink's estimate is not judged
     clean = LinkHealth()
     for i in range(300):
         clean.frame(i % 256, now=i * 0.01)

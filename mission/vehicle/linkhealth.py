@@ -10,8 +10,9 @@
 - Round-trip time from TIMESYNC (ArduPilot answers one whose tc1 is 0) and from first-try command acks.
 - The longest silence: the longest time without any frame from the autopilot.
 
-The verdict before arming (:func:`assess`): a warning above WARN, a refusal without ``--yes`` above REFUSE,
-and a refusal even with it above NEVER (documented in docs/flying.md, "Flying at range").
+The verdict before arming (:func:`assess`), on the measured downlink loss and the round trip: a warning
+above WARN, a refusal without ``--yes`` above REFUSE, and a refusal even with it above NEVER (documented in
+docs/flying.md, "Flying at range").
 """
 from __future__ import annotations
 
@@ -114,8 +115,11 @@ class LinkHealth:
 
 
 def assess(health: LinkHealth) -> tuple[str, str | None]:
-    """("ok" | "warn" | "refuse" | "never", the reason) from the loss each way and the round trip."""
-    loss = max(v for v in (health.recent_down_loss, health.down_loss, health.up_loss, 0.0) if v is not None)
+    """("ok" | "warn" | "refuse" | "never", the reason) from the measured downlink loss (over the whole link and
+    the last WINDOW_S) and the round trip. A link loses about as much each way; the uplink's estimate is shown,
+    not judged on."""
+    # The measured loss only: the uplink's is an estimate (a slow answer to an early resend counts as a loss).
+    loss = max(v for v in (health.recent_down_loss, health.down_loss, 0.0) if v is not None)
     rtt = health.rtt_median_s or 0.0
     for verdict, (max_loss, max_rtt) in (("never", NEVER), ("refuse", REFUSE), ("warn", WARN)):
         if loss > max_loss or rtt > max_rtt:
