@@ -142,7 +142,7 @@ def test_the_log_download_pauses_at_its_budget_and_fetch_log_goes_on(tmp_path, c
     plan = write_plan(tmp_path / "in", AROUND)
     out = tmp_path / "run"
     gcs_port = free_udp_port()
-    down, up = lossy(0.1, delay=0.05)
+    down, up = lossy(0.0, delay=0.05)  # a slow link (150 chunks a second), not a lossy one: the budget is what is tested
     with LossyRelay(gcs_port, down, up, udp=True, time_scale=SPEEDUP, mavlink1_only=True) as relay:
         with LogVehicle(home=HOME, time_scale=SPEEDUP, udp_to=("127.0.0.1", relay.vehicle_port), mavlink1=True, logs=served,
                         log_rate=150.0) as vehicle:

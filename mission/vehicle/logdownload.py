@@ -254,6 +254,7 @@ async def _fetch(link, q, fh, log_id, size, ranges: Ranges, ranges_path: Path, s
     rx = _Receiver(q, fh, log_id, size, ranges)
     task = asyncio.create_task(rx.run(), name="log-receiver")
     progress = _Progress(ranges, ranges_path, size, say, t0, resumed)
+    deadline = float("inf") if budget_s is None else t0 + budget_s
     last_byte, got_seen, overhead = time.monotonic(), 0, REQUEST_OVERHEAD_S
     try:
         while True:
@@ -279,7 +280,7 @@ async def _fetch(link, q, fh, log_id, size, ranges: Ranges, ranges_path: Path, s
                 a, b = holes[0]
                 rx.begin_stream(a)
                 await link.send("LOG_REQUEST_DATA", {**_target(link), "id": log_id, "ofs": a, "count": b - a})
-                await _until_quiet(rx, time.monotonic(), max(MIN_QUIET_S, QUIET_RTTS * rtt), progress.tick)
+                await _until_quiet(rx, time.monotonic(), max(MIN_QUIET_S, QUIET_RTTS * rtt), progress.tick, deadline)
                 continue
             # One sweep over the holes as they are now, each request when the one before should be served.
             # Holes closer than what the vehicle streams in one request's overhead go as one.
@@ -304,15 +305,16 @@ async def _fetch(link, q, fh, log_id, size, ranges: Ranges, ranges_path: Path, s
                 streamed = sum(b - a for a, b in requests) / rx.rate * SPACING_MARGIN
                 overhead = max(0.0, (time.monotonic() - swept - streamed) / len(requests))
             # The sweep's last answers, before the holes are looked at again (no answer still in flight is asked twice).
-            await _until_quiet(rx, time.monotonic(), max(MIN_QUIET_S, DUE_RTTS * rtt + DUE_MARGIN_S), progress.tick)
+            await _until_quiet(rx, time.monotonic(), max(MIN_QUIET_S, DUE_RTTS * rtt + DUE_MARGIN_S), progress.tick, deadline)
     finally:
         task.cancel()
         await asyncio.gather(task, return_exceptions=True)
 
 
-async def _until_quiet(rx, sent: float, quiet: float, tick) -> None:
-    """Until no LOG_DATA came for ``quiet`` seconds (counted from ``sent`` at the earliest)."""
-    while time.monotonic() - max(rx.last_data, sent) < quiet:
+async def _until_quiet(rx, sent: float, quiet: float, tick, deadline: float = float("inf")) -> None:
+    """Until no LOG_DATA came for ``quiet`` seconds (counted from ``sent`` at the earliest), or ``deadline``
+    (the budget: a long log's first stream over a slow link must not hold the user)."""
+    while time.monotonic() - max(rx.last_data, sent) < quiet and time.monotonic() < deadline:
         await asyncio.sleep(quiet / 5)
         tick()
 
