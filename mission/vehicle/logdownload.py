@@ -145,10 +145,9 @@ def part_paths(dest: Path, log_id: int) -> tuple[Path, Path, Path]:
     return final, final.with_name(final.name + ".part"), final.with_name(final.name + ".ranges")
 
 
-async def download_log(link: Link, entry: dict, dest: Path, say=print, budget_s: float | None = None,
-                       first: list[tuple[int, int]] | None = None) -> dict:
+async def download_log(link: Link, entry: dict, dest: Path, say=print, budget_s: float | None = None) -> dict:
     """Download one log (a LOG_ENTRY from :func:`list_logs`) into ``dest``; returns what run.json keeps.
-    ``first``: byte ranges wanted before the rest. ``budget_s``: seconds after which the download pauses
+    ``budget_s``: seconds after which the download pauses
     (``complete`` False, the partial file kept for a resume). Raises LogDownloadError when it stalls for
     good (the partial file stays, for a resume)."""
     dest = Path(dest)
@@ -163,7 +162,7 @@ async def download_log(link: Link, entry: dict, dest: Path, say=print, budget_s:
     try:
         with open(part, "r+b" if part.exists() else "w+b") as fh, link.listen("LOG_DATA") as q:
             fh.truncate(size)
-            await _fetch(link, q, fh, log_id, size, ranges, ranges_path, say, t0, resumed, budget_s, first)
+            await _fetch(link, q, fh, log_id, size, ranges, ranges_path, say, t0, resumed, budget_s)
     except LogDownloadBudget as exc:
         await link.send("LOG_REQUEST_END", _target(link))  # the vehicle stops streaming and logs again
         seconds = time.monotonic() - t0
@@ -238,16 +237,10 @@ class _Receiver:
             self.rate = rate if self.rate is None else max(self.rate, rate)
 
 
-def _within(holes: list[tuple[int, int]], wanted: list[tuple[int, int]]) -> list[tuple[int, int]]:
-    """The parts of ``holes`` inside the ``wanted`` ranges."""
-    return [(max(a, wa), min(b, wb)) for a, b in holes for wa, wb in wanted if min(b, wb) > max(a, wa)]
-
-
 async def _fetch(link, q, fh, log_id, size, ranges: Ranges, ranges_path: Path, say, t0, resumed,
-                 budget_s: float | None = None, first: list[tuple[int, int]] | None = None) -> None:
+                 budget_s: float | None = None) -> None:
     """Selective repeat over a protocol with one request at a time. ArduPilot serves one LOG_REQUEST_DATA at
-    a time and a new one replaces it, so the first request streams the whole log (or each of ``first``, the
-    ranges wanted before the rest) to its end; from then on the holes are asked for one after another, each
+    a time and a new one replaces it, so the first request streams the whole log to its end; from then on the holes are asked for one after another, each
     request sent when the one before should be done at the vehicle's measured rate, sweeping forward
     through the log and round again: the stream never waits a round trip per hole, and a hole whose answer
     is overdue (lost either way, or cut short by the next request) is asked for again on the next sweep."""
@@ -260,8 +253,6 @@ async def _fetch(link, q, fh, log_id, size, ranges: Ranges, ranges_path: Path, s
         while True:
             now = time.monotonic()
             holes = ranges.holes(size)
-            if first:
-                holes = _within(holes, first) or holes
             if not holes:
                 _save(ranges_path, ranges, size)
                 return
@@ -275,7 +266,7 @@ async def _fetch(link, q, fh, log_id, size, ranges: Ranges, ranges_path: Path, s
                 raise LogDownloadError(f"log download stopped: no data for {MAX_STALLS * STALL_S:.0f} s at "
                                        f"{ranges.received / size:.0%} ({_mb(ranges.received)} of {_mb(size)} MB); "
                                        f"kept {ranges_path.name[:-len('.ranges')]}, `plan-and-fly fetch-log` resumes it")
-            rtt = getattr(getattr(link, "health", None), "rtt_median_s", None) or DEFAULT_RTT_S
+            rtt = link.health.rtt_median_s or DEFAULT_RTT_S
             if rx.rate is None:  # nothing measured yet: one request streams alone, to its end
                 a, b = holes[0]
                 rx.begin_stream(a)
