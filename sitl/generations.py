@@ -119,10 +119,55 @@ def adapt_text(text: str, version: tuple) -> tuple[str, list[str]]:
     return "\n".join(lines) + "\n", changes
 
 
-def plan_params(files, version: tuple | None, workdir: Path) -> tuple[list[tuple[Path, str | None]], list[str]]:
+# The simulated barometer's air and board (issue 31: 4.0.7 photos 3.6 % low in height). 3.6 to 4.1's SITL makes
+# the pressure from the standard atmosphere (AP_Baro_SITL.cpp: AP_Baro::SimpleAtmosphere, 15 C at sea level, 6.5 K/km)
+# but the sensor's temperature from the board's warming alone (temperature_adjustment: SIM_TEMP_START 25 towards
+# SIM_TEMP_FLIGHT 35, SIM_TEMP_TCONST 30 s). The autopilot turns pressure into height with the ground temperature
+# (AP_Baro::get_altitude_difference: 153.8462 * T_ground * (1 - (p/p0)^0.190259), exact for an air column of that
+# temperature), which is GND_TEMP, else MIN(sensor temperature, 35) taken at the boot calibration (25.53 C in the
+# 4.0.7 logs), so every height came out (273.15 + 25.53) / 288.15 = 1.036 times the truth. GND_TEMP cannot be given
+# at boot: AP_Baro::init() sets it back to 0 ("ensure that there isn't a previous ground temperature saved"). So the
+# simulated board is kept at the simulated air's temperature, a simulator parameter no real vehicle has. From ArduPilot
+# PR 18349 (2021-08) the board reads the air plus SIM_TEMP_BRD_OFF and SIM_TEMP_FLIGHT is gone; 4.7.0-dev converts
+# with the 1976 standard atmosphere's table in SITL (AP_BARO_1976_STANDARD_ATMOSPHERE_ENABLED), no temperature.
+# 3.5's simulated sensor reads 30 C at sea level, fixed (AP_Baro_HIL.cpp setHIL): ground_temperature_param.
+BOARD_AT_AIR_TEMPERATURE = ((3, 6), (4, 2))
+AIR_PARM = "air-temperature.parm"
+GROUND_TEMPERATURE_SET_BEFORE = (3, 6)
+
+
+def air_temperature_c(alt_amsl_m: float) -> float:
+    """The standard atmosphere's temperature (C) at ``alt_amsl_m``, as AP_Baro::SimpleAtmosphere gives it."""
+    h = alt_amsl_m / 1000.0 * 6369.0 / (alt_amsl_m / 1000.0 + 6369.0)  # geopotential km, its REARTH
+    return 288.15 - 6.5 * h - 273.15
+
+
+def air_params(version: tuple | None, home_alt_m: float) -> str | None:
+    """The parameter file that keeps the simulated board at the simulated air's temperature at the home, for a
+    generation whose barometer needs it (above), else None."""
+    if version is None or not BOARD_AT_AIR_TEMPERATURE[0] <= tuple(version[:2]) < BOARD_AT_AIR_TEMPERATURE[1]:
+        return None
+    t = f"{air_temperature_c(home_alt_m):.2f}"
+    return ("# plan-and-fly: the simulated board at the simulated air's temperature (sitl/generations.py): else\n"
+            "# the baro converts with 25.5 C in a 15 C standard atmosphere, heights 3.6 % high (docs/sitl.md)\n"
+            f"SIM_TEMP_START {t}\nSIM_TEMP_FLIGHT {t}\n")
+
+
+def ground_temperature_param(version: tuple | None, home_alt_m: float) -> tuple[str, float] | None:
+    """("GND_TEMP", the simulated air's temperature at the home) for SITL of a generation before 3.6, whose simulated
+    barometer reads 30 C at sea level whatever the board (AP_Baro_HIL.cpp setHIL: 303.16 * theta - 273.16; no
+    SIM_TEMP_*), so heights come out 303.15 / 288.15 = 1.052 times the truth: set by PARAM_SET once the vehicle has
+    booted (AP_Baro::init() has put it back to 0 by then), in SITL only. None for every other generation."""
+    if version is None or tuple(version[:2]) >= GROUND_TEMPERATURE_SET_BEFORE:
+        return None
+    return "GND_TEMP", round(air_temperature_c(home_alt_m), 2)
+
+
+def plan_params(files, version: tuple | None, workdir: Path, home_alt_m: float = 0.0) -> tuple[list[tuple[Path, str | None]], list[str]]:
     """The files SITL is to load, as (path, text to write there or None): each one that needs a change
-    for ``version`` becomes a copy in ``workdir`` named for the version; the others stay as they are.
-    Also every change, for run.json. Nothing is written here (see :func:`write_params`)."""
+    for ``version`` becomes a copy in ``workdir`` named for the version; the others stay as they are; and
+    where the generation needs it, :func:`air_params` for a home ``home_alt_m`` AMSL. Also every change, for
+    run.json. Nothing is written here (see :func:`write_params`)."""
     if version is None:
         return [(Path(p), None) for p in files], []
     out, changes = [], []
@@ -134,6 +179,9 @@ def plan_params(files, version: tuple | None, workdir: Path) -> tuple[list[tuple
             continue
         out.append((Path(workdir) / f"{Path(path).stem}.for-{tag}.parm", f"# plan-and-fly: {Path(path).name} for {tag}\n" + new))
         changes += [f"{Path(path).name}: {c}" for c in changed]
+    if out and (air := air_params(version, home_alt_m)) is not None:
+        out.append((Path(workdir) / AIR_PARM, air))
+        changes.append(f"{AIR_PARM}: SIM_TEMP_START and SIM_TEMP_FLIGHT at the air's {air_temperature_c(home_alt_m):.2f} C")
     return out, changes
 
 

@@ -148,7 +148,7 @@ class SitlProcess:
             version = binary_version(self.binary)
             if any(not p.is_file() for p in self.params):
                 version = None  # _spawn refuses the missing file, naming it
-            plan, changes = plan_params(self.params, version, self._workdir)
+            plan, changes = plan_params(self.params, version, self._workdir, self.home[2])
             self._plan = (version, plan, changes)
         return self._plan
 

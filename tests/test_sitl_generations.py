@@ -49,6 +49,28 @@ def test_each_generation_gets_the_names_it_knows():
     assert set(names(v35)) == set(today) - {n for n in today if n.startswith("MAV1_")} - {"GPS1_DELAY_MS"} | {"GPS_DELAY_MS"}
 
 
+def test_the_simulated_board_is_kept_at_the_simulated_air_s_temperature_where_the_baro_converts_with_it(tmp_path):
+    """Issue 31: 3.6-4.1's SITL makes the pressure from the standard atmosphere (15 C at sea level) and the sensor's
+    temperature from SIM_TEMP_START/SIM_TEMP_FLIGHT (25 -> 35 C), and the autopilot converts with the temperature at
+    boot: 4.0.7 SITL's heights came out 1.036 x the truth. GND_TEMP cannot be given at boot (AP_Baro::init() zeroes
+    it): before 3.6, whose simulated sensor reads 30 C fixed, it is set once booted, in SITL only."""
+    from sitl.generations import AIR_PARM, air_temperature_c, ground_temperature_param, plan_params
+
+    assert air_temperature_c(0.0) == 15.0 and air_temperature_c(1000.0) == pytest.approx(8.5, abs=0.01)
+    for version, air in (((4, 0, 7), True), ((3, 6, 12), True), ((3, 5, 4), False), ((4, 7, 0), False)):
+        plan, changes = plan_params([default_params()], version, tmp_path, home_alt_m=0.0)
+        texts = {p.name: t for p, t in plan}
+        assert (AIR_PARM in texts) == air, version
+        if air:
+            assert {k: float(v) for k, v in names(texts[AIR_PARM]).items()} == {"SIM_TEMP_START": 15.0, "SIM_TEMP_FLIGHT": 15.0}
+            assert any(AIR_PARM in c for c in changes) and all(len(ln) < 100 for ln in texts[AIR_PARM].splitlines())
+    assert names(dict((p.name, t) for p, t in plan_params([default_params()], (4, 0, 7), tmp_path, 1000.0)[0])[AIR_PARM])[
+        "SIM_TEMP_FLIGHT"] == "8.50"
+    assert plan_params([], (4, 0, 7), tmp_path)[0] == []  # no defaults asked for, none added
+    assert ground_temperature_param((3, 5, 4), 0.0) == ("GND_TEMP", 15.0)
+    assert ground_temperature_param((3, 6, 12), 0.0) is None and ground_temperature_param(None, 0.0) is None
+
+
 def test_the_solo_profile_for_35():
     """--vehicle solo's solo.parm names 3.6's LOITER; 3.5.4 SITL did not know 7 of its lines (asked one by one)."""
     from sitl.profiles import PROFILES

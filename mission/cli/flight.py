@@ -372,6 +372,7 @@ async def _mission(job: Job, link: Link):
     rec, args, scenario = job.record, job.args, job.scenario
     with rec.phase("readiness"):
         ready = await wait_ready(link, READY_TIMEOUT_S, need_boot=job.sitl, say=say)
+    await _sitl_ground_temperature(job, link)
     fw = ready.firmware
     rec["vehicle_lock"] = {**link.lock.to_dict(), "backend": link.backend}
     rec["autopilot"] = {"version": ready.autopilot, "autopilot_version": ready.version, "home": ready.home,
@@ -441,6 +442,19 @@ async def _mission(job: Job, link: Link):
     finally:
         if rec["fence"].get("previous"):
             rec["fence"]["restore"] = await restore_fence(link, rec["fence"], say=say)
+
+
+async def _sitl_ground_temperature(job: Job, link: Link) -> None:
+    """3.5's SITL: its barometer told the simulated air's temperature once booted (sitl.generations.
+    ground_temperature_param: else its heights are 5.2 % high). Only the simulator this run started: never a vehicle."""
+    from sitl.generations import ground_temperature_param
+
+    sitl = job.sitl_proc
+    want = ground_temperature_param(sitl.firmware_version, sitl.home[2]) if job.sitl and sitl is not None else None
+    if want is not None:
+        got = await link.set_param(*want)
+        job.record["sitl"]["ground_temperature"] = {"param": want[0], "set": want[1], "vehicle_holds": got,
+                                                    "why": "3.5's simulated barometer reads 30 C: heights 1.052 x the truth"}
 
 
 def _fly_at(job: Job, speed: float) -> None:
