@@ -187,7 +187,7 @@ def test_a_tower_taller_than_the_band_is_scanned_in_the_band_and_what_it_leaves_
     sc, insp = inspection_for(scene(obstacles=[(20.0, 0.0, 1.0, 30.0)]), {"targets": [{"obstacle": 0}], "camera": "generic",
                                                                           "gsd_cm": 0.1})
     notes = scan_target(insp.targets[0], insp.spacing, with_allowance(sc, 0.5)).notes
-    assert any("faces above" in n and "the altitude band ends at 20 m" in n for n in notes)
+    assert any("faces asked up to" in n and "of 30.0 m (the band's top 20 m); raise the band's ceiling to" in n for n in notes)
 
 
 def test_a_mast_s_cylinder_is_covered_all_round_at_the_asked_gsd():

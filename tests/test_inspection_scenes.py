@@ -73,7 +73,7 @@ def test_an_unseen_scene_is_planned_feasible_outside_every_safe_range_and_covere
     assert {p["target"] for p in doc["inspection"]["photos"]} == {t.name for t in inspection.targets}
     said = sum(int(n) for n in re.findall(r"(\d+) photo\(s\) dropped", " ".join(planned.notes)))
     unreachable = [f for f in faces if f.reachable < f.samples]
-    assert not unreachable or said > 0 or any("not photographed" in n for n in planned.notes)
+    assert not unreachable or said > 0 or any("faces asked" in n for n in planned.notes)
     # the scene's files are what another engineer flies: written, and read back the same
     assert json.loads(path.read_text())["inspect"]["targets"]
 

@@ -26,9 +26,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mstlbo.inspection.camera import camera_from
+from mstlbo.inspection.coverage import asked_parts
 # The geometry and the definition of "covered at the asked GSD" are the planner's too (one piece of code)
-from mstlbo.inspection.surface import (GSD_TOLERANCE, Face, View, angle_between_deg, axis, covered, footprint_outline,
-                                       occluders, photo_view, sample_step, target_faces)
+from mstlbo.inspection.surface import (GSD_TOLERANCE, Face, View, angle_between_deg, asked_mask, axis, covered,
+                                       footprint_outline, neighbour_pairs, occluders, pair_overlaps, photo_view,
+                                       sample_step, target_faces)
 from mstlbo.world.errors import ScenarioError
 
 from ..items import DO_GIMBAL_MANAGER_PITCHYAW, DO_MOUNT_CONTROL, DO_SET_ROI, DO_SET_ROI_LOCATION
@@ -295,6 +297,8 @@ class Judgement:
     planned: list[dict] = field(default_factory=list)
     asked_gsd: float = 0.0
     time_shift_s: float = 0.0  # the log's clock + this = the run's flight_time (flown.csv's t; 0 for a log alone)
+    asked: np.ndarray | None = None  # per sample point: in the asked part (surface.asked_mask)
+    asked_heights: dict = field(default_factory=dict)  # target -> (bottom, top) of its faces asked
 
 
 def _label(photo: dict) -> str:
@@ -321,6 +325,8 @@ def judge(plan_doc: dict, scenario, vlog: VehicleLog, log_path, match: bool = Tr
     z_top = float(scenario.z_max) + 0.5 * float(insp["footprint_m"]["height"])
     step = sample_step(insp, z_top, min(insp["footprint_m"]["width"], insp["footprint_m"]["height"]))
     faces = target_faces(insp, z_top, step)
+    asked_of, asked_why = asked_parts(plan_doc, scenario)  # each target's asked heights, the planner's
+    in_asked = asked_mask(faces, asked_of)
     pts = np.vstack([f.points for f in faces]) if faces else np.zeros((0, 3))
     corners = np.vstack([pts[:, :2], *([np.array([p.position[:2] for p in photos] + [p.judged[:2] for p in photos])] if photos else []),
                          *([np.array([q["enu"][:2] for q in planned], float)] if planned else [])])
@@ -359,11 +365,17 @@ def judge(plan_doc: dict, scenario, vlog: VehicleLog, log_path, match: bool = Tr
                        f"the surface facing the camera, nothing in between) at a GSD no coarser than the asked "
                        f"{asked:.3g} cm/px x {GSD_TOLERANCE:g}",
             "gsd": "the longer side of one pixel's footprint on the surface there (the pinhole's exact projection)",
-            "overlap": "a neighbour pair's share of the face points the smaller of the two sees that both see; neighbours: "
+            "overlap": "a neighbour pair's share of the face points the smaller of the two sees that both see, sampled on "
+                       "the pair's own grid (the region of the face its photos see, at 1/64 of the planned pair's "
+                       "smaller footprint's shorter side, never coarser than the coverage grid); neighbours: "
                        "consecutive planned photos of one target, face and layer (front), a photo and the nearest one "
                        "of the next layer on the same face (side); roof lanes' side overlap is not judged; a pair needs "
                        f"the asked overlap, or the plan's own where less, less {100 * OVERLAP_SLACK:g} points",
-            "samples": f"every asked face sampled on a grid of {step:.3g} m cells, from the ground to its height",
+            "samples": f"every face sampled on a grid of {step:.3g} m cells, from the ground to its height",
+            "asked": "the part of each face the camera can photograph at the asked GSD from inside the altitude band "
+                     "(held the flight allowance inside it), up (and down) to the heights the planner records "
+                     "(inspection.targets[].faces_asked_m); roofs whole; the coverage check is on it, the whole "
+                     "structure's share is given beside it",
             "position_error": "3D distance from the planned position to where the log says the photo was taken"
                               + (" (the simulator's truth at that time)" if measured_on == "truth" else " (the vehicle's estimate)"),
             "pointing_error": "the angle between the planned camera axis and the one the log gives",
@@ -391,31 +403,51 @@ def judge(plan_doc: dict, scenario, vlog: VehicleLog, log_path, match: bool = Tr
     as_planned = (covered(np.min(np.vstack([planned_view(i).gsd for i in range(len(plan_photos))]), axis=0), asked)
                   if plan_photos else np.zeros(len(pts), bool))
 
-    # coverage per face and overall
-    cov_faces, unphotographed = [], []
+    # coverage per face and overall: the check on the asked part (the heights the band lets the camera photograph
+    # at the asked GSD: asked_parts, the planner's own figure), the whole structure's share beside it
+    cov_faces, unphotographed, unasked = [], [], []
     for k, f in enumerate(faces):
-        sel = face_of == k
-        g = best[sel]
-        cov = ok[sel]
-        seen = np.isfinite(g)
+        whole = face_of == k
+        sel = whole & in_asked
+        g, cov, seen = best[sel], ok[sel], np.isfinite(best[sel])
         entry = {"target": f.target, "face": f.face, "area_m2": round(float(sel.sum() * f.cell_m2), 3),
-                 "covered_share": float(cov.mean()) if len(cov) else 0.0,
-                 "seen_share": float(seen.mean()) if len(seen) else 0.0,
-                 "as_planned_share": float(as_planned[sel].mean()) if sel.any() else 0.0,
+                 "covered_share": float(cov.mean()) if len(cov) else None,
+                 "seen_share": float(seen.mean()) if len(seen) else None,
+                 "as_planned_share": float(as_planned[sel].mean()) if sel.any() else None,
+                 "whole": {"area_m2": round(float(whole.sum() * f.cell_m2), 3), "covered_share": float(ok[whole].mean()),
+                           "as_planned_share": float(as_planned[whole].mean())},
                  "gsd_cm_px": {"best": float(g[seen].min()) if seen.any() else None,
                                "median": float(np.median(g[seen])) if seen.any() else None,
                                "worst_covered": float(g[cov].max()) if cov.any() else None}}
         cov_faces.append(entry)
         if len(cov) and cov.mean() < 1.0:
-            unphotographed += _bands(f, ~cov)
-    total = sum(f["area_m2"] for f in cov_faces)
-    overall = sum(f["area_m2"] * f["covered_share"] for f in cov_faces) / total if total else 0.0
+            unphotographed += _bands(f, ~ok[whole] & in_asked[whole])
+        out_of = ~in_asked[whole]
+        if out_of.any():
+            unasked.append(_unasked(f, out_of, ok[whole], asked_of.get(f.target)))
+    asked_faces = [f for f in cov_faces if f["covered_share"] is not None]
+    total = sum(f["area_m2"] for f in asked_faces)
+    whole_total = sum(f["whole"]["area_m2"] for f in cov_faces)
     report["coverage"] = {
-        "overall_share": overall, "area_m2": total,
-        "as_planned_share": sum(f["area_m2"] * f["as_planned_share"] for f in cov_faces) / total if total else 0.0,
+        "overall_share": sum(f["area_m2"] * f["covered_share"] for f in asked_faces) / total if total else 0.0,
+        "area_m2": total,
+        "as_planned_share": sum(f["area_m2"] * f["as_planned_share"] for f in asked_faces) / total if total else 0.0,
+        "whole": {"what": "every face of every target from the ground to its top, the unasked part too: information, "
+                          "not a check",
+                  "covered_share": sum(f["whole"]["area_m2"] * f["whole"]["covered_share"] for f in cov_faces) / whole_total
+                  if whole_total else 0.0,
+                  "area_m2": whole_total,
+                  "as_planned_share": sum(f["whole"]["area_m2"] * f["whole"]["as_planned_share"] for f in cov_faces) / whole_total
+                  if whole_total else 0.0},
+        "asked": [{"target": t["name"], "height_m": t.get("height_m"), "faces_asked_m": list(asked_of[t["name"]]),
+                   "roof": bool(t.get("roof"))} for t in insp["targets"]],
+        "asked_from": asked_why or "plan.json (inspection.targets[].faces_asked_m, the planner's)",
         "faces": cov_faces,
-        "targets": [{"target": name, "covered_share": _share(cov_faces, name)} for name in dict.fromkeys(f.target for f in faces)],
+        "targets": [{"target": name, "covered_share": _share(cov_faces, name),
+                     "whole_covered_share": _share(cov_faces, name, whole=True)}
+                    for name in dict.fromkeys(f.target for f in faces)],
         "unphotographed": unphotographed,
+        "unasked": unasked,
     }
 
     # photos: planned / taken / matched, per photo errors
@@ -454,24 +486,39 @@ def judge(plan_doc: dict, scenario, vlog: VehicleLog, log_path, match: bool = Tr
         "position_error_m": stats(pos), "pointing_error_deg": stats(ang),
         "list": rows,
     }
-    overlap = _overlaps(planned, plan_of, views, face_of, faces, planned_view, {"front": front, "side": side}) if planned else None
+    overlap = (_overlaps(planned, plan_of, views, drawn, face_of, faces, planned_view, {"front": front, "side": side},
+                         (camera, occ, {t["name"]: t for t in insp["targets"]}, step, z_top)) if planned else None)
     report["overlap"] = overlap
     report["checks"] = _checks(report, planned, matched, overlap, front, side, match)
     report["passed"] = all(c["passed"] for c in report["checks"])
     report["notes"] = _notes(report, photos, held, match, why_unmatched)
     cov = report["coverage"]
+    if asked_why:
+        report["notes"].append(asked_why)
     if plan_photos and cov["as_planned_share"] < COVERED_SHARE:
         report["notes"].append(f"the plan's own photos, taken exactly as planned, cover {100 * cov['as_planned_share']:.1f} % "
                                f"by these definitions: below {100 * COVERED_SHARE:g} % whatever the flight")
     report["log"]["time"] = ("t_s: the log's clock, seconds since its mission start" +
                              (f"; the run's flight_time is t_s + {time_shift_s:.3f} s" if time_shift_s else ""))
-    return Judgement(report, faces, best, drawn, planned, asked, time_shift_s)
+    return Judgement(report, faces, best, drawn, planned, asked, time_shift_s, in_asked, asked_of)
 
 
-def _share(cov_faces, name) -> float:
-    fs = [f for f in cov_faces if f["target"] == name]
+def _share(cov_faces, name, whole: bool = False) -> float | None:
+    fs = [f["whole"] if whole else f for f in cov_faces if f["target"] == name]
+    fs = [f for f in fs if f["covered_share"] is not None]
     a = sum(f["area_m2"] for f in fs)
-    return sum(f["area_m2"] * f["covered_share"] for f in fs) / a if a else 0.0
+    return sum(f["area_m2"] * f["covered_share"] for f in fs) / a if a else None
+
+
+def _unasked(f: Face, out_of: np.ndarray, ok: np.ndarray, asked) -> dict:
+    """The part of a face outside the asked heights: its height ranges (below the bottom, above the top), area and
+    the share of it the photos covered anyway (information)."""
+    lo, hi = asked if asked is not None else (0.0, f.height_m)
+    ranges = ([[0.0, round(lo, 2)]] if lo > 1e-9 else []) + ([[round(hi, 2), round(f.height_m, 2)]] if hi < f.height_m - 1e-9 else [])
+    where = " and ".join(("below" if a == 0.0 else "above") + f" {b if a == 0.0 else a:.2f} m" for a, b in ranges)
+    return {"target": f.target, "face": f.face, "height_m": ranges, "area_m2": round(float(out_of.sum() * f.cell_m2), 3),
+            "covered_share": float(ok[out_of].mean()),
+            "why": f"{where}: beyond what the camera can photograph at the asked GSD from inside the altitude band"}
 
 
 def _bands(f: Face, uncovered: np.ndarray) -> list[dict]:
@@ -526,37 +573,45 @@ def _footprint_entry(d: dict, view: View, face_of, faces, step) -> dict:
             "seen_area_m2": round(sum(v["area_m2"] for v in on.values()), 3), "faces": on}
 
 
-def _overlaps(planned, plan_of, views, face_of, faces, planned_view, asked: dict) -> dict:
-    """Front and side overlap of the planned neighbours, from the photos taken for them (either missing: not
-    measured, and counted), beside the overlap the planned photos themselves give the pair: a pair must overlap
-    the asked overlap, or the plan's own where that is less (two photos either side of a part a tree hides
-    from every position, placed so by the plan), less OVERLAP_SLACK."""
-    taken = {i: views[j] for j, i in plan_of.items()}
-    pairs = []
-    for i in range(len(planned) - 1):
-        a, b = planned[i], planned[i + 1]
-        same_lane = a["face"] != "roof" or abs((a["gimbal_yaw_deg"] - b["gimbal_yaw_deg"] + 180) % 360 - 180) < 1e-6
-        if (a["target"], a["face"], a["layer"]) == (b["target"], b["face"], b["layer"]) and same_lane:
-            pairs.append(("front", i, i + 1))
-    for i, a in enumerate(planned):
-        if a["layer"] < 0:
-            continue
-        nxt = [k for k, b in enumerate(planned) if (b["target"], b["face"], b["layer"]) == (a["target"], a["face"], a["layer"] + 1)]
-        if nxt:
-            k = min(nxt, key=lambda k: math.dist(a["enu"][:2], planned[k]["enu"][:2]))
-            pairs.append(("side", i, k))
+def _overlaps(planned, plan_of, views, drawn, face_of, faces, planned_view, asked: dict, geometry) -> dict:
+    """Front and side overlap of the planned neighbours (surface.neighbour_pairs), from the photos taken for them
+    (either missing: not measured, and counted), beside the overlap the planned photos themselves give the pair,
+    both measured on the pair's own grid (surface.pair_overlaps: the pair's footprints' region of its face, at a
+    step from the smaller footprint), as the planner's coverage measures it (mstlbo.inspection.coverage.
+    plan_overlaps): a pair must overlap the asked overlap, or the plan's own where that is less (two photos either
+    side of a part a tree hides from every position, placed so by the plan), less OVERLAP_SLACK. ``geometry``:
+    (camera, occluders, the plan's targets by name, the shared grid's step, z_top)."""
+    camera, occ, by_name, step, z_top = geometry
+    taken = {i: j for j, i in plan_of.items()}
     index = {(f.target, f.face): k for k, f in enumerate(faces)}
     out = {"front": [], "side": [], "not_measured": 0}
-    for kind, i, k in pairs:
+    for kind, i, k in neighbour_pairs(planned):
         if i not in taken or k not in taken:
             out["not_measured"] += 1
             continue
-        on = face_of == index.get((planned[i]["target"], planned[i]["face"]), -1)  # the pair's own face
-        share = _pair_overlap(taken[i].seen & on, taken[k].seen & on)
-        as_planned = _pair_overlap(planned_view(i).seen & on, planned_view(k).seen & on)
+        fi = index.get((planned[i]["target"], planned[i]["face"]), -1)  # the pair's own face
+        if fi < 0:
+            share = as_planned = 0.0
+            cell = None
+        else:
+            on = face_of == fi
+            f = faces[fi]
+
+            def pose_taken(j):
+                d = drawn[j]
+                return d["position"], d["yaw"], d["pitch"], d["roll"]
+
+            def pose_planned(n):
+                q = planned[n]
+                return np.asarray(q["enu"], float), q["gimbal_yaw_deg"], q["gimbal_pitch_deg"], 0.0
+
+            seen = [planned_view(i).seen[on], planned_view(k).seen[on], views[taken[i]].seen[on], views[taken[k]].seen[on]]
+            (as_planned, share), cell = pair_overlaps(camera, occ, by_name[f.target], f, step, z_top, seen,
+                                                      [(pose_planned(i), pose_planned(k)),
+                                                       (pose_taken(taken[i]), pose_taken(taken[k]))])
         need = max(0.0, min(asked[kind], as_planned) - OVERLAP_SLACK)
         out[kind].append({"planned": [i, k], "what": _label(planned[i]), "share": share, "as_planned": as_planned,
-                          "required": need})
+                          "required": need, "grid_m": None if cell is None else round(cell, 4)})
     for kind in ("front", "side"):
         got = out[kind]
         vals = [p["share"] for p in got]
@@ -565,22 +620,21 @@ def _overlaps(planned, plan_of, views, face_of, faces, planned_view, asked: dict
                      "least": min(got, key=lambda p: p["share"]) if got else None,
                      "worst": min((p for p in got if p["required"] > 0), key=lambda p: p["share"] - p["required"], default=None),
                      "below_required": [p for p in got if p["share"] < p["required"]],
-                     "planned_below_asked": sum(1 for p in got if p["as_planned"] < asked[kind] - 1e-9)}
+                     "planned_below_asked": sum(1 for p in got if p["as_planned"] < asked[kind] - 1e-9),
+                     "list": got}
     return out
-
-
-def _pair_overlap(va: np.ndarray, vb: np.ndarray) -> float:
-    both = va & vb
-    na, nb = int(va.sum()), int(vb.sum())
-    return float(both.sum() / min(na, nb)) if min(na, nb) else 0.0
 
 
 def _checks(r: dict, planned, matched, overlap, front, side, match) -> list[dict]:
     cov = r["coverage"]
-    worst = min(cov["faces"], key=lambda f: f["covered_share"]) if cov["faces"] else None
+    judged = [f for f in cov["faces"] if f["covered_share"] is not None]
+    worst = min(judged, key=lambda f: f["covered_share"]) if judged else None
     checks = [("inspection_coverage", cov["overall_share"] >= COVERED_SHARE, cov["overall_share"], COVERED_SHARE,
                f"share of the asked faces' area covered at the asked GSD (x {GSD_TOLERANCE:g})"
-               + (f"; least: {worst['target']} {worst['face']} {100 * worst['covered_share']:.1f} %" if worst else ""))]
+               + (f"; least: {worst['target']} {worst['face']} {100 * worst['covered_share']:.1f} %" if worst else "")
+               + (f"; the whole structure {100 * cov['whole']['covered_share']:.1f} % (not asked: "
+                  + ", ".join(f"{u['target']} {u['face']} {u['why'].split(':')[0]}" for u in cov["unasked"]) + ")"
+                  if cov["unasked"] else ""))]
     if match and planned:
         ph = r["photos"]
         miss = ph["missing"]

@@ -21,6 +21,10 @@ def _f(v, digits=2, unit="") -> str:
     return "n/a" if v is None else f"{v:.{digits}f}{unit}"
 
 
+def _pc(v) -> str:
+    return "not asked" if v is None else f"{100 * v:.1f} %"
+
+
 # ---------------------------------------------------------------- text
 
 def inspection_summary_lines(r: dict) -> list[str]:
@@ -31,8 +35,8 @@ def inspection_summary_lines(r: dict) -> list[str]:
         return [f"inspection: not judged: {ins['error']}"]
     ph, cov = ins["photos"], ins["coverage"]
     out = [f"inspection: {100 * cov['overall_share']:.1f} % of the asked faces ({cov['area_m2']:.0f} m2) covered at "
-           f"{ins['gsd_cm_px_asked']:.3g} cm/px x {ins['gsd_tolerance']:g} (as planned {100 * cov['as_planned_share']:.1f} %); "
-           f"photos planned {ph['planned']}, taken {ph['taken']}, "
+           f"{ins['gsd_cm_px_asked']:.3g} cm/px x {ins['gsd_tolerance']:g} (as planned {100 * cov['as_planned_share']:.1f} %)"
+           + _whole(cov) + f"; photos planned {ph['planned']}, taken {ph['taken']}, "
            f"matched {ph['matched']}"
            + (f", missing {len(ph['missing'])}" if ph["missing"] else "") + (f", extra {len(ph['extra'])}" if ph["extra"] else "")]
     if ph["matched"]:
@@ -41,8 +45,25 @@ def inspection_summary_lines(r: dict) -> list[str]:
                    f"{a['max']:.2f} deg, p95 {a['p95']:.2f} deg (on the {ins['measured_on']})")
     for u in cov["unphotographed"][:4]:
         out.append("inspection: not photographed at the asked GSD: " + _where(u))
+    for u in cov.get("unasked", []):
+        out.append("inspection: not asked: " + _unasked(u))
     out += [f"inspection: {n}" for n in ins["notes"]]
     return out
+
+
+def _whole(cov: dict) -> str:
+    """The whole structures' share beside the asked one, where part of a face is not asked (information)."""
+    w = cov.get("whole")
+    if not w or not cov.get("unasked"):
+        return ""
+    return (f"; the whole structure{'s' if len(cov.get('targets', [])) > 1 else ''} {100 * w['covered_share']:.1f} % "
+            f"of {w['area_m2']:.0f} m2 (as planned {100 * w['as_planned_share']:.1f} %, not a check)")
+
+
+def _unasked(u: dict) -> str:
+    spans = " and ".join(f"{a:.1f}-{b:.1f} m" for a, b in u["height_m"])
+    return (f"{u['target']} {u['face']} {spans} up ({u['area_m2']:.1f} m2, {100 * u['covered_share']:.0f} % of it covered "
+            f"anyway): {u['why'].split(': ', 1)[-1]}")
 
 
 def _where(u: dict) -> str:
@@ -69,12 +90,25 @@ def inspection_markdown(r: dict) -> list[str]:
              f"{ins['overlap_asked_percent']['side']:g} % (report.json `inspection`; inspection.png).\n",
              "Definitions: " + "; ".join(f"**{k}**: {v}" for k, v in d.items()) + ".\n",
              "### Coverage\n",
-             _table(["target", "face", "area m2", "covered", "seen at all", "as planned", "best GSD", "median GSD"],
-                    [[f["target"], f["face"], f"{f['area_m2']:.1f}", f"{100 * f['covered_share']:.1f} %",
-                      f"{100 * f['seen_share']:.1f} %", f"{100 * f['as_planned_share']:.1f} %", _f(f["gsd_cm_px"]["best"], 3),
-                      _f(f["gsd_cm_px"]["median"], 3)] for f in cov["faces"]]),
-             f"\nOverall: **{100 * cov['overall_share']:.1f} %** of {cov['area_m2']:.1f} m2 (the plan's own photos taken exactly "
-             f"as planned: {100 * cov['as_planned_share']:.1f} %).\n"]
+             _table(["target", "face", "asked m2", "covered", "seen at all", "as planned", "whole face", "best GSD",
+                     "median GSD"],
+                    [[f["target"], f["face"], f"{f['area_m2']:.1f}", _pc(f["covered_share"]), _pc(f["seen_share"]),
+                      _pc(f["as_planned_share"]), f"{_pc(f['whole']['covered_share'])} of {f['whole']['area_m2']:.1f} m2"
+                      if "whole" in f else "", _f(f["gsd_cm_px"]["best"], 3), _f(f["gsd_cm_px"]["median"], 3)]
+                     for f in cov["faces"]]),
+             f"\nOverall: **{100 * cov['overall_share']:.1f} %** of the asked {cov['area_m2']:.1f} m2 (the plan's own photos "
+             f"taken exactly as planned: {100 * cov['as_planned_share']:.1f} %)"
+             + (f"; the whole structures, the unasked part too (information, not a check): "
+                f"{100 * cov['whole']['covered_share']:.1f} % of {cov['whole']['area_m2']:.1f} m2 (as planned "
+                f"{100 * cov['whole']['as_planned_share']:.1f} %)" if cov.get("whole") else "") + ".\n"]
+    if cov.get("asked"):
+        parts.append("Asked: " + "; ".join(
+            f"{a['target']} faces {a['faces_asked_m'][0]:.2f}-{a['faces_asked_m'][1]:.2f} m"
+            + (f" of {a['height_m']:.2f} m" if a.get("height_m") is not None else " (taller than the box)")
+            + (", its roof" if a.get("roof") else "") for a in cov["asked"]) + f" (from {cov['asked_from']}).\n")
+    if cov.get("unasked"):
+        parts.append("Not asked (beyond what the band lets the camera photograph at the asked GSD):\n\n"
+                     + "\n".join(f"- {_unasked(u)}" for u in cov["unasked"]) + "\n")
     if cov["unphotographed"]:
         parts.append("Not photographed at the asked GSD:\n\n" + "\n".join(f"- {_where(u)}" for u in cov["unphotographed"]) + "\n")
     parts.append("### Photos\n")
@@ -153,6 +187,8 @@ def inspection_png(j, dpi: int = 100) -> bytes:
         ax = fig.add_subplot(grid[k // cols, k % cols])
         g = j.best_gsd[start:start + len(f.points)]
         start += len(f.points)
+        asked = (j.asked[start - len(f.points):start] if j.asked is not None and len(j.asked) == len(j.best_gsd)
+                 else np.ones(len(f.points), bool))
         state = np.where(np.isfinite(g), np.where(covered(g, j.asked_gsd), 2, 1), 0)
         img = np.full(f.shape, np.nan)
         img[f.row, f.col] = state
@@ -160,8 +196,19 @@ def inspection_png(j, dpi: int = 100) -> bytes:
         dv = f.v.max() + (f.v.min() if len(f.v) else 0)
         ax.imshow(img, origin="lower", cmap=cmap, vmin=0, vmax=2, extent=(0, du, 0, dv), aspect="equal",
                   interpolation="nearest")
-        share = float((state == 2).mean()) if len(state) else 0.0
-        ax.set_title(f"{f.target} {f.face}: {100 * share:.0f} %", fontsize=9, color="black" if share >= 0.95 else UNSEEN)
+        whole = float((state == 2).mean()) if len(state) else 0.0
+        if asked.all():
+            share, title = whole, f"{f.target} {f.face}: {100 * whole:.0f} %"
+        else:  # the unasked part greyed over, the asked heights' edges dashed; the share is the asked part's
+            share = float((state[asked] == 2).mean()) if asked.any() else None
+            lo, hi = j.asked_heights.get(f.target, (0.0, f.height_m))
+            for a, b in ((0.0, lo), (hi, dv)):
+                if b > a + 1e-9:
+                    ax.axhspan(a, b, color="#9e9e9e", alpha=0.6, lw=0)
+                    ax.axhline(b if a == 0.0 else a, color="black", ls="--", lw=0.8)
+            title = (f"{f.target} {f.face}: {'not asked' if share is None else f'{100 * share:.0f} % asked'}, "
+                     f"whole {100 * whole:.0f} %")
+        ax.set_title(title, fontsize=9, color="black" if share is None or share >= 0.95 else UNSEEN)
         ax.set_xlabel("along (m)" if f.kind != "roof" else "east (m)", fontsize=7)
         ax.set_ylabel("up (m)" if f.kind != "roof" else "north (m)", fontsize=7)
         ax.tick_params(labelsize=7)
@@ -194,9 +241,11 @@ def inspection_png(j, dpi: int = 100) -> bytes:
                 else "no photo matched", ha="center", va="center", fontsize=11)
     cov = r["coverage"]
     verdict = "PASSED" if r["passed"] else "FAILED: " + ", ".join(c["name"] for c in r["checks"] if not c["passed"])
-    fig.suptitle(f"Inspection: {100 * cov['overall_share']:.1f} % covered at {r['gsd_cm_px_asked']:.3g} cm/px x "
-                 f"{r['gsd_tolerance']:g} (as planned {100 * cov['as_planned_share']:.1f} %); photos {ph['matched']}/"
-                 f"{ph['planned']} matched, {ph['taken']} taken\ngreen: covered; amber: seen only coarser; red: unseen.  {verdict}",
+    whole = (f"; grey: not asked (the whole: {100 * cov['whole']['covered_share']:.1f} %)" if cov.get("unasked") else "")
+    fig.suptitle(f"Inspection: {100 * cov['overall_share']:.1f} % of the asked faces covered at {r['gsd_cm_px_asked']:.3g} "
+                 f"cm/px x {r['gsd_tolerance']:g} (as planned {100 * cov['as_planned_share']:.1f} %); photos {ph['matched']}/"
+                 f"{ph['planned']} matched, {ph['taken']} taken\ngreen: covered; amber: seen only coarser; red: unseen{whole}."
+                 f"  {verdict}",
                  fontsize=10, color="black" if r["passed"] else UNSEEN)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)

@@ -81,6 +81,7 @@ class Scan:
     points: list = field(default_factory=list)
     layers: list = field(default_factory=list)
     notes: list = field(default_factory=list)
+    asked: tuple | None = None  # (bottom, top) of the faces asked (asked_faces), None where not worked out
 
     @property
     def photos(self) -> list[Photo]:
@@ -186,6 +187,34 @@ def layer_plan(height: float, spacing: Spacing, z_min: float, z_max: float) -> t
             out.append(key)
     out.sort()
     return [z for z, _ in out], [t for _, t in out], max(0.0, bottom), min(top, high)
+
+
+def asked_faces(height: float, spacing: Spacing, z_min: float, z_max: float) -> tuple[float, float]:
+    """The part of a target's faces (walls, a pole's side) that is *asked* (docs/inspection.md, "The asked faces"):
+    from ``bottom`` to ``top`` (m above the ground), what the camera can photograph at the asked GSD (the planning
+    limit, surface.plan_gsd_limit) from inside the band [z_min, z_max] (already held the flight allowance inside
+    its floor and top: with_band_inset), pitched towards the face's foot and top as layer_plan pitches its lowest
+    and highest layers: layer_plan's own cover, so the planner's layers, its notes, plan.json's
+    ``faces_asked_m``, the planned coverage and the judgement read one figure. Purely geometric (the band, the
+    camera, the GSD): never from where photos were placed or dropped (a tree's safe range in the way does not shrink
+    it). A face the band cannot see at all: (top, top), nothing asked. ``height`` inf: a structure taller than the
+    box, asked up to what the band reaches."""
+    _, _, bottom, top = layer_plan(height, spacing, z_min, z_max)
+    return float(bottom), float(top)
+
+
+def ceiling_for_whole(height: float, spacing: Spacing, z_min: float, z_max: float, inset: float = 0.0) -> float | None:
+    """The least band ceiling (m, the band's own: ``inset`` added back) under which asked_faces reaches a face's
+    top ``height``, to 0.1 m (None: inf height); bisection over layer_plan, whose cover grows with the ceiling."""
+    if not math.isfinite(height):
+        return None
+    if asked_faces(height, spacing, z_min, z_max)[1] >= height - 1e-9:
+        return z_max + inset
+    lo, hi = z_max, height + edge_margin(spacing.standoff)  # a level layer there reaches the top and its margin
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if asked_faces(height, spacing, z_min, mid)[1] >= height - 1e-9 else (mid, hi)
+    return math.ceil((hi + inset) * 10.0 - 1e-9) / 10.0
 
 
 def layer_altitudes(height: float, spacing: Spacing, z_min: float, z_max: float) -> tuple[list[float], float, float]:
@@ -774,14 +803,24 @@ def scan_target(target: Target, spacing: Spacing, planning: Scenario, entry_hint
         if not target.roof:
             raise ScenarioError(planning.source, where, why)
         scan.notes.append(f"{target.name}: no face is photographed, only its roof: {why.split(': ', 1)[1]}")
-    elif bottom > 1e-9:
-        scan.notes.append(f"{target.name}: its faces below {bottom:.2f} m are not photographed (the altitude band starts at "
-                          f"{band.z_min:g} m; its photos are held from {planning.z_min:g} m)")
+    scan.asked = asked_faces(target.height, spacing, planning.z_min, planning.z_max)  # layer_plan's (bottom, top)
+    # One line per target the band cannot photograph whole: the asked part (what coverage is judged on)
     if face_top is None:
-        scan.notes.append(f"{target.name}: it is taller than the box; its faces are photographed up to {top:.2f} m")
-    elif layers and top < face_top - 1e-9:
-        scan.notes.append(f"{target.name}: its faces above {top:.2f} m are not photographed (the altitude band ends at "
-                          f"{band.z_max:g} m; its photos are held up to {planning.z_max:g} m)")
+        scan.notes.append(f"{target.name}: faces asked up to {top:.1f} m (it is taller than the box; the band's top "
+                          f"{band.z_max:g} m, photos held up to {planning.z_max:g} m)")
+    elif layers and (bottom > 1e-9 or top < face_top - 1e-9):
+        part = (f"from {bottom:.1f} to {top:.1f} m" if bottom > 1e-9 and top < face_top - 1e-9 else
+                f"from {bottom:.1f} m" if bottom > 1e-9 else f"up to {top:.1f} m")
+        band_end = ([f"the band's floor {band.z_min:g} m"] if bottom > 1e-9 else []) + \
+                   ([f"the band's top {band.z_max:g} m"] if top < face_top - 1e-9 else [])
+        fix = []
+        if bottom > 1e-9:
+            fix.append("lower the band's floor")
+        if top < face_top - 1e-9:
+            ceiling = ceiling_for_whole(target.height, spacing, planning.z_min, planning.z_max, inset)
+            fix.append(f"raise the band's ceiling{'' if ceiling is None else f' to {ceiling:.1f} m'}")
+        scan.notes.append(f"{target.name}: faces asked {part} of {face_top:.1f} m ({' and '.join(band_end)}); "
+                          f"{' and '.join(fix)} to scan it whole")
     gsd = spacing.gsd_cm
     candidates = []
     dropped = {}

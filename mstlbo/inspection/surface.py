@@ -154,6 +154,20 @@ def target_faces(insp: dict, z_top: float, step: float) -> list[Face]:
     return faces
 
 
+def asked_mask(faces: list[Face], asked: dict) -> np.ndarray:
+    """Per sample point of ``faces`` (concatenated): whether it lies in the asked part (docs/inspection.md, "The
+    asked faces"): a wall's or a pole's side between its target's asked heights ``asked[target] = (bottom, top)``
+    (mstlbo.inspection.coverage.asked_parts; a target not named: from the ground to its top), a roof whole."""
+    out = []
+    for f in faces:
+        if f.kind == "roof" or f.target not in asked:
+            out.append(np.ones(len(f.points), bool))
+        else:
+            lo, hi = asked[f.target]
+            out.append((f.v >= lo - 1e-9) & (f.v <= hi + 1e-9))
+    return np.concatenate(out) if out else np.zeros(0, bool)
+
+
 def sample_step(insp: dict, z_top: float, spacing_hint: float) -> float:
     """The grid step: a sixteenth of the photo's shorter side (at most 0.5 m, at least 5 cm), made coarser where
     the structures' area would need more than MAX_SAMPLES points."""
@@ -187,6 +201,21 @@ class Occluders:
     poles: np.ndarray  # (P, 4): east, north, radius, height
     pole_label: list
     pole_top_label: list
+
+    def within(self, lo, hi) -> "Occluders":
+        """Only the surfaces reaching into the box ``lo``..``hi`` (ENU xy): a ray between two points inside it meets
+        no other (a neighbour pair's cameras and patch, pair_overlaps)."""
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        smin, smax = np.minimum(self.seg_a, self.seg_b), np.maximum(self.seg_a, self.seg_b)
+        keep = np.all((smax >= lo) & (smin <= hi), axis=1)
+        roofs = [q for q in self.roofs if not (q[0].bounds[2] < lo[0] or q[0].bounds[0] > hi[0]
+                                               or q[0].bounds[3] < lo[1] or q[0].bounds[1] > hi[1])]
+        p = self.poles
+        near = ((p[:, 0] + p[:, 2] >= lo[0]) & (p[:, 0] - p[:, 2] <= hi[0]) & (p[:, 1] + p[:, 2] >= lo[1])
+                & (p[:, 1] - p[:, 2] <= hi[1])) if len(p) else np.zeros(0, bool)
+        return Occluders(self.seg_a[keep], self.seg_b[keep], self.seg_h[keep], [x for x, k in zip(self.seg_label, keep) if k],
+                         roofs, p[near], [x for x, k in zip(self.pole_label, near) if k],
+                         [x for x, k in zip(self.pole_top_label, near) if k])
 
 
 def occluders(scenario, insp: dict, z_top: float, region=None) -> Occluders:
@@ -245,7 +274,7 @@ def first_hit(occ: Occluders, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.
         with np.errstate(divide="ignore", invalid="ignore"):
             t = (w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]) / denom
             s = (w[..., 0] * dxy[:, None, 1] - w[..., 1] * dxy[:, None, 0]) / denom
-        z = o[2] + t * dirs[:, None, 2]
+            z = o[2] + t * dirs[:, None, 2]  # a level ray along a wall: t inf, z nan (not ok below)
         ok = (np.abs(denom) > eps) & (t > 1e-6) & (s >= 0) & (s <= 1) & (z >= 0) & (z <= occ.seg_h[None, :])
         t = np.where(ok, t, np.inf)
         k = np.argmin(t, axis=1)
@@ -469,3 +498,132 @@ def cylinder_half_angle(camera: Camera, radius: float, standoff: float, limit_cm
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)
     return lo
+
+
+# ---------------------------------------------------------------- neighbours' overlap
+
+PAIR_CELLS = 64  # a neighbour pair's overlap is sampled at this many cells across its smaller footprint's shorter side
+PAIR_MAX_SAMPLES = 20_000  # and at most this many points for one pair (the step grows past it)
+
+
+def neighbour_pairs(photos: list[dict]) -> list[tuple[str, int, int]]:
+    """The neighbour pairs of plan.json's photos, (kind, i, k): consecutive photos of one target, face and layer
+    (along a roof lane: the same yaw) for the front overlap; each photo and the nearest photo of the next layer on
+    the same face for the side overlap (roof lanes' side overlap is not judged)."""
+    pairs = []
+    for i in range(len(photos) - 1):
+        a, b = photos[i], photos[i + 1]
+        same_lane = a["face"] != "roof" or abs((a["gimbal_yaw_deg"] - b["gimbal_yaw_deg"] + 180) % 360 - 180) < 1e-6
+        if (a["target"], a["face"], a["layer"]) == (b["target"], b["face"], b["layer"]) and same_lane:
+            pairs.append(("front", i, i + 1))
+    for i, a in enumerate(photos):
+        if a["layer"] < 0:
+            continue
+        nxt = [k for k, b in enumerate(photos) if (b["target"], b["face"], b["layer"]) == (a["target"], a["face"], a["layer"] + 1)]
+        if nxt:
+            k = min(nxt, key=lambda k: math.dist(a["enu"][:2], photos[k]["enu"][:2]))
+            pairs.append(("side", i, k))
+    return pairs
+
+
+def overlap_share(va: np.ndarray, vb: np.ndarray) -> float:
+    """A pair's overlap: the share of the points the one that sees fewer sees that the other sees too (for two
+    photos square on to a flat face shifted by s along it, 1 - s / w)."""
+    both = va & vb
+    na, nb = int(va.sum()), int(vb.sum())
+    return float(both.sum() / min(na, nb)) if min(na, nb) else 0.0
+
+
+def face_points(t: dict, face: str, u: np.ndarray, v: np.ndarray, z_top: float) -> tuple[np.ndarray, np.ndarray]:
+    """Surface points and outward normals of target ``t``'s ``face`` (as target_faces names and parametrises it: u
+    along a wall from its vertex K or round a pole's side from east, v up it; a roof's u, v east and north of its
+    bounds' corner, kept inside the footprint) at the parameters ``u``, ``v`` (flat arrays)."""
+    import shapely
+
+    h = float(t["height_m"]) if t.get("height_m") is not None else z_top
+    if face == "roof":
+        shape = (shapely.Polygon(np.asarray(t["footprint_enu"], float)) if t["kind"] == "prism"
+                 else shapely.Point(*np.asarray(t["center_enu"], float)).buffer(float(t["radius_m"]), 64))
+        x0, y0 = shape.bounds[:2]
+        inside = shapely.contains_xy(shape, x0 + u, y0 + v)
+        px, py = x0 + u[inside], y0 + v[inside]
+        return np.column_stack([px, py, np.full(len(px), h)]), np.tile([0.0, 0.0, 1.0], (len(px), 1))
+    if t["kind"] == "prism":
+        xy = np.asarray(t["footprint_enu"], float)
+        k = int(face.split()[1])
+        a, b = xy[k], xy[(k + 1) % len(xy)]
+        tang = (b - a) / float(np.hypot(*(b - a)))
+        normal = np.array([tang[1], -tang[0], 0.0])
+        return np.column_stack([a[0] + u * tang[0], a[1] + u * tang[1], v]), np.tile(normal, (len(u), 1))
+    c, r = np.asarray(t["center_enu"], float), float(t["radius_m"])
+    ang = u / r
+    n = np.column_stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)])
+    return np.column_stack([c[0] + r * n[:, 0], c[1] + r * n[:, 1], v]), n
+
+
+def pair_patch(camera: Camera, t: dict, f: Face, seen: list[np.ndarray], poses: list, coarse_step: float,
+               z_top: float) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """The samples on which a neighbour pair's overlap is measured: face ``f`` of target ``t`` over the region its
+    photos see (``seen``: per photo, which of the face's shared-grid samples it sees), padded by 1.5 of that grid's
+    cells and clipped to the face, at a step of the smaller footprint's shorter side / PAIR_CELLS, the footprints of
+    the first two of ``poses`` ((position, yaw, pitch, roll): the planned pair) at the depth of what each sees along
+    its axis; never coarser than the shared grid, coarser where the region would need more than PAIR_MAX_SAMPLES.
+    The points lie on a lattice fixed on the face (multiples of the step from its origin), so the planned pair's
+    view is the same points whatever other photos widen the region: the planner's and the judgement's planned
+    overlap agree. None: no photo sees the face. A near photo's small footprint so gets a grid as fine, relative to
+    it, as a photo at the standoff on the shared one."""
+    anyone = np.logical_or.reduce(seen) if seen else np.zeros(len(f.points), bool)
+    if not anyone.any():
+        return None
+    short = math.inf
+    for s, (c, yaw, pitch, roll) in list(zip(seen, poses))[:2]:
+        if s.any():
+            fwd = camera_frame(yaw, pitch, roll)[2]
+            depth = float(np.median((f.points[s] - np.asarray(c, float)) @ fwd))
+            if depth > 0:
+                short = min(short, min(camera.footprint(depth)))
+    step = coarse_step if not math.isfinite(short) else min(coarse_step, max(0.005, short / PAIR_CELLS))
+    pad = 1.5 * coarse_step
+    u, v = f.u[anyone], f.v[anyone]
+    if f.kind == "cylinder":  # round the side: u unwrapped about the seen part's middle
+        r = float(t["radius_m"])
+        circ = 2 * math.pi * r
+        mid = math.atan2(float(np.mean(np.sin(u / r))), float(np.mean(np.cos(u / r)))) % (2 * math.pi) * r
+        du = (u - mid + 0.5 * circ) % circ - 0.5 * circ
+        u0, u1 = mid + max(-0.5 * circ, float(du.min()) - pad), mid + min(0.5 * circ, float(du.max()) + pad)
+    else:
+        # a wall's grid cells are centred: its full length is u.max() + u.min(); a roof's points are kept inside
+        hi_u = math.inf if f.kind == "roof" else float(f.u.max() + f.u.min())
+        u0, u1 = max(0.0, float(u.min()) - pad), min(hi_u, float(u.max()) + pad)
+    hi_v = math.inf if f.kind == "roof" else f.height_m
+    v0, v1 = max(0.0, float(v.min()) - pad), min(hi_v, float(v.max()) + pad)
+    while (u1 - u0) * (v1 - v0) / step ** 2 > PAIR_MAX_SAMPLES:
+        step *= 1.25
+    us = (np.arange(math.floor(u0 / step), math.ceil(u1 / step)) + 0.5) * step
+    vs = (np.arange(math.floor(v0 / step), math.ceil(v1 / step)) + 0.5) * step
+    uu, vv = np.meshgrid(us, vs)
+    pts, nrm = face_points(t, f.face, uu.ravel(), vv.ravel(), z_top)
+    return pts, nrm, step
+
+
+def pair_overlaps(camera: Camera, occ: Occluders, t: dict, f: Face, coarse_step: float, z_top: float,
+                  seen: list[np.ndarray], pose_pairs: list) -> tuple[list[float], float | None]:
+    """The overlap (overlap_share) of each pair of poses in ``pose_pairs`` ([(pose_a, pose_b)], each pose (position,
+    yaw, pitch, roll)) of one neighbour pair, the planned pair first (its footprints set the step), then the photos
+    as taken, all measured on one pair_patch of the face (``seen``: the shared-grid views of every pose there, in
+    the same order). Also the patch's step (None: nothing seen)."""
+    poses = [p for pair in pose_pairs for p in pair]
+    patch = pair_patch(camera, t, f, seen, poses, coarse_step, z_top)
+    if patch is None:
+        return [0.0] * len(pose_pairs), None
+    pts, nrm, step = patch
+    if not len(pts):
+        return [0.0] * len(pose_pairs), step
+    cams = np.array([np.asarray(p[0], float)[:2] for p in poses])
+    occ = occ.within(np.minimum(pts[:, :2].min(axis=0), cams.min(axis=0)) - 0.1,
+                     np.maximum(pts[:, :2].max(axis=0), cams.max(axis=0)) + 0.1)
+    out = []
+    for a, b in pose_pairs:
+        va, vb = (photo_view(camera, occ, pts, nrm, np.asarray(c, float), yaw, pitch, roll).seen for c, yaw, pitch, roll in (a, b))
+        out.append(overlap_share(va, vb))
+    return out, step

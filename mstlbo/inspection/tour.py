@@ -21,7 +21,7 @@ from ..world.errors import ScenarioError
 from ..world.export import PLAN_FORMAT, path_to_geodetic
 from ..world.scenario import Scenario
 from .order import best_order, between, distance_matrix, tour_length
-from .scan import check_standoff, horizontally_clear, scan_target
+from .scan import asked_faces, check_standoff, horizontally_clear, scan_target, with_band_inset
 from .targets import Inspection
 
 
@@ -153,6 +153,12 @@ def plan_inspection(scenario: Scenario, inspection: Inspection, options: PlanOpt
     asked = check_path(scenario, path)
     names = [scans[k].target.name for k in order]
     geo = path_to_geodetic(scenario, path)
+    described = inspection.to_dict()
+    held = with_band_inset(planning, options.allowance)
+    for t, target in zip(described["targets"], inspection.targets):
+        # the part of its faces asked (scan.asked_faces: the band, the camera and the GSD alone), which the judgement
+        # and the planned coverage read rather than work out again (mstlbo.inspection.coverage.asked_parts)
+        t["faces_asked_m"] = [round(v, 6) for v in asked_faces(target.height, space, held.z_min, held.z_max)]
     doc = {
         "format": PLAN_FORMAT, "scenario": scenario.to_dict(), "algorithm": options.algorithm, "seed": options.seed,
         "max_fes": options.max_fes, "fes_used": fes, "iterations": iterations, "wall_time_s": wall,
@@ -162,7 +168,7 @@ def plan_inspection(scenario: Scenario, inspection: Inspection, options: PlanOpt
         "path_enu": path.round(6).tolist(), "history": [], "least_cost_collides": collides,
         "flight_allowance_m": options.allowance, "restarts": options.restarts,
         "inspection": {
-            **inspection.to_dict(),
+            **described,
             "order": names, "order_method": method, "order_length_m": None if method == "given" else tour_length(d, order),
             "distances_m": {"nodes": ["start", *(s.target.name for s in scans), "goal"],
                             "matrix": [[v if math.isfinite(v) else None for v in row] for row in d.tolist()]},  # nan: not computed

@@ -1,0 +1,123 @@
+"""Issue 31's two judgement defects found flying the unseen scenes (/tmp/fly31/RESULTS.md causes 4 and 6), each on a
+small scene, fast, with the log's photos handed to the judgement directly (mission.analysis.inspection.read_log_photos
+replaced): the faces asked of a structure taller than the band lets the camera photograph (the check on the asked
+part, the whole beside it, the planner's planned coverage the same figure, an old plan.json judged the same way and
+said), and a near pair's overlap measured on its own grid (the shared coverage grid is coarser than its footprints)."""
+import math
+import sys
+
+import numpy as np
+import pytest
+
+from mission.analysis import inspection as judgement
+from mission.analysis.inspection import LogPhoto, judge
+from mstlbo.inspection.camera import PRESETS
+from mstlbo.inspection.coverage import plan_coverage
+from mstlbo.inspection.scan import layer_plan, scan_target, with_band_inset
+from mstlbo.inspection.targets import inspection_for
+from mstlbo.planning.plan import with_allowance
+from mstlbo.world.scenario import scenario_from_dict
+from scenario_factory import enu_dict, geo
+from test_inspection import scene
+
+ALLOWANCE = 0.5
+
+
+def _photo_dict(ph, k=0) -> dict:
+    return {"waypoint": k + 1, "enu": [float(v) for v in ph.position], "gimbal_pitch_deg": ph.pitch_deg,
+            "gimbal_yaw_deg": ph.yaw_deg % 360.0, "target": ph.target, "face": ph.face, "layer": ph.layer,
+            "distance_m": ph.distance_m, "expected_gsd_cm_px": ph.gsd_cm}
+
+
+def _judged(monkeypatch, doc, sc, taken):
+    """The judgement of ``doc`` with the log's photos ``taken`` [(ENU, yaw, pitch)], judged where they are (SITL's
+    truth there too), their mount's angles measured."""
+    photos = [LogPhoto(k, "CAM", float(k), k + 1, np.asarray(c, float), np.asarray(c, float), (0.0, 0.0, yaw), yaw, pitch,
+                       0.0, "MNT YawE", "MNT Pitch", None) for k, (c, yaw, pitch) in enumerate(taken)]
+    monkeypatch.setattr(judgement, "read_log_photos", lambda *a, **k: (photos, {"message": "CAM", "counts": {"CAM": len(photos)},
+                                                                               "mount": "MNT"}))
+    return judge(doc, sc, None, "flight.BIN").report
+
+
+def test_a_mast_taller_than_the_band_is_judged_on_its_asked_faces_with_the_whole_beside(monkeypatch):
+    """A 30 m mast, the band 2-20 m (held 2.5-19.5 m), a 6 m tree beside it: the camera photographs its side up to
+    layer_plan's top (25.7 m) and no higher; that part is asked (the plan says so in one line and records it), the
+    coverage check is on it, the whole mast's share is given beside it and the part above is listed as not asked. The
+    planner's planned coverage of the asked part is the judgement's as-planned figure (one code path); a plan.json
+    without the recorded heights is judged the same, and says so. On the old code the check judged the whole mast
+    (about 85 %: it could never pass) and the planner's 'reachable' part was another definition."""
+    sc = scene(obstacles=[(20.0, 0.0, 0.5, 30.0), (20.0, -7.0, 1.0, 6.0)], goal=(40, 0, 5), band=(2.0, 20.0))
+    sc, insp = inspection_for(sc, {"targets": [{"obstacle": 0}], "camera": "gopro-hero4", "gsd_cm": 0.35})
+    planning = with_allowance(sc, ALLOWANCE)
+    held = with_band_inset(planning, ALLOWANCE)
+    scan = scan_target(insp.targets[0], insp.spacing, planning, inset=ALLOWANCE)
+    top = layer_plan(30.0, insp.spacing, held.z_min, held.z_max)[3]
+    assert 20.0 < top < 29.0
+    described = insp.to_dict()
+    described["targets"][0]["faces_asked_m"] = [0.0, top]  # as mstlbo.inspection.tour records it
+    doc = {"flight_allowance_m": ALLOWANCE,
+           "inspection": {**described, "photos": [_photo_dict(p, k) for k, p in enumerate(scan.photos)]}}
+    r = _judged(monkeypatch, doc, sc, [(p.position, p.yaw_deg, p.pitch_deg) for p in scan.photos])
+    cov = r["coverage"]
+    assert cov["overall_share"] >= 0.95 and next(c for c in r["checks"] if c["name"] == "inspection_coverage")["passed"]
+    assert cov["asked"][0]["faces_asked_m"] == [0.0, top]
+    line = [n for n in scan.notes if "faces asked" in n]
+    assert len(line) == 1 and f"faces asked up to {top:.1f} m of 30.0 m (the band's top 20 m); raise the band's ceiling" in line[0]
+    assert cov["whole"]["covered_share"] < 0.9 < cov["overall_share"]
+    assert cov["whole"]["area_m2"] == pytest.approx(2 * math.pi * 0.5 * 30.0, rel=0.02)
+    assert cov["area_m2"] == pytest.approx(2 * math.pi * 0.5 * top, abs=2 * math.pi * 0.5 * 0.5)  # the tree shrinks nothing
+    (u,) = cov["unasked"]
+    assert u["height_m"] == [[round(top, 2), 30.0]] and u["face"] == "side"
+    assert all(b["height_m"][1] <= top + 0.5 for b in cov["unphotographed"])
+    # the planner's planned coverage: the same asked samples, the same share
+    from mstlbo.inspection.coverage import asked_share
+    (face,) = plan_coverage(doc, sc, planning)
+    assert asked_share([face]) == pytest.approx(cov["as_planned_share"], abs=1e-9)
+    assert face.asked < face.samples and face.reachable <= face.asked
+    # an old plan.json (no faces_asked_m): worked out the same way, and said
+    del doc["inspection"]["targets"][0]["faces_asked_m"]
+    old = _judged(monkeypatch, doc, sc, [(p.position, p.yaw_deg, p.pitch_deg) for p in scan.photos])
+    assert old["coverage"]["overall_share"] == pytest.approx(cov["overall_share"], abs=1e-12)
+    assert old["coverage"]["asked"][0]["faces_asked_m"][1] == pytest.approx(top, abs=1e-9)
+    assert any("records no asked heights" in n for n in old["notes"])
+
+
+def test_a_near_pair_s_overlap_is_measured_on_its_own_grid_not_the_coarse_shared_one(monkeypatch):
+    """Two photos 2 m from a wall (footprints 2.7 x 2.0 m), planned 30 % of a footprint apart (70 % front overlap),
+    the plan's standoff 10 m (the shared grid 0.5 m: five columns across such a footprint). The second was taken
+    0.06 m further along, as flown in SITL. The pair's overlap is 1 - s / w on its own grid: 70 % planned, 67.8 %
+    flown, and the check passes; on the old shared grid it read 80 % planned and 60 % flown (one column of five) and
+    failed against the 65 % it then needed (three-targets on V4.7.0-dev, photos 65/66)."""
+    cam = PRESETS["generic"]
+    d = enu_dict(start=(0, 0, 5), goal=(40, -20, 5), obstacles=[], box=((-10, -30), (50, 20)), band=(1.0, 20.0), margin=1.0)
+    d["polygons"] = [{"name": "wall", "outline": [geo(e, n) for e, n in [(5, 5), (35, 5), (35, 6), (5, 6)]], "height": 10.0}]
+    sc = scenario_from_dict(d, "test")
+    w10, h10 = cam.footprint(10.0)
+    insp = {"camera": cam.to_dict(), "standoff_m": 10.0, "gsd_cm_px": cam.gsd_cm(10.0), "overlap_front_percent": 70.0,
+            "overlap_side_percent": 60.0, "footprint_m": {"width": w10, "height": h10},
+            "targets": [{"name": "wall", "kind": "prism", "height_m": 10.0, "roof": False,
+                         "obstacle": {"kind": "polygon", "index": 0}, "footprint_enu": [[5, 5], [35, 5], [35, 6], [5, 6]],
+                         "faces_asked_m": [0.0, 10.0]}]}
+    near = 2.0
+    w = cam.footprint(near)[0]
+    s = 0.3 * w
+    planned = [(14.25, 5.0 - near, 5.0), (14.25 + s, 5.0 - near, 5.0)]
+    insp["photos"] = [{"waypoint": k + 1, "enu": list(c), "gimbal_pitch_deg": 0.0, "gimbal_yaw_deg": 0.0, "target": "wall",
+                       "face": "face 0", "layer": 0, "distance_m": near, "expected_gsd_cm_px": cam.gsd_cm(near)}
+                      for k, c in enumerate(planned)]
+    doc = {"flight_allowance_m": ALLOWANCE, "inspection": insp}
+    taken = [(planned[0], 0.0, 0.0), ((planned[1][0] + 0.06, planned[1][1], planned[1][2]), 0.0, 0.0)]
+    r = _judged(monkeypatch, doc, sc, taken)
+    pair = r["overlap"]["front"]["least"]
+    assert pair["planned"] == [0, 1]
+    assert pair["as_planned"] == pytest.approx(0.7, abs=0.015)
+    assert pair["share"] == pytest.approx(1 - (s + 0.06) / w, abs=0.015)
+    assert next(c for c in r["checks"] if c["name"] == "inspection_front_overlap")["passed"]
+    # the planner's measure of the planned pair is the judgement's as_planned: the same points, the same code
+    from mstlbo.inspection.coverage import plan_overlaps
+    (mine,) = plan_overlaps(doc, sc)
+    assert mine["planned"] == [0, 1] and mine["overlap"] == pytest.approx(pair["as_planned"], abs=1e-12)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(pytest.main([__file__, "-q"]))
