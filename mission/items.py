@@ -66,6 +66,17 @@ START_HOLD_S = 1.0
 PHOTO_HOLD_S = 4.0
 # The hold after a target's last photo, during which the mount goes back to level (see PHOTO_ITEMS).
 SCAN_END_HOLD_S = 1.0
+# An inspection's scans (plan.json's inspection.legs of kind "scan": their photos, layers, corners and detours round
+# trees) are flown at this ground speed, the transits at the mission's (build_mission's ``scans``): a DO_CHANGE_SPEED
+# as the scan's first leg begins, another with the mission's speed as the transit after it begins. Issue 31: 4.0.7
+# SITL cut the pass-through corners of the detours round trees by 0.8 m at 4.2-4.5 m/s, more than the 0.5 m flight
+# allowance (truth 0.66 m from a tree, margin 1 m); V4.7.0-dev stayed within. The same scene's scans at 2 m/s came
+# 1.01 m from a tree (a photo's stop overshot 0.4 m), at 1.5 m/s 1.18 m (docs/inspection.md). Every generation flown
+# keeps the item (3.5.4 commands_logic.cpp, 3.6.12-4.7 mode_auto.cpp do_change_speed: param2 > 0 m/s is the new
+# horizontal speed for param1 0 or 1, 4.0 on also 2 climb / 3 descent; a param2 of 0 or below changes nothing, -1 and
+# -2 included, whatever MAVLink says they mean; it holds for the legs after it: 3.5/3.6 write it into WPNAV_SPEED's
+# value in memory, 4.0 keeps it until AUTO starts again, 4.7 starts each leg with it: desired_speed_override).
+SCAN_SPEED_M_S = 1.5
 # The most mission items ArduCopter keeps: MISSION_COUNT's count, seq 0 (home) included, which GCS_Common's
 # handle_mission_count (3.5, 3.6) and MissionItemProtocol::handle_mission_count (4.x) refuse with NO_SPACE above
 # AP_Mission::num_commands_max(), (mission bytes - 4) // 15 (4 bytes of header, 15 per item). The mission bytes are
@@ -151,7 +162,8 @@ An inspection's photo (plan.json's inspection.photos: its ``waypoint``, ``gimbal
     shoot   DO_DIGICAM_CONTROL (param5 1: one photo)
 
 and a target's last photo is followed by ``level`` (the mount item at pitch 0, the gimbal manager's NEUTRAL
-flag, or ROI none) and a NAV_WAYPOINT at the same point held SCAN_END_HOLD_S. A layer's photos share their pitch,
+flag, or ROI none) and a NAV_WAYPOINT at the same point held SCAN_END_HOLD_S. A scan's legs fly at SCAN_SPEED_M_S
+(a DO_CHANGE_SPEED after its first waypoint's items, the mission's speed again after its last's). A layer's photos share their pitch,
 so on DO_MOUNT_CONTROL and the gimbal manager a layer takes one mount item; an ROI's point moves with the yaw and
 the waypoint (it sets the mount's yaw and the vehicle's too), so there only a photo at the same point and angles
 as the last skips it. Before 2026-12-25 (issue 31's yard: 127 photos, 710 items, refused by 4.7 SITL) every photo
@@ -191,14 +203,16 @@ the yard of docs/inspection.md on 4.7.0-dev and 4.0.7):
 
 
 def build_mission(waypoints: list[dict], speed: float | None = None, end: str = DEFAULT_END,
-                  start_item: bool = True, photos=(), mount: str = DEFAULT_MOUNT, fewer: bool = True) -> list[Item]:
+                  start_item: bool = True, photos=(), mount: str = DEFAULT_MOUNT, fewer: bool = True,
+                  scans=(), scan_speed: float = SCAN_SPEED_M_S) -> list[Item]:
     """Items for a path given as [{'lat', 'lon', 'alt'}] from the start to the goal (alt above home), at
     ``speed`` m/s (None: DEFAULT_SPEED_M_S). ``start_item`` False: the layout before the start item (what
     older runs uploaded; the analysis of their logs compares against it). ``photos``: an inspection's
     photos (plan.json's inspection.photos), each taken at its ``waypoint`` with the items PHOTO_ITEMS
     describes, the camera pointed with ``mount`` (one of MOUNTS); ``fewer`` False: the photo items as uploaded
     before 2026-12-25 (each photo its own mount item, its waypoint's NAV_WAYPOINT before the first hold), what the
-    logs of older runs hold."""
+    logs of older runs hold. ``scans``: the waypoint ranges (first, last) flown at ``scan_speed`` where that is
+    below ``speed`` (:func:`scan_ranges`; SCAN_SPEED_M_S)."""
     speed = DEFAULT_SPEED_M_S if speed is None else speed
     if len(waypoints) < 2:
         raise ValueError("a mission needs at least the start and the goal")
@@ -214,18 +228,21 @@ def build_mission(waypoints: list[dict], speed: float | None = None, end: str = 
     items.append(Item(1, rel, NAV_TAKEOFF, z=float(start["alt"])))
     items.append(Item(2, FRAME_MISSION, DO_CHANGE_SPEED, param1=SPEED_TYPE_GROUND, param2=float(speed)))
     at = _photos_by_waypoint(photos, len(waypoints), mount)
+    speed_after = _scan_speeds(scans, len(waypoints), speed, scan_speed)
     pointed = [None]  # the mount item last commanded (see _add_photo); None: none yet, or levelled since
     if start_item:  # the plan's first point, at altitude: every generation is there before the first leg
         items.append(Item(3, rel, NAV_WAYPOINT, param1=START_HOLD_S, x=e7(start["lat"]), y=e7(start["lon"]),
                           z=float(start["alt"])))
         for p, last in at.get(0, ()):
             _add_photo(items, start, p, last, mount, pointed)
+        _change_speed(items, speed_after.get(0))
     for k, w in enumerate(waypoints[1:], start=1):
         photos_here = at.get(k, ())
         if not photos_here or not fewer:
             items.append(Item(len(items), rel, NAV_WAYPOINT, x=e7(w["lat"]), y=e7(w["lon"]), z=float(w["alt"])))
         for p, last in photos_here:  # the first photo's hold is the waypoint's own NAV_WAYPOINT (PHOTO_ITEMS)
             _add_photo(items, w, p, last, mount, pointed if fewer else [None])
+        _change_speed(items, speed_after.get(k))
     if end == "land":
         # param4 = 1: ArduPilot stores NAV_LAND's param4 as a direction flag and returns +-1 (it
         # means nothing to a copter); 1 is what comes back for "not counter-clockwise".
@@ -235,6 +252,42 @@ def build_mission(waypoints: list[dict], speed: float | None = None, end: str = 
     else:
         items.append(Item(len(items), FRAME_MISSION, NAV_RETURN_TO_LAUNCH))
     return items
+
+
+def scan_ranges(inspection: dict | None) -> list[tuple[int, int]]:
+    """The (first, last) waypoints of each scan of plan.json's ``inspection`` (its legs of kind "scan"); none for a
+    plain plan or one planned before the legs were recorded."""
+    scans = [leg for leg in (inspection or {}).get("legs", ()) if isinstance(leg, dict) and leg.get("kind") == "scan"]
+    out = []
+    for n, leg in enumerate(scans):
+        w = leg.get("waypoints")
+        if not (isinstance(w, list) and len(w) == 2 and all(isinstance(v, int) for v in w)):
+            raise ValueError(f"scan {n}: waypoints must be its first and last waypoint, got {w!r}")
+        out.append((w[0], w[1]))
+    return out
+
+
+def _scan_speeds(scans, n_waypoints: int, speed: float, scan_speed: float) -> dict[int, float]:
+    """{waypoint index: the speed set as the leg after it begins}: ``scan_speed`` at each scan's first waypoint,
+    ``speed`` again at its last (none at the goal, where the mission ends); nothing where the scans would not fly
+    slower. ValueError naming the scan for a range that is not the path's."""
+    if not (math.isfinite(scan_speed) and 0 < scan_speed < speed):
+        return {}
+    out = {}
+    for n, (first, last) in enumerate(scans):
+        if not 0 <= first < last < n_waypoints:
+            raise ValueError(f"scan {n}: waypoints {first}..{last} are not a part of the path's {n_waypoints} points")
+        out[first] = scan_speed
+        if last < n_waypoints - 1:
+            out[last] = speed
+    return out
+
+
+def _change_speed(items: list[Item], speed: float | None) -> None:
+    """A DO_CHANGE_SPEED after the items of a waypoint: it runs as the leg from there begins, before the next
+    photo's CONDITION_YAW (a conditional item, which would hold it back until the vehicle has turned)."""
+    if speed is not None:
+        items.append(Item(len(items), FRAME_MISSION, DO_CHANGE_SPEED, param1=SPEED_TYPE_GROUND, param2=float(speed)))
 
 
 def _photos_by_waypoint(photos, n_waypoints: int, mount: str) -> dict[int, list[tuple[dict, bool]]]:

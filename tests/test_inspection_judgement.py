@@ -319,3 +319,28 @@ def test_a_plan_whose_inspection_cannot_be_read_is_one_line_naming_it_and_writes
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(bad) in err[0] and "inspection.camera" in err[0], err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_log_whose_scans_were_flown_slower_is_this_plan_s_mission(tmp_path, hall):
+    """From 2026-12-25 the scans fly at SCAN_SPEED_M_S (a DO_CHANGE_SPEED each way, issue 31): such a log's mission
+    is the plan's, at the log's own scan speed; one with the slower leg elsewhere is not."""
+    from dataclasses import replace
+
+    from mission.analysis.logcheck import check_mission
+    from mission.analysis.logs import VehicleLogError
+    from mission.items import DO_CHANGE_SPEED, build_mission, scan_ranges
+
+    sc, doc, path_enu, _ = hall
+    photos, scans = doc["inspection"]["photos"], scan_ranges(doc["inspection"])
+    assert scans
+    for speed in (2.0, 1.5):
+        items = build_mission(doc["waypoints"], 5.0, "land", photos=photos, mount="roi", scans=scans, scan_speed=speed)
+        log, _ = dataflash_flight(doc, sc, tmp_path / f"s{speed}.BIN", formats=CAM_FORMATS, mission_items=items)
+        got = check_mission(read_vehicle_log(log, sc.frame), doc)
+        assert got["matches"] and got["items"] == len(items) and got["speed_m_s"] == 5.0
+    slow = next(i.seq for i in items if i.command == DO_CHANGE_SPEED and i.seq > 2)
+    moved = [replace(i, seq=i.seq - 1) if i.seq == slow + 1 else replace(i, seq=i.seq + 1) if i.seq == slow else i
+             for i in items]
+    log, _ = dataflash_flight(doc, sc, tmp_path / "moved.BIN", formats=CAM_FORMATS, mission_items=sorted(moved, key=lambda i: i.seq))
+    with pytest.raises(VehicleLogError, match="not this plan's mission"):
+        check_mission(read_vehicle_log(log, sc.frame), doc)

@@ -24,7 +24,7 @@ import numpy as np
 from mstlbo.world.export import load_plan
 
 from ..items import (DEFAULT_SPEED_M_S, DO_CHANGE_SPEED, END_OF, FRAME_NOT_LOGGED, MOUNTS, NAV_LAND, build_mission, compare,
-                     items_from_dicts, land_without_direction, start_seq)
+                     items_from_dicts, land_without_direction, scan_ranges, start_seq)
 from .logs import VehicleLog, VehicleLogError, read_vehicle_log
 from .measure import MAX_LISTED_INTERVALS, Analysis, Thresholds, measure, stats
 
@@ -70,7 +70,9 @@ def check_mission(vlog: VehicleLog, doc: dict) -> dict:
     # with that layout: the same plan, flown as it was then.
     with_start = start_seq(items, doc["waypoints"][0]) is not None
     diffs = None
-    for kw in _photo_layouts(doc):  # an inspection's photo items, with whichever mount item the log's mission has
+    # An inspection's scans flown slower (items.SCAN_SPEED_M_S) from 2026-12-25: the log's own scan speed, or none
+    scan_speed = next((i.param2 for i in items if i.seq > 2 and i.command == DO_CHANGE_SPEED and i.param2 > 0), None)
+    for kw in _photo_layouts(doc, scan_speed):  # an inspection's photo items, with whichever mount item the log's has
         expected = build_mission(doc["waypoints"], speed, end or "land", start_item=with_start, **kw)
         got = items
         if end is None:  # an end action plan-and-fly does not make: compare up to the goal
@@ -95,13 +97,17 @@ def check_mission(vlog: VehicleLog, doc: dict) -> dict:
                                         "compared up to the goal"]}
 
 
-def _photo_layouts(doc: dict) -> list[dict]:
+def _photo_layouts(doc: dict, scan_speed: float | None = None) -> list[dict]:
     """build_mission's photo arguments for the plan: none for a plain plan; for an inspection's, its photos with each
     mount item mission.items makes (MOUNTS: which one a mission has depends on the generation it was built for),
-    and last the path alone (its waypoints flown without the camera's items)."""
+    its scans at ``scan_speed`` (the log's; None: flown at the mission's speed, as before 2026-12-25), and last the
+    path alone (its waypoints flown without the camera's items)."""
     photos = (doc.get("inspection") or {}).get("photos") or []
+    if not photos:
+        return [{}]
+    scans = {"scans": scan_ranges(doc["inspection"]), "scan_speed": scan_speed} if scan_speed is not None else {}
     # fewer False: the layout uploaded before the mount item was sent only where it changes (7c6c68e)
-    return [{"photos": photos, "mount": m, "fewer": f} for f in (True, False) for m in MOUNTS] + [{}] if photos else [{}]
+    return [{"photos": photos, "mount": m, "fewer": f, **scans} for f in (True, False) for m in MOUNTS] + [{}]
 
 
 def _as_log_difference(text: str) -> str:

@@ -17,9 +17,8 @@ from pathlib import Path
 
 from mstlbo.world.scenario import ScenarioError
 
-from ..items import (DEFAULT_MOUNT, DEFAULT_SPEED_M_S, NAV_WAYPOINT, build_mission, hold_s, mission_size_refusal,
-                     mission_size_warning, photo_seqs,
-                     waypoint_seqs)
+from ..items import (DEFAULT_MOUNT, DEFAULT_SPEED_M_S, DO_CHANGE_SPEED, NAV_WAYPOINT, build_mission, hold_s,
+                     mission_size_refusal, mission_size_warning, photo_seqs, scan_ranges, waypoint_seqs)
 from ..vehicle.fence import describe_fence, flight_fence_action, install_fence, restore_fence
 from ..vehicle.connect import open_link
 from ..vehicle.firmware import refusal
@@ -137,11 +136,12 @@ def _prepare(args) -> Job:
     speed = DEFAULT_SPEED_M_S if args.speed is None else args.speed  # until the vehicle's WPNAV_ACCEL is read
     photos = _photos_of(args, doc)
     try:
-        items = build_mission(doc["waypoints"], speed, args.end, photos=photos)
-    except ValueError as exc:  # a photo plan.json got wrong: one line naming the file and the photo
+        items = build_mission(doc["waypoints"], speed, args.end, photos=photos,
+                              scans=scan_ranges(doc.get("inspection")))
+    except ValueError as exc:  # a photo or scan plan.json got wrong: one line naming the file and the photo or scan
         if not photos:
             raise
-        raise UsageError(f"{args.plan}: inspection.photos: {exc}") from None
+        raise UsageError(f"{args.plan}: inspection.{'legs' if str(exc).startswith('scan') else 'photos'}: {exc}") from None
     too_many = mission_size_refusal(len(items), len(photos))
     if too_many:  # before anything is written or sent
         raise UsageError(f"{args.plan or 'plan'}: inspection: {too_many}" if photos else f"plan: {too_many}")
@@ -461,7 +461,8 @@ def _fly_at(job: Job, speed: float) -> None:
     """The mission rebuilt at the speed the vehicle's WPNAV_ACCEL calls for (before consent and upload):
     its items, the run's mission.waypoints and mission.plan, and run.json say what is flown."""
     job.speed = speed
-    job.items = build_mission(job.doc["waypoints"], speed, job.args.end, photos=job.photos, mount=job.mount)
+    job.items = build_mission(job.doc["waypoints"], speed, job.args.end, photos=job.photos, mount=job.mount,
+                              scans=scan_ranges(job.doc.get("inspection")))
     job.record.data.update(mission_items=[i.to_dict() for i in job.items], speed_m_s=speed)
     if job.photos:
         job.record["inspection"].update(photo_seqs=photo_seqs(job.items), mount=job.mount)
@@ -483,8 +484,10 @@ async def _failsafe_params(link: Link) -> dict:
 async def _flight(job: Job, link: Link):
     rec = job.record
     pts = job.path_enu
-    # An inspection's holds (a photo's PHOTO_HOLD_S) come on top of the transit, twice over as the rest.
-    limit = flight_limit_s(path_length(pts), job.speed, float(max(p[2] for p in pts))) + 2.0 * hold_s(job.items)
+    # An inspection's holds (a photo's PHOTO_HOLD_S) come on top of the transit, twice over as the rest; the whole
+    # path as at the slowest speed the mission sets (its scans': SCAN_SPEED_M_S).
+    slowest = min([job.speed] + [i.param2 for i in job.items if i.command == DO_CHANGE_SPEED and i.param2 > 0])
+    limit = flight_limit_s(path_length(pts), slowest, float(max(p[2] for p in pts))) + 2.0 * hold_s(job.items)
     from ..vehicle.truth import TruthPairing
 
     job.recorder = Recorder(job.run_dir / "flown.csv", job.scenario.frame, truth=TruthPairing())

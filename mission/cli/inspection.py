@@ -81,7 +81,7 @@ def section_from_args(args) -> dict:
 def inspect_only(args) -> int:
     """Plan the inspection and write its files; print what it made. Every input is checked before anything is
     written (a refusal is one line, exit 2)."""
-    from mission.items import build_mission, mission_size_refusal, mission_size_warning
+    from mission.items import build_mission, mission_size_refusal, mission_size_warning, scan_ranges
     from mstlbo.inspection.files import add_photos_to_geo_files, inspection_figure, summary_lines
     from mstlbo.inspection.targets import inspection_for
     from mstlbo.inspection.tour import plan_inspection
@@ -107,7 +107,8 @@ def inspect_only(args) -> int:
         raise
     doc = planned.document
     out = run_dir_for(args, scenario.name)
-    items = build_mission(doc["waypoints"], args.speed, args.end, photos=doc["inspection"]["photos"])
+    items = build_mission(doc["waypoints"], args.speed, args.end, photos=doc["inspection"]["photos"],
+                          scans=scan_ranges(doc["inspection"]))
     too_many = mission_size_refusal(len(items), len(doc["inspection"]["photos"]))
     if too_many and not args.plan_only:  # to be flown: refused before anything is written
         raise UsageError(f"inspection: {too_many}")
