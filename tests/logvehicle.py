@@ -10,7 +10,9 @@ seconds may be ``math.inf``: the link never comes back for the log), ``log_rate`
 link's bandwidth), ``log_stall`` ((after_bytes, seconds): the stream stops for that long and goes on where it
 was, as a busy vehicle or ground station stalls it), ``busy_ignores`` (a LOG_REQUEST_DATA that comes while one
 is still being served is dropped, counted in ``ignored_requests``: AP_Logger from 4.0 on; before, a new request
-replaces the one served, GCS_MAVLINK::handle_log_request_data in 3.5 and 3.6).
+replaces the one served, GCS_MAVLINK::handle_log_request_data in 3.5 and 3.6), ``deaf_lists`` (the numbers,
+from 1, of the LOG_REQUEST_LISTs that go unanswered: a lossy link's burst). ``timesync``: TIMESYNC answered as
+ArduPilot's GCS_MAVLINK::handle_timesync does, so that the ground station measures the round trip.
 """
 from __future__ import annotations
 
@@ -23,7 +25,8 @@ CHUNK = 90
 
 class LogVehicle(FakeVehicle):
     def __init__(self, *args, logs: dict[int, bytes] | None = None, log_drop: float = 0.0, log_pause=None,
-                 log_rate: float = 3000.0, log_stall=None, busy_ignores: bool = False, **kw):
+                 log_rate: float = 3000.0, log_stall=None, busy_ignores: bool = False, deaf_lists=(),
+                 timesync: bool = False, **kw):
         super().__init__(*args, **kw)
         self.logs = dict(logs or {})
         self.log_drop, self.log_pause, self.log_rate = log_drop, log_pause, log_rate
@@ -35,12 +38,19 @@ class LogVehicle(FakeVehicle):
         self._quiet_until = 0.0
         self.still_writing = 0  # for this many listings more the newest log is still being written (its tail not there)
         self.log_lists = 0
+        self.deaf_lists, self.timesync = set(deaf_lists), timesync
         self._full_newest: bytes | None = None
         self._job: list | None = None  # [id, next offset, end] of the request being served
         self._budget, self._log_clock = 0.0, time.monotonic()
 
+    def _on_timesync(self, msg) -> None:
+        if self.timesync and msg.tc1 == 0:
+            self.send(self.mav.timesync_encode(time.monotonic_ns(), msg.ts1))
+
     def _on_log_request_list(self, msg) -> None:
         self.log_lists += 1
+        if self.log_lists in self.deaf_lists:
+            return
         if self.logs:  # while still being written, the newest log (at the first listing) is 500 bytes shorter per listing to come
             if self._full_newest is None:
                 self._growing = max(self.logs)

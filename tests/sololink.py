@@ -55,6 +55,17 @@ class SoloLinkRelay(LossyRelay):
         self.inject(self._second.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, custom_mode, 0, 0, 0, 0, 0))
 
 
+def cut_for(seconds: float):
+    """An action for test_solo_sitl.fly: the relay drops everything, both ways, for SECONDS of wall time."""
+    def cut(relay) -> None:
+        relay.cut = True
+        try:
+            time.sleep(seconds)
+        finally:
+            relay.cut = False
+    return cut
+
+
 def own_defaults(binary) -> Path | None:
     """The copter.parm of the ArduPilot tree ``binary`` was built in (TREE/build/sitl/bin/arducopter)."""
     path = Path(binary).resolve()

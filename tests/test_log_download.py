@@ -172,6 +172,36 @@ def test_no_log_is_asked_of_an_armed_vehicle(tmp_path, armed):
         assert v.log_requests == [] and not any(n == "LOG_REQUEST_LIST" for n, _ in v.received)
 
 
+def test_listings_lost_in_a_burst_are_asked_again_for_the_budget_not_six_times(tmp_path):
+    """Seen on 4.0.7 SITL at 30 % burst loss, 100 ms each way: six LOG_REQUEST_LISTs lost in a row, and the
+    flight's log was given up ("did not answer LOG_REQUEST_LIST (6 tries in 9 s)") with 300 s of budget left.
+    Here the listing that confirms the log's size (the second) and the six after it are lost: seven in a row.
+    (A later listing lost whole for LIST_WITHIN_S would keep the first: the log is there.)"""
+    import asyncio
+
+    from mission.cli.fetchlog import vehicle_log
+    from mission.vehicle.connect import open_link
+
+    served = random.Random(4).randbytes(20_000)
+
+    async def fetch(v):
+        link = await open_link(v.url, 10.0)
+        try:
+            await link.timesync()  # the round trip measured: the listing is asked again after four of them
+            async with asyncio.timeout(5.0):
+                while link.health.rtt_median_s is None:
+                    await asyncio.sleep(0.05)
+            return await vehicle_log(link, tmp_path, budget_s=30.0)
+        finally:
+            await link.close()
+
+    with LogVehicle(home=HOME, time_scale=10.0, logs={1: served}, log_rate=5000.0, deaf_lists=range(2, 9),
+                    timesync=True) as v:
+        got = asyncio.run(fetch(v))
+        assert v.log_lists >= 9, v.log_lists  # asked until the size was confirmed
+        assert got["complete"] and (tmp_path / "log1.BIN").read_bytes() == served, got
+
+
 def test_a_stall_mid_stream_is_waited_out_not_swept_over(tmp_path):
     """A stream that stops for a moment and goes on (a busy vehicle or ground station) is not over: 4.x drops a
     request that comes while it streams (3.x cuts the stream short for it), so sweeping early costs the rest of

@@ -16,20 +16,14 @@ from mission.flown import COLUMNS
 from sitl import SitlProcess
 from sitl.process import default_params
 from sitl_support import free_instance, free_udp_port, processes_in
-from sololink import solo_stand_in
+from sololink import cut_for, solo_stand_in
 from test_solo_sitl import CLI, START, built_in_plan, fly, mid_mission  # noqa: F401 (built_in_plan: a fixture)
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 LINK_CUT_S = 10.0
 
 
-def link_cut(relay) -> None:
-    """The relay drops everything, both ways, for LINK_CUT_S seconds."""
-    relay.cut = True
-    try:
-        time.sleep(LINK_CUT_S)
-    finally:
-        relay.cut = False
+link_cut = cut_for(LINK_CUT_S)  # the relay drops everything, both ways, for LINK_CUT_S seconds
 
 
 def test_a_link_cut_flight_is_judged_complete_from_the_downloaded_log(sitl_binary, built_in_plan, tmp_path):  # noqa: F811

@@ -4,13 +4,12 @@ time with a few probes, the report fills the gap from them, and fetch-log comple
 Skipped without a SITL binary; the figures are printed (``pytest -s``) for the docs."""
 import json
 import subprocess
-import time
 
 import pytest
 
 from sitl.linkloss import Channel
 from sitl_support import free_instance, free_udp_port, processes_in
-from sololink import solo_stand_in
+from sololink import cut_for, solo_stand_in
 from test_solo_sitl import CLI, START, built_in_plan, fly, mid_mission  # noqa: F401 (built_in_plan: a fixture)
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
@@ -22,13 +21,7 @@ BUDGET_S = 25.0
 SPEEDUP = 2.0
 
 
-def link_cut(relay) -> None:
-    """The relay drops everything, both ways, for LINK_CUT_S seconds."""
-    relay.cut = True
-    try:
-        time.sleep(LINK_CUT_S)
-    finally:
-        relay.cut = False
+link_cut = cut_for(LINK_CUT_S)  # the relay drops everything, both ways, for LINK_CUT_S seconds
 
 
 def test_the_cut_is_filled_from_the_log_parts_that_came_first(sitl_binary, built_in_plan, tmp_path):  # noqa: F811

@@ -44,7 +44,7 @@ async def vehicle_log(link, run_dir: Path, log_id: int | None = None, budget_s: 
     whose parts of the log come first. Returns run.json's ``log_download`` (``complete`` False with ``error``
     when it could not)."""
     from ..vehicle.link import LinkError
-    from ..vehicle.logdownload import download_log, settled_logs
+    from ..vehicle.logdownload import LIST_WITHIN_S, download_log, settled_logs
 
     if link.fresh_mode() is None:  # a link just opened: its next heartbeat tells
         try:
@@ -54,7 +54,8 @@ async def vehicle_log(link, run_dir: Path, log_id: int | None = None, budget_s: 
     if link.armed is not False or link.fresh_mode() is None:
         return _failed("the vehicle is not seen disarmed (ArduPilot serves its logs on the ground, disarmed)")
     try:
-        entries = await settled_logs(link)
+        # the listing may take as long as the budget: over a poor link a listing lost is not a log lost
+        entries = await settled_logs(link, within_s=max(LIST_WITHIN_S, budget_s or 0.0))
         if not entries:
             return _failed("the vehicle offered no log (no LOG_ENTRY answered LOG_REQUEST_LIST)")
         chosen = [e for e in entries if log_id is None or e["id"] == log_id]

@@ -38,7 +38,9 @@ MERGE_CHUNKS, MERGE_MAX_CHUNKS = 4, 12  # holes closer than 4..12 chunks (by wha
 MAX_COPIES = 3  # a short sweep's requests sent up to this many times over (see copies())
 SPACING_MARGIN = 1.05  # a request's stream is given 5 % more than the measured rate says before the next one
 SETTLE_S = 1.0  # between two listings that must agree on the newest log's size
-LIST_TRIES, LIST_RETRY_S = 6, 1.5  # LOG_REQUEST_LIST asked again while no LOG_ENTRY answers (a vehicle with no log says so)
+LIST_WITHIN_S = 9.0  # LOG_REQUEST_LIST asked again for this long while no LOG_ENTRY answers (a vehicle with
+# no log says so); after a flight, for as long as the log budget (at 30 % burst loss a Solo-like link lost
+# six listings in a row, 1.5 s apart, on 4.0.7 SITL)
 PROGRESS_EVERY_S = 2.0
 # The parts covering telemetry gaps first (_gaps_first): the head asked for in this many bytes, doubled until its FMT
 # messages end (HEAD_TRIES times at most); probe windows of a few chunks (each asked up to PROBE_TRIES times while
@@ -129,15 +131,16 @@ class Ranges:
         return self._received
 
 
-async def list_logs(link: Link, tries: int = LIST_TRIES) -> list[dict]:
+async def list_logs(link: Link, within_s: float = LIST_WITHIN_S) -> list[dict]:
     """Every log the vehicle offers (LOG_ENTRY fields: id, size, time_utc), oldest first; [] if it has none.
-    LOG_REQUEST_LIST is asked again (``tries`` in all, LIST_RETRY_S apart) while no LOG_ENTRY answers, and
+    LOG_REQUEST_LIST is asked again (every ``link.retry_s()``, for ``within_s``) while no LOG_ENTRY answers, and
     the entries a lossy link dropped are asked for by id; LogDownloadError names the request and the tries
     when none ever came."""
     entries: dict[int, dict] = {}
     num_logs, last_id = None, None
+    tries, t0 = 0, time.monotonic()
     with link.listen("LOG_ENTRY") as q:
-        for _ in range(tries):
+        while tries == 0 or time.monotonic() - t0 < within_s:
             if num_logs is None:
                 await link.send("LOG_REQUEST_LIST", {**_target(link), "start": 0, "end": 0xFFFF})
             else:
@@ -145,7 +148,8 @@ async def list_logs(link: Link, tries: int = LIST_TRIES) -> list[dict]:
                 if not missing:
                     break
                 await link.send("LOG_REQUEST_LIST", {**_target(link), "start": missing[0], "end": missing[-1]})
-            deadline = time.monotonic() + LIST_RETRY_S
+            tries += 1
+            deadline = time.monotonic() + link.retry_s()
             while time.monotonic() < deadline:
                 try:
                     async with asyncio.timeout(max(0.05, deadline - time.monotonic())):
@@ -159,19 +163,26 @@ async def list_logs(link: Link, tries: int = LIST_TRIES) -> list[dict]:
                 if len(entries) >= num_logs:
                     return [entries[k] for k in sorted(entries)]
     if num_logs is None:
-        raise LogDownloadError(f"the vehicle did not answer LOG_REQUEST_LIST ({tries} tries in {tries * LIST_RETRY_S:g} s)")
+        raise LogDownloadError(f"the vehicle did not answer LOG_REQUEST_LIST ({tries} tries in "
+                               f"{time.monotonic() - t0:.0f} s)")
     return [entries[k] for k in sorted(entries)]
 
 
-async def settled_logs(link: Link, settle_s: float = SETTLE_S, tries: int = 5) -> list[dict]:
+async def settled_logs(link: Link, settle_s: float = SETTLE_S, tries: int = 5,
+                       within_s: float = LIST_WITHIN_S) -> list[dict]:
     """:func:`list_logs` until the newest log's size stops changing (ArduPilot writes out its buffer for a
-    moment after disarming, and a LOG_ENTRY's size is the size when it was sent)."""
-    entries = await list_logs(link)
+    moment after disarming, and a LOG_ENTRY's size is the size when it was sent). The first listing is asked
+    for ``within_s``; a later one that a lossy link loses whole (for LIST_WITHIN_S) keeps the last: the log is
+    there, only its last second's size is not confirmed."""
+    entries = await list_logs(link, within_s)
     for _ in range(tries):
         if not entries:
             return entries
         await asyncio.sleep(settle_s)
-        again = await list_logs(link)
+        try:
+            again = await list_logs(link)
+        except LogDownloadError:
+            return entries
         if again and again[-1] == entries[-1]:
             return again
         entries = again
