@@ -263,6 +263,18 @@ class PathProblem:
                                                  *prism_grid(sc, self._prisms, self.grid_cell).args)
                            if grid and self._prisms is not None and polygons.AVAILABLE else None)
 
+    def feasibility_first_twin(self) -> PathProblem:
+        """This problem with ``feasibility_first`` (what dataclasses.replace gives), sharing its arrays and grids,
+        which do not depend on it, instead of building them again (on a town's map 0.1-0.2 s; the polish of a run
+        whose least cost collided, mstlbo.optimise.restarts)."""
+        if self.feasibility_first:
+            return self
+        import copy
+
+        twin = copy.copy(self)
+        object.__setattr__(twin, "feasibility_first", True)
+        return twin
+
     @property
     def indexed(self) -> bool:
         """Whether the cost visits only the obstacles near each segment (the grids, CostGrid)."""

@@ -222,7 +222,9 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
     t0 = time.perf_counter()
     # Where a route starts a run from a collision-free path, the runs from random paths that evaluate no
     # penalty-free one in GIVE_UP_SHARE of theirs stop: they could only matter by beating a run that has one.
-    give_up = GIVE_UP_SHARE if any(check_path(problem.scenario, problem.paths(r[None])[0]).feasible for r in routes) else None
+    # (Without runs from random paths, as on a map with a feasible path known, nothing is checked: none would stop.)
+    give_up = GIVE_UP_SHARE if random_runs and any(check_path(problem.scenario, problem.paths(r[None])[0]).feasible
+                                                   for r in routes) else None
     if not random_runs and not routes:
         raise ValueError("random_runs=False needs routes to start from")
     explored = _independent_runs(algorithm, problem, explore_fes, seed, runs, progress, routes, options, workers, give_up,
@@ -239,7 +241,7 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
         x0[0] = start.x  # the path itself, unperturbed: the polish can only improve on it
         # A run whose least cost collided (a tree line whose safe ranges overlap: the paper's penalty
         # for the overlap is less than the detour) is polished feasibility first, or it slides back in.
-        target = replace(problem, feasibility_first=True) if start.fallback else problem
+        target = problem.feasibility_first_twin() if start.fallback else problem
         jobs.append((target, share, stream, {**popts, "init": x0}))
     # The polishes placed after what the exploring runs spent (their share where none stopped early).
     polished = _placed_runs(algorithm, jobs, sum(r.fes for r in explored), sum(r.iterations for r in explored), ranked[0].cost,

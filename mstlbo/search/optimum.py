@@ -146,6 +146,7 @@ def optimum(scenario: Scenario, method: str = "auto", bound: float = math.inf, k
     # not known yet is bounded below by hypot(L2(t_{j+1}), V(t_i)); the highest run that the bound does
     # not rule out is searched at its top, which settles the plateau under it.
     found = {}  # k -> (L2(t_k), its pieces, the densified polyline, segments crossing, highest ceiling crossed)
+    ceilings = {}  # k -> the highest ceiling each segment of found[k]'s polyline crosses (segment_ceilings)
     known = [None] * len(ts)  # known[j] = k: L2(t_j) is found[k]'s
 
     ahead = None
@@ -169,7 +170,8 @@ def optimum(scenario: Scenario, method: str = "auto", bound: float = math.inf, k
             if on_level is not None:
                 on_level(ts[k], length, pcs)
             dense = _densified(_polyline(pcs, start, goal))
-            enter, top = _crossings(dense, scenario, ts[k])
+            ceilings[k] = segment_ceilings(dense, scenario, ts[k])
+            enter, top = _crossed(ceilings[k])
             found[k] = (length, pcs, dense, enter, top)
             low = 0 if top == -math.inf else bisect.bisect_left(ts, top)
         for j in range(low, k + 1):
@@ -181,7 +183,7 @@ def optimum(scenario: Scenario, method: str = "auto", bound: float = math.inf, k
 
     visit(len(ts) - 1, (length2d, pieces))
     if levels_ahead and math.isfinite(bound) and found[len(ts) - 1][2] is not None:
-        ahead = _LevelsAhead.start(search, scenario, ts, found[len(ts) - 1][2])
+        ahead = _LevelsAhead.start(search, ts, ceilings[len(ts) - 1])
     try:
         _branch_and_bound(ts, found, known, value, climb, visit)
     finally:
@@ -206,7 +208,7 @@ def optimum(scenario: Scenario, method: str = "auto", bound: float = math.inf, k
 
 def _remember(scenario, method, bound, t, answer) -> None:
     """The shared search's answer at t is ``answer`` (found by _LevelsAhead's process), as if searched here."""
-    entry = _SEARCHES.get((geometry_key(scenario), method, bound))
+    entry = _entry(scenario, method, bound)
     if entry is not None and t not in entry[1]:
         entry[1][t] = answer
 
@@ -224,14 +226,15 @@ class _LevelsAhead:
         self.pid, self.fd, self.buf, self.got, self.current = pid, fd, b"", {}, None
 
     @classmethod
-    def start(cls, search, scenario, ts, dense):
+    def start(cls, search, ts, ceil):
+        """Forked where there are levels to guess; ``ceil``: segment_ceilings of the top level's densified path (as
+        the branch and bound measured it)."""
         import os
         import pickle
         import sys
 
         if not sys.platform.startswith("linux"):
             return None
-        ceil = segment_ceilings(dense, scenario, ts[-1])
         crossed = sorted(set(ceil[np.isfinite(ceil)].tolist()), reverse=True)
         wanted = [ts[i - 1] for i in (bisect.bisect_left(ts, c) for c in crossed) if i > 0]
         wanted = list(dict.fromkeys(wanted))[1:]  # the first is this process's next
@@ -265,14 +268,19 @@ class _LevelsAhead:
 
     def _read(self, block: bool) -> bool:
         """Read what the searcher wrote (waiting for something where ``block``); False once it has ended."""
-        import os
-        import pickle
         import select
 
         if self.fd is None:
             return False
         if not select.select([self.fd], [], [], None if block else 0.0)[0]:
             return True
+        return self._consume()
+
+    def _consume(self) -> bool:
+        """One read of what the searcher wrote (the pipe is ready), its whole items taken; False once it has ended."""
+        import os
+        import pickle
+
         chunk = os.read(self.fd, 1 << 20)
         if not chunk:
             os.close(self.fd)
@@ -292,7 +300,7 @@ class _LevelsAhead:
     def answer(self, t):
         """The searcher's answer at t ((length, pieces) or a ValueError), waiting where it is searching t now; None
         where it has not searched t and is not searching it."""
-        while self._read(False) and self.fd is not None and select_ready(self.fd):
+        while self.fd is not None and select_ready(self.fd) and self._consume():
             pass
         while t not in self.got and self.current == t and self._read(True):
             pass
@@ -365,9 +373,25 @@ _SEARCHES: dict = {}
 _SEARCHES_KEEP = 4
 
 
+# The digests geometry_key computed, by the scenario's id while it lives (a town's takes 10-40 ms, and the corridor, the
+# searches and the branch and bound ask it of the same scenario a dozen times).
+_KEYS: dict = {}
+
+
 def geometry_key(sc: Scenario) -> str:
     """A digest of what the 2D optima depend on: start, goal, area, obstacles, heights, margin and band (not the
-    waypoint count)."""
+    waypoint count); computed once per scenario object (a Scenario is frozen; its arrays are never written)."""
+    import weakref
+
+    got = _KEYS.get(id(sc))
+    if got is not None and got[0]() is sc:
+        return got[1]
+    key = _digest(sc)
+    _KEYS[id(sc)] = (weakref.ref(sc, lambda _, i=id(sc): _KEYS.pop(i, None)), key)
+    return key
+
+
+def _digest(sc: Scenario) -> str:
     import hashlib
 
     h = hashlib.sha1()
@@ -380,6 +404,11 @@ def geometry_key(sc: Scenario) -> str:
         h.update(np.array([q.height], float).tobytes())
         h.update(b"/")
     return h.hexdigest()
+
+
+def _entry(scenario: Scenario, method: str, bound: float):
+    """The shared search of (scenario's geometry, method, bound) and its answered levels, or None (shared_search)."""
+    return _SEARCHES.get((geometry_key(scenario), method, bound))
 
 
 def shared_search(scenario: Scenario, method: str = "auto", bound: float = math.inf):
@@ -424,7 +453,7 @@ KNOWN_FIRST_SHARE = 0.05
 def _tighten_first(scenario: Scenario, method: str, bound: float, top_level: float) -> None:
     """Tighten the shared indexed search's bound (key: scenario, method, bound) to the shortest feasible path found
     by weighted searches at the top level (KNOWN_FIRST_WEIGHTS), where nothing was searched on it yet."""
-    entry = _SEARCHES.get((geometry_key(scenario), method, bound))
+    entry = _entry(scenario, method, bound)
     graph = None if entry is None else getattr(entry[0], "__self__", None)  # the indexed search's Levels
     if graph is None or entry[1]:
         return
@@ -446,7 +475,7 @@ def _tighten_first(scenario: Scenario, method: str, bound: float, top_level: flo
 def tightened(scenario: Scenario, method: str = "auto", bound: float = math.inf) -> float | None:
     """The bound the shared search for (scenario, method, bound) was tightened to (_tighten_first), or None where
     it was not: a level it found no path at was then none shorter than a feasible path known."""
-    entry = _SEARCHES.get((geometry_key(scenario), method, bound))
+    entry = _entry(scenario, method, bound)
     graph = None if entry is None else getattr(entry[0], "__self__", None)
     return graph.bound if graph is not None and graph.bound < bound else None
 
@@ -462,7 +491,7 @@ def forget_tightened() -> None:
 def searched(scenario: Scenario, method: str = "auto", bound: float = math.inf) -> dict:
     """The levels shared_search has searched for ``scenario``'s geometry: t -> (L2(t), pieces), or the
     ValueError it raised (mstlbo.search.corridor checks every one against its bound)."""
-    entry = _SEARCHES.get((geometry_key(scenario), method, bound))
+    entry = _entry(scenario, method, bound)
     return {} if entry is None else dict(entry[1])
 
 
@@ -548,25 +577,38 @@ def _length3(path) -> float:
 def _crossings(path: np.ndarray, scenario: Scenario, t: float):
     """(S,) which segments of the polyline enter (in plan, within OVERFLY_CLEARANCE) the safe range
     of an obstacle whose ceiling is at most ``t``, and the highest such ceiling they meet."""
-    ceil = segment_ceilings(path, scenario, t)
+    return _crossed(segment_ceilings(path, scenario, t))
+
+
+def _crossed(ceil: np.ndarray):
+    """_crossings from the polyline's segment_ceilings."""
     enter = np.isfinite(ceil)
     return enter, float(ceil.max()) if enter.any() else -math.inf
 
 
 def segment_ceilings(path: np.ndarray, scenario: Scenario, t: float) -> np.ndarray:
     """(S,) per segment of the polyline, the highest ceiling among the obstacles of ceilings up to ``t`` whose safe
-    range it enters in plan (within OVERFLY_CLEARANCE); -inf where it enters none."""
+    range it enters in plan (within OVERFLY_CLEARANCE); -inf where it enters none. A pole's distance is measured
+    only to the segments that come within the largest reach of it (_near_pairs: the others cannot enter its safe
+    range), each as segment_axis_distance measures it over the whole polyline."""
     import types
 
     m = scenario.safety_margin
     out = np.full(len(path) - 1, -math.inf)
-    poles = np.nonzero(scenario.heights + m <= t)[0]
-    poles = poles[_near_path(path, scenario.centers[poles], scenario.safe_radii[poles] + OVERFLY_CLEARANCE)]
-    if len(poles):
+    heights = scenario.heights
+    poles = np.nonzero(heights + m <= t)[0]
+    if len(poles) and len(path) > 1:
+        reach = scenario.safe_radii[poles] + OVERFLY_CLEARANCE
+        centers = scenario.centers[poles]
+        seg, disc = _near_pairs(path, centers, reach)
         flat = np.column_stack([path[:, :2], np.zeros(len(path))])
-        d = segment_axis_distance(flat[:-1], flat[1:], scenario.centers[poles], np.full(len(poles), np.inf))
-        hit = d < (scenario.safe_radii[poles] + OVERFLY_CLEARANCE)
-        out = np.maximum(out, np.where(hit, (scenario.heights[poles] + m)[None], -math.inf).max(axis=1))
+        order = np.argsort(disc, kind="stable")
+        seg, disc = seg[order], disc[order]
+        cuts = np.flatnonzero(np.diff(disc)) + 1
+        for s, k in zip(np.split(seg, cuts), disc[np.concatenate([[0], cuts])] if len(disc) else ()):
+            d = segment_axis_distance(flat[s], flat[s + 1], centers[k:k + 1], np.full(1, np.inf))[:, 0]
+            s = s[d < reach[k]]
+            out[s] = np.maximum(out[s], heights[poles[k]] + m)
     walls = [q for q in scenario.polygons if q.height + m <= t]
     walls = [walls[k] for k in _near_prisms(path, walls, m + OVERFLY_CLEARANCE)]
     if walls:
@@ -576,17 +618,44 @@ def segment_ceilings(path: np.ndarray, scenario: Scenario, t: float) -> np.ndarr
     return out
 
 
+# _near_pairs queries the STRtree with runs of this many consecutive segments (one linestring each): a densified
+# path's thousands of short segments as one geometry each cost more to make than to query.
+NEAR_RUN = 16
+
+
+def _near_pairs(path: np.ndarray, centers: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(segments, discs): every pair of a segment of the 2D polyline (two points or more) and a disc (centers, reach)
+    that come within the largest reach of each other, and some more (then checked exactly by the caller). Found with a
+    shapely STRtree of the discs' centres, queried with runs of NEAR_RUN consecutive segments: a disc within that
+    reach of a run is paired with each of its segments. The discs paired are those the polyline comes within that
+    reach of (_near_path)."""
+    import shapely
+
+    n = len(path) - 1
+    if not len(reach) or n < 1:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    tree = shapely.STRtree(shapely.points(centers))
+    first = np.arange(0, n, NEAR_RUN)
+    points = np.minimum(first + NEAR_RUN, n) - first + 1  # each run's points, its last shared with the next run
+    at = np.repeat(first - (np.cumsum(points) - points), points) + np.arange(int(points.sum()))
+    runs = shapely.linestrings(path[at, :2], indices=np.repeat(np.arange(len(first)), points))
+    run, disc = tree.query(runs, predicate="dwithin", distance=float(reach.max()))
+    each = points[run] - 1
+    seg = np.repeat(first[run] - (np.cumsum(each) - each), each) + np.arange(int(each.sum()))
+    return seg.astype(np.int64), np.repeat(disc, each).astype(np.int64)
+
+
 def _near_path(path: np.ndarray, centers: np.ndarray, reach: np.ndarray) -> np.ndarray:
-    """Indices of the discs (centers, reach) that the 2D polyline comes within reach of, found with a
-    shapely STRtree (then checked exactly by the caller): a map's thousands of trees, a path's few."""
+    """Indices of the discs (centers, reach) that the 2D polyline comes within the largest reach of, ascending
+    (then checked exactly by the caller)."""
     import shapely
 
     if not len(reach):
         return np.zeros(0, np.int64)
+    if len(path) > 1:
+        return np.unique(_near_pairs(path, centers, reach)[1])
     tree = shapely.STRtree(shapely.points(centers))
-    idx = tree.query(shapely.LineString(path[:, :2]) if len(path) > 1 else shapely.Point(path[0, :2]),
-                     predicate="dwithin", distance=float(reach.max()))
-    return np.sort(idx)
+    return np.sort(tree.query(shapely.Point(path[0, :2]), predicate="dwithin", distance=float(reach.max())))
 
 
 def _shortest_among(scenario: Scenario, poles: np.ndarray, prisms_kept: np.ndarray, method: str = "auto"):
