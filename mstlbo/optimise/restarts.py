@@ -91,6 +91,10 @@ class Alongside:
         except Exception as exc:  # noqa: BLE001 - handed to value()'s caller, as if fn had run there
             return ("error", exc)
 
+    def computed(self) -> bool:
+        """Whether a worker has computed it (value() then only hands it over)."""
+        return self._outcome is not None
+
     def value(self):
         if self._outcome is None:
             self._outcome = self.run()

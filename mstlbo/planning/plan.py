@@ -9,7 +9,7 @@ from pathlib import Path
 from ..search import corridor
 from ..optimise.algorithms import ALGORITHMS
 from ..optimise.budget import DEFAULT_MAX_FES, OptimizeResult
-from ..world.export import plan_document, write_plan
+from ..world.export import encoded_ahead, plan_document, scenario_json, write_plan
 from ..search.optimum import Optimum
 from ..search.optimum import optimum as reference_optimum
 from ..cost.problem import PathProblem, Weights, check_path
@@ -233,15 +233,19 @@ def plan_scenario(scenario: Scenario, options: PlanOptions = PlanOptions()) -> P
         lane = corridor.corridor(planning)
         # Where the runs can start from the best known path, the map cut to the ellipse of its length; else the whole.
         follows = corridor.follows(lane, planning.n_waypoints)
+        # plan.json's scenario (a town's 2.3 MB of indented JSON, 0.1-0.2 s) encoded by the first worker free beside the
+        # polishes, where they run side by side (on the towns one of them outlasts the other by a second or more).
+        encoded = Alongside(lambda: scenario_json(scenario))
         problem, result = optimise(corridor.with_waypoints(lane.planning if follows else planning, planning.n_waypoints),
                                    o.algorithm, o.seed, o.max_fes, o.collision, progress=o.progress, restarts=o.restarts,
                                    polish=o.polish, routes=o.routes, workers=o.workers, seeds=lambda p: corridor.seeds(lane, p),
-                                   stall=MAP_STALL, random_runs=corridor.random_runs(lane, planning.n_waypoints))
+                                   stall=MAP_STALL, random_runs=corridor.random_runs(lane, planning.n_waypoints),
+                                   alongside=encoded)
         feas = check_path(planning, result.path)
         result = replace(result, feasible=feas.feasible, min_clearance=feas.min_clearance)
         opt = lane.optimum
     else:
-        lane = None
+        lane = encoded = None
         # The reference optimum (it does not depend on the plan) is computed by a worker beside the polish
         # runs, where they run side by side (the slower polish leaves a core waiting); else here, after.
         reference = Alongside(lambda: reference_optimum(planning))
@@ -253,6 +257,11 @@ def plan_scenario(scenario: Scenario, options: PlanOptions = PlanOptions()) -> P
         except ValueError:
             opt = None  # no collision-free path exists at all; the plan will say feasible: false
     doc = plan_document(scenario, result, opt, o.collision, problem.weights)
+    if encoded is not None and encoded.computed():  # (else it was not computed beside: write_plan encodes it)
+        try:
+            encoded_ahead(doc["scenario"], *encoded.value())
+        except Exception:  # noqa: BLE001 - encoded where written, as before
+            pass
     if lane is not None:
         doc["known_path"] = corridor.describe(lane, problem, result, MAP_STALL)
     doc["flight_allowance_m"] = o.allowance

@@ -80,15 +80,18 @@ def ellipse_box(scenario, bound: float) -> tuple[np.ndarray, np.ndarray]:
 def cut(scenario, bound: float):
     """``scenario`` cut down to E(bound) (the module docstring): the poles whose safe disc and the prisms
     whose footprint's bounding circle grown by the margin can meet it, in the area clipped to its box."""
+    from ..cost.polygons import _footprints
+
     s, g = scenario.start[:2], scenario.goal[:2]
     c, r = scenario.centers.reshape(-1, 2), scenario.safe_radii
     poles = np.hypot(*(c - s).T) + np.hypot(*(c - g).T) - 2.0 * r <= bound
     prisms = []
-    for q in scenario.polygons:
-        xy = np.asarray(q.xy, float)
-        mid = 0.5 * (xy.min(axis=0) + xy.max(axis=0))
-        rho = float(np.hypot(*(xy - mid).T).max()) + scenario.safety_margin
-        prisms.append(math.hypot(*(mid - s)) + math.hypot(*(mid - g)) - 2.0 * rho <= bound)
+    if scenario.polygons:
+        # Each footprint's bounding circle (its box's centre, the farthest vertex), as prism_gap_bounds keeps them per
+        # polygon tuple (the whole map's: its final check finds them there).
+        _, mid, rho, _ = _footprints(scenario.polygons)
+        rho = (rho + scenario.safety_margin).tolist()
+        prisms = [math.hypot(*a) + math.hypot(*b) - 2.0 * q <= bound for a, b, q in zip((mid - s).tolist(), (mid - g).tolist(), rho)]
     lower, upper = ellipse_box(scenario, bound)
     return replace(scenario, obstacles=tuple(o for o, k in zip(scenario.obstacles, poles) if k),
                    polygons=tuple(q for q, k in zip(scenario.polygons, prisms) if k), lower=lower, upper=upper)

@@ -102,7 +102,44 @@ def plan_document(scenario: Scenario, result, optimum=None, collision: str = "se
 
 
 def write_plan(path: str | Path, document: dict) -> None:
-    atomic_write(path, json.dumps(document, indent=2, allow_nan=False) + "\n")
+    atomic_write(path, plan_json(document))
+
+
+def plan_json(document: dict) -> str:
+    """``document`` as plan.json holds it: ``json.dumps(document, indent=2)`` and a newline. Where its ``scenario`` part
+    was encoded ahead (encoded_ahead) and its compact JSON is still the one that text was made with, that text is
+    spliced in at its indentation (the same bytes: the pure-Python indented encoder took 0.1-0.2 s for a town's 2.3 MB
+    scenario, on the command's way to its files), else the part is encoded here."""
+    part = document.get("scenario") if isinstance(document, dict) else None
+    got = _AHEAD.get(id(part))
+    if got is not None and got[0] is part and json.dumps(part, allow_nan=False) == got[2]:
+        head = json.dumps({**document, "scenario": _MARK}, indent=2, allow_nan=False)
+        mark = json.dumps(_MARK)
+        if head.count(mark) == 1:  # (JSON strings hold no raw newline: every line of the part moves in by 2)
+            return head.replace(mark, got[1].replace("\n", "\n  ")) + "\n"
+    return json.dumps(document, indent=2, allow_nan=False) + "\n"
+
+
+# Parts of plan documents encoded ahead: id -> (the part, its indented JSON at the top level, its compact JSON), the last
+# few (mstlbo.planning.plan: a map's scenario, encoded by a process beside the plan's polishes).
+_AHEAD: dict = {}
+_AHEAD_KEEP = 2
+_MARK = "\x00plan-and-fly: the scenario\x00"
+
+
+def scenario_json(scenario: Scenario) -> tuple[str, str]:
+    """plan.json's ``scenario`` part (Scenario.to_dict) as encoded_ahead takes it: its indented JSON, as json.dumps
+    writes it at the top level, and its compact JSON (what plan_json compares)."""
+    part = scenario.to_dict()
+    return json.dumps(part, indent=2, allow_nan=False), json.dumps(part, allow_nan=False)
+
+
+def encoded_ahead(part: dict, text: str, compact: str) -> None:
+    """``part`` (a plan document's ``scenario``) was encoded ahead as ``text`` (indented) and ``compact``
+    (scenario_json): plan_json splices the text in while the part's compact JSON is ``compact``."""
+    _AHEAD[id(part)] = (part, text, compact)  # (the part kept: its id is not reused while it is here)
+    while len(_AHEAD) > _AHEAD_KEEP:
+        _AHEAD.pop(next(iter(_AHEAD)))
 
 
 def load_plan(path: str | Path) -> tuple[dict, Scenario, np.ndarray]:
