@@ -115,3 +115,23 @@ def test_a_structure_near_the_area_s_edge_is_scanned_the_flight_allowance_inside
     north = [ph for ph in scan.photos if ph.position[1] > 17.0 and 15.0 <= ph.position[0] <= 27.0]
     assert north and all(ph.distance_m < insp.spacing.standoff for ph in north)  # from nearer, not dropped
     assert any("outside the area less the 0.5 m flight allowance" in n for n in scan.notes), scan.notes
+
+
+def test_a_mast_s_foot_behind_trees_is_photographed_from_clear_positions_round_nearer_and_lower():
+    """Issue 31's forest mast (seed 31101: 94.4 % of the asked side as planned): trees inside the standoff's circle
+    hide the mast's foot from every layer photo, and their safe ranges hold photos off the line that would see it.
+    Photos added where the judgement's own camera model finds the asked side unseen at the asked GSD, from clear
+    positions round the axis, nearer and lower, cover it (86.1 % as planned on the old code), every photo outside
+    every safe range and held in the band, and still 97 % with every photo taken 0.5 m and 1.5 degrees off."""
+    from test_inspection_scenes import _photos_outside_every_safe_range
+
+    sc = scene(obstacles=[(20.0, 0.0, 0.5, 9.0), (20.0, 3.8, 1.0, 14.0), (15.0, 0.0, 1.0, 7.0)], band=(2.0, 20.0))
+    planned, planning = _planned(sc, {"targets": [{"obstacle": 0}], "camera": "gopro-hero4", "gsd_cm": 0.35})
+    doc = planned.document
+    _photos_outside_every_safe_range(doc, planning, held=FAST.allowance)
+    for d, least in ((doc, 0.98), (_off(doc, 3), 0.97)):
+        (side,) = plan_coverage(d, planned.scenario, planning)
+        assert side.asked_share >= least, side.to_dict()
+    assert any("added where the layers' photos leave parts of its side unseen" in n for n in planned.notes)
+    near = [p for p in doc["inspection"]["photos"] if p["distance_m"] < doc["inspection"]["standoff_m"] - 1e-6]
+    assert near and all(p["expected_gsd_cm_px"] < 0.35 for p in near)  # nearer: finer than asked

@@ -31,8 +31,8 @@ from ..cost.problem import clearance_check
 from ..world.errors import ScenarioError
 from ..world.scenario import Scenario
 from .camera import Spacing, even_centres
-from .surface import (FLIGHT_POINTING_DEG, FLIGHT_POSITION_M, GSD_TOLERANCE, edge_margin, edge_tilt_deg, frame_reach,
-                      plan_gsd_limit, wall_ratio)
+from .surface import (FLIGHT_POINTING_DEG, FLIGHT_POSITION_M, GSD_TOLERANCE, edge_margin, edge_tilt_deg,
+                      frame_reach, plan_gsd_limit, wall_ratio)
 from .surface import cylinder_half_angle as _cylinder_gsd_half_angle
 from .targets import Target
 
@@ -243,15 +243,18 @@ def cylinder_seen_half_angle(radius: float, spacing: Spacing) -> float:
     return lo
 
 
-def cylinder_half_angle(radius: float, spacing: Spacing) -> float:
+def cylinder_half_angle(radius: float, spacing: Spacing, pitch_deg: float = 0.0, reach: float = 0.0) -> float:
     """Half the angle (radians, about the axis) of a cylinder of ``radius`` that one photo covers at the asked GSD,
     with the flight's margin: the surface's GSD (the pixel's longer side there, surface.pixel_gsd_cm) grows round the
     curve, so the angle ends where it reaches the judgement's limit (GSD_TOLERANCE x asked) from the planned position
     or from any FLIGHT_POSITION_M away from it, on the rows up to halfway to the next layer, inside the frame less
-    FLIGHT_POINTING_DEG; never more than one photo sees."""
+    FLIGHT_POINTING_DEG; never more than one photo sees. A top or bottom layer (``pitch_deg``) covers its rows out to
+    the asked top or bottom too, ``reach`` above the camera (below: negative): its photos nearer together, so that
+    the face's edge is covered between them (issue 31's forest mast: the strip under the asked top, midway between
+    the top layer's photos, was seen at 1.25-1.26 x the asked GSD)."""
     r, d = radius, spacing.standoff
     a = _cylinder_gsd_half_angle(spacing.camera, r, d, GSD_TOLERANCE * spacing.gsd_cm, 0.5 * spacing.layer,
-                                 FLIGHT_POSITION_M, FLIGHT_POINTING_DEG)
+                                 FLIGHT_POSITION_M, FLIGHT_POINTING_DEG, pitch_deg, reach)
     return max(min(a, cylinder_seen_half_angle(r, spacing)), 0.05)
 
 
@@ -467,6 +470,198 @@ def _fill_hidden_pole(planning: Scenario, target: Target, spacing: Spacing, z: f
     return sorted([*photos, *(float(ang[order[j]]) for j in added)])
 
 
+# The fill of what a pole's layers leave unseen by the judgement's own camera model (_fill_unseen_pole): the
+# candidate positions' angles round the axis, their distances to the axis as shares of the standoff's circle (down
+# to just outside the pole's own safe range), the altitude step, and the least a photo must add (a share of the
+# asked samples: a 4 s hold for a sliver is not worth it).
+UNSEEN_ANGLES = 72
+UNSEEN_RADII = (1.0, 0.8, 0.6, 0.45, 0.3)
+UNSEEN_Z_STEP = 2.0
+UNSEEN_MIN_SHARE = 0.002
+BOUND_SLACK = 1.0  # the cheap bound's slack over the judgement's GSD limit (_unseen_bound)
+GIMBAL_UP_DEG = 20.0  # the simulated gimbal's MNT_ANGMAX_TIL (sitl/gimbal.py): the most a photo may pitch up
+
+
+def _margin_camera(camera):
+    """``camera`` with its frame shrunk by FLIGHT_POINTING_DEG on every side, its pixels kept: what a photo taken that
+    far off still sees of what it is planned to."""
+    f, e = camera.focal_length_mm, math.radians(FLIGHT_POINTING_DEG)
+    hx, hy = camera.half_fov
+    sw, sh = 2.0 * f * math.tan(hx - e), 2.0 * f * math.tan(hy - e)
+    return replace(camera, sensor_width_mm=sw, sensor_height_mm=sh,
+                   image_width_px=camera.image_width_px * sw / camera.sensor_width_mm,
+                   image_height_px=camera.image_height_px * sh / camera.sensor_height_mm)
+
+
+def _fill_unseen_pole(scan: Scan, spacing: Spacing, planning: Scenario) -> int:
+    """More photos round a pole where the scan's photos leave asked parts of its side unseen at the asked GSD by the
+    judgement's own camera model (mstlbo.inspection.surface: frames, sight lines past every obstacle, the pixel's
+    longer side on the surface), with the flight's margin (the frame less FLIGHT_POINTING_DEG, the GSD of a photo
+    FLIGHT_POSITION_M farther): the foot of a mast behind trees whose safe ranges hold the layers' photos out, and the
+    rows a top layer pitched up sees only near each photo. From the candidates (_unseen_candidates), greedily, the one
+    that adds the most, kept only where it still adds it taken FLIGHT_POSITION_M off along each axis (by the cheap
+    bound, _unseen_bound, near the model's own), until none adds UNSEEN_MIN_SHARE of the asked
+    samples; lazily, the bound standing for a candidate's gain until the model is asked. Each is put into the
+    flight where it lengthens it least along clear legs (_insert_photo). Returns how many were added."""
+    from .surface import covered as _covered, occluders, photo_view, sample_step, target_faces
+
+    target = scan.target
+    if target.kind != "pole" or scan.asked is None or not scan.photos:
+        return 0
+    cam, d, gsd = spacing.camera, spacing.standoff, spacing.gsd_cm
+    shrunk = _margin_camera(cam)
+    insp = {"targets": [target.to_dict()]}
+    w, h = spacing.footprint
+    z_top = planning.z_max + 0.5 * h
+    (face,) = [f for f in target_faces(insp, z_top, sample_step(insp, z_top, min(w, h))) if f.kind == "cylinder"]
+    lo, hi = scan.asked
+    sel = (face.v >= lo - 1e-9) & (face.v <= hi + 1e-9)
+    pts, nrm = face.points[sel], face.normals[sel]
+    if not len(pts):
+        return 0
+    cx, cy = target.center
+    big = target.radius + d
+    occ = occluders(planning, insp, z_top, ((cx - big - 1.0, cy - big - 1.0), (cx + big + 1.0, cy + big + 1.0)))
+
+    def sees(c, yaw, pitch, idx):
+        v = photo_view(shrunk, occ, pts[idx], nrm[idx], c, yaw, pitch)
+        far = np.linalg.norm(pts[idx] - c, axis=1)
+        return v.seen & _covered(v.gsd * (far + FLIGHT_POSITION_M) / far, gsd)
+
+    every = np.arange(len(pts))
+    done = np.zeros(len(pts), bool)
+    for ph in scan.photos:
+        done |= sees(np.asarray(ph.position, float), ph.yaw_deg, ph.pitch_deg, every)
+    need = max(1, math.ceil(UNSEEN_MIN_SHARE * len(pts)))
+    if (~done).sum() < need:
+        return 0
+    left = np.flatnonzero(~done)
+    cands = _unseen_candidates(target, spacing, planning, pts[left, 2])
+    if not cands:
+        return 0
+    poles = [o for o in _poles_near(planning, np.vstack([pts[:, :2], [c[:2] for c, *_ in cands]]), 0.0)
+             if not (abs(o.east - cx) < 1e-9 and abs(o.north - cy) < 1e-9)]
+    est = _unseen_bound(shrunk, gsd, cands, pts[left], nrm[left], poles)
+    # each candidate's row: the bound, then what the camera model gives (1), then what it gives taken off (2); each
+    # only on the points the row before holds (the model's own is near the bound and, where checked, within it)
+    state = np.zeros(len(cands), int)
+    todo = np.ones(len(left), bool)
+    value = est.sum(axis=1)  # what each row adds to what is left
+    added = 0
+    offsets = [np.array(v, float) * FLIGHT_POSITION_M for v in
+               ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))]
+    while True:
+        k = int(np.argmax(value))  # lazily: the bound until the model's own is the best
+        if value[k] < need:
+            break
+        c, yaw, pitch, dist = cands[k]
+        on = np.flatnonzero(est[k])
+        if state[k] == 0:
+            est[k, on] = sees(c, yaw, pitch, left[on])
+        elif state[k] == 1:  # what it still adds taken off (by the bound: it is near the model's own), kept only that
+            off = _unseen_bound(shrunk, gsd, [(c + o, yaw, pitch, dist) for o in offsets], pts[left[on]], nrm[left[on]], poles)
+            est[k, on] &= off.all(axis=0)
+            if _fits(planning, c) is not None:
+                est[k] = False
+        state[k] += 1
+        value[k] = int((est[k] & todo).sum())
+        if state[k] < 3:
+            continue
+        newly = est[k] & todo
+        todo &= ~newly
+        value -= est[:, newly].sum(axis=1)
+        layer = int(np.argmin(np.abs(np.asarray(scan.layers, float) - c[2]))) if scan.layers else 0
+        photo = Photo((float(c[0]), float(c[1]), float(c[2])), yaw, pitch, target.name, "side", layer, float(dist),
+                      cam.gsd_cm(float(dist)))
+        _insert_photo(scan, planning, photo)
+        added += 1
+    return added
+
+
+def _unseen_candidates(target: Target, spacing: Spacing, planning: Scenario, rows_z: np.ndarray) -> list:
+    """Where _fill_unseen_pole may add a photo of a pole's rows at heights ``rows_z``: [(position, yaw, pitch,
+    distance to the surface)], round the axis every UNSEEN_ANGLES-th of a turn, on circles from the standoff's in to
+    just outside the pole's own safe range, at the rows' altitudes (in UNSEEN_Z_STEP) held in the band, pitched
+    towards the nearest row where it lies beyond the band (whole degrees, at most GIMBAL_UP_DEG up), the camera
+    at the axis; only those outside every safe range (clear_points)."""
+    d, (cx, cy) = spacing.standoff, target.center
+    own = target.radius + planning.safety_margin + CLEAR_STEP
+    radii = sorted({max(own, target.radius + f * d) for f in UNSEEN_RADII}, reverse=True)
+    ang = 2.0 * math.pi * np.arange(UNSEEN_ANGLES) / UNSEEN_ANGLES
+    rows = np.unique(np.round(rows_z / UNSEEN_Z_STEP) * UNSEEN_Z_STEP)
+    cands = []
+    for z in np.unique(np.clip(rows, planning.z_min, planning.z_max)):
+        aim = rows[np.argmin(np.abs(rows - z))]
+        for rr in radii:
+            xy = np.column_stack([cx + rr * np.cos(ang), cy + rr * np.sin(ang)])
+            pitch = float(round(min(GIMBAL_UP_DEG, max(-90.0, math.degrees(math.atan2(aim - z, rr - target.radius))))))
+            for (x, y) in xy[clear_points(planning, xy, float(z))]:
+                cands.append((np.array([x, y, float(z)]), bearing(cx - x, cy - y), pitch, rr - target.radius))
+    return cands
+
+
+def _unseen_bound(camera, gsd: float, cands: list, pts: np.ndarray, nrm: np.ndarray, poles: list) -> np.ndarray:
+    """Per candidate (position, yaw, pitch, _) and point (C, N): inside its frame, facing it, and seen no coarser than
+    the judgement's limit with the flight's margin by the depth, the angle off the axis and the slant alone (BOUND_SLACK
+    over it), no trunk of ``poles`` on the sight line seen from above (below their tops): about what
+    surface.photo_view gives, cheaply, so that the fill evaluates only the candidates that might be the best."""
+    tx, ty = (math.tan(a) for a in camera.half_fov)
+    pixel = camera.sensor_width_mm / (camera.focal_length_mm * camera.image_width_px)  # radians per pixel
+    out = np.zeros((len(cands), len(pts)), bool)
+    for k0 in range(0, len(cands), 256):  # in blocks: C x N arrays
+        part = cands[k0:k0 + 256]
+        c = np.array([q[0] for q in part])
+        y, p = np.radians([q[1] for q in part]), np.radians([q[2] for q in part])
+        # surface.camera_frame's axes, written out for many cameras at once
+        fwd = np.column_stack([np.sin(y) * np.cos(p), np.cos(y) * np.cos(p), np.sin(p)])
+        right = np.column_stack([np.cos(y), -np.sin(y), np.zeros_like(y)])
+        up = np.column_stack([-np.sin(y) * np.sin(p), -np.cos(y) * np.sin(p), np.cos(p)])
+        v = pts[None, :, :] - c[:, None, :]
+        z = np.einsum("cnk,ck->cn", v, fwd)
+        rng = np.maximum(np.linalg.norm(v, axis=2), 1e-9)
+        facing = -np.einsum("cnk,nk->cn", v, nrm) / rng
+        ok = ((z > 1e-6) & (np.abs(np.einsum("cnk,ck->cn", v, right)) <= tx * z)
+              & (np.abs(np.einsum("cnk,ck->cn", v, up)) <= ty * z) & (facing > 1e-6))
+        # a square-on wall's GSD is the depth's anywhere in the frame; a slanting surface's grows as 1 / cos(slant)
+        est = 100.0 * z ** 2 / rng * pixel / np.maximum(facing, 1e-9) * (rng + FLIGHT_POSITION_M) / rng
+        ok &= est <= BOUND_SLACK * GSD_TOLERANCE * gsd
+        for o in poles:  # a trunk between, seen from above, below its top
+            e = np.array([o.east, o.north]) - c[:, :2]
+            dd = np.maximum(np.einsum("cnk,cnk->cn", v[..., :2], v[..., :2]), 1e-12)
+            t = np.clip(np.einsum("cnk,ck->cn", v[..., :2], e) / dd, 0.0, 1.0)
+            gap = np.hypot(t * v[..., 0] - e[:, None, 0], t * v[..., 1] - e[:, None, 1])
+            ok &= ~((gap < o.radius) & (c[:, None, 2] + t * v[..., 2] < o.height))
+        out[k0:k0 + len(part)] = ok
+    return out
+
+
+def _insert_photo(scan: Scan, planning: Scenario, photo: Photo) -> None:
+    """Put ``photo`` into the scan's flight where it lengthens it least: between two consecutive points (not before
+    the first or after the last: a transit's ends), or out from one and back to it, along legs outside every safe
+    range (clearance_check); where none is clear, the cheapest between two points (its legs are planned round where
+    the flight is assembled, mstlbo.inspection.tour)."""
+    p = np.asarray(photo.position, float)
+    pos = [np.asarray(q, float) for q, _ in scan.points]
+
+    def clear(a, b) -> bool:
+        return not clearance_check(planning, np.array([a, b]))[1]
+
+    best, fallback = None, None
+    for i in range(len(pos) - 1):
+        a, b = pos[i], pos[i + 1]
+        between = float(np.linalg.norm(a - p) + np.linalg.norm(p - b) - np.linalg.norm(a - b))
+        if fallback is None or between < fallback[0]:
+            fallback = (between, i, False)
+        if (best is None or between < best[0]) and clear(a, p) and clear(p, b):
+            best = (between, i, False)
+        back = 2.0 * float(np.linalg.norm(a - p))
+        if (best is None or back < best[0]) and clear(a, p):
+            best = (back, i, True)
+    _, i, out_and_back = best or fallback
+    here = scan.points[i][0]
+    scan.points[i + 1:i + 1] = [(tuple(photo.position), photo)] + ([(here, None)] if out_and_back else [])
+
+
 def _arc_step(d: float, keep: float) -> float:
     """The largest angle (radians) of a chord of a circle of radius ``d`` whose middle stays ``keep`` from the centre."""
     return 2.0 * math.acos(min(1.0, keep / d))
@@ -585,16 +780,17 @@ def _nearer(planning: Scenario, target: Target, spacing: Spacing, a, t, normal, 
 
 
 def _ring_pole(target: Target, spacing: Spacing, keep: float, planning: Scenario | None = None, z: float = 0.0,
-               z_next: float = math.inf, z_prev: float = -math.inf) -> list:
+               z_next: float = math.inf, z_prev: float = -math.inf, pitch: float = 0.0, reach: float = 0.0) -> list:
     """One layer round a pole, counter-clockwise from east: its photos, and chord points between them where a
     chord from one photo to the next would come nearer than ``keep`` to the axis. With ``planning``, a circle that
     runs into safe ranges at altitude ``z`` (trees round a mast) has its photos spread over each clear arc instead,
     covering it end to end (the chord points stay; those inside a safe range are dropped, and the legs between
-    the arcs planned round)."""
+    the arcs planned round). ``pitch``, ``reach``: a top or bottom layer's pitch and how far above it (below:
+    negative) the asked faces end (cylinder_half_angle)."""
     r, d = target.radius, spacing.standoff
     big = r + d
     cx, cy = target.center
-    half = cylinder_half_angle(r, spacing)
+    half = cylinder_half_angle(r, spacing, pitch, reach)
     # the front overlap of what neighbours see, and what each covers at the asked GSD touching the next's
     per = min(2.0 * cylinder_seen_half_angle(r, spacing) * (1.0 - spacing.front), 2.0 * half)
     n = max(3, math.ceil(2.0 * math.pi / per - 1e-9))
@@ -827,16 +1023,20 @@ def scan_target(target: Target, spacing: Spacing, planning: Scenario, entry_hint
     moved = 0
     rings = []
     for k, z in enumerate(layers):
+        # A pole's top and bottom layers cover its rows out to the asked top and bottom (_ring_pole)
+        edge = ({} if target.kind != "pole" else {"pitch": pitches[k], "reach": top - z} if k == len(layers) - 1
+                else {"pitch": pitches[k], "reach": bottom - z} if k == 0 else {})
+        plain = rotated(make(target, spacing, keep, **edge)) if edge else ring
         # The photos as if nothing stood in the way: those that cannot be taken are counted as dropped, and said.
-        for x, y, what in ring:
+        for x, y, what in plain:
             why = None if what is None else _fits(planning, (x, y, z))
             if why is not None:
                 dropped[why] = dropped.get(why, 0) + 1
         layer_ring = make(target, spacing, keep, planning, z, layers[k + 1] if k + 1 < len(layers) else math.inf,
-                          layers[k - 1] if k > 0 else -math.inf)
-        if layer_ring != ring:
+                          layers[k - 1] if k > 0 else -math.inf, **edge)
+        if layer_ring != plain:
             layer_ring = rotated(layer_ring)
-            nominal = {(round(x, 6), round(y, 6)) for x, y, what in ring if what is not None}
+            nominal = {(round(x, 6), round(y, 6)) for x, y, what in plain if what is not None}
             moved += sum(1 for x, y, what in layer_ring if what is not None and (round(x, 6), round(y, 6)) not in nominal)
         rings.append(layer_ring)
         candidates += _with_raised_runs(planning, [(x, y, what) for x, y, what in (layer_ring if k % 2 == 0 else layer_ring[::-1])],
@@ -881,6 +1081,10 @@ def scan_target(target: Target, spacing: Spacing, planning: Scenario, entry_hint
     if near:
         scan.notes.append(f"{target.name}: {len(near)} of its photo(s) nearer than the standoff (down to {min(near):.2f} m: a "
                           "finer GSD), where the line at the standoff lies outside the area")
+    unseen = _fill_unseen_pole(scan, spacing, planning)
+    if unseen:
+        scan.notes.append(f"{target.name}: {unseen} photo(s) added where the layers' photos leave parts of its side unseen "
+                          "at the asked GSD (round, nearer, above or below the trees' safe ranges in the way)")
     for why, count in dropped.items():
         why = why.replace("outside the area", f"outside the area{held}", 1)
         scan.notes.append(f"{target.name}: {count} photo(s) dropped: {why}")

@@ -460,16 +460,17 @@ def vertical_reach(camera: Camera, standoff: float, limit_ratio: float) -> float
 
 @lru_cache(maxsize=256)  # pure, and asked for every layer and every fill round a pole: a bisection over 19 views
 def cylinder_half_angle(camera: Camera, radius: float, standoff: float, limit_cm: float, dz: float = 0.0,
-                        error_m: float = 0.0, error_deg: float = 0.0) -> float:
+                        error_m: float = 0.0, error_deg: float = 0.0, pitch_deg: float = 0.0, reach: float = 0.0) -> float:
     """Half the angle (radians, about the axis) of a cylinder of ``radius`` that one photo covers from ``standoff``,
-    the camera level at the axis: the angle up to which the surface is inside the frame (its half view less
+    the camera level (or pitched ``pitch_deg``) at the axis: the angle up to which the surface is inside the frame (its half view less
     ``error_deg``), before the horizon (cos a = r / (r + d)), and seen at a GSD (pixel_gsd_cm, the pixel's longer side
     on the surface) no coarser than ``limit_cm``, at the camera's altitude and ``dz`` above and below it (the rows up
     to the next layer's), from the planned position and from any ``error_m`` away from it (16 directions round and up
-    and down: the photo taken off, looking the planned way)."""
+    and down: the photo taken off, looking the planned way). ``pitch_deg``: a top or bottom layer's pitch;
+    ``reach``: a row that far above the camera (below: negative) seen too (the asked top or bottom)."""
     r, d = radius, standoff
     big = r + d
-    right, up, fwd = camera_frame(0.0, 0.0)  # at (0, -big), looking north at the axis (0, 0)
+    right, up, fwd = camera_frame(0.0, pitch_deg)  # at (0, -big), looking north at the axis (0, 0)
     c0 = np.array([0.0, -big, 0.0])
     ks = np.arange(16) * (2.0 * math.pi / 16)
     offsets = np.vstack([[0.0, 0.0, 0.0], *([np.column_stack([np.cos(ks), np.sin(ks), np.zeros(16)]) * error_m,
@@ -480,14 +481,14 @@ def cylinder_half_angle(camera: Camera, radius: float, standoff: float, limit_cm
     def ok(a: float) -> bool:
         # the surface point at angle a from the nearest line, right of it; its normal points out
         n = np.array([math.sin(a), -math.cos(a), 0.0])
-        ps = np.array([[r * n[0], r * n[1], z] for z in (0.0, dz, -dz)])
+        ps = np.array([[r * n[0], r * n[1], z] for z in (0.0, dz, -dz, *((reach,) if reach else ()))])
         if not abs((ps[0] - c0) @ right) <= tx * ((ps[0] - c0) @ fwd) + 1e-12:
             return False
         for o in offsets:
             c = c0 + o
             if np.any(np.sum((ps - c) * n, axis=1) >= 0):  # beyond the horizon from there
                 return False
-            if np.any(pixel_gsd_cm(camera, c, right, up, fwd, ps, np.tile(n, (3, 1))) > limit_cm):
+            if np.any(pixel_gsd_cm(camera, c, right, up, fwd, ps, np.tile(n, (len(ps), 1))) > limit_cm):
                 return False
         return True
 
