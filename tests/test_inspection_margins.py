@@ -135,3 +135,21 @@ def test_a_mast_s_foot_behind_trees_is_photographed_from_clear_positions_round_n
     assert any("added where the layers' photos leave parts of its side unseen" in n for n in planned.notes)
     near = [p for p in doc["inspection"]["photos"] if p["distance_m"] < doc["inspection"]["standoff_m"] - 1e-6]
     assert near and all(p["expected_gsd_cm_px"] < 0.35 for p in near)  # nearer: finer than asked
+
+
+def test_a_mast_taller_than_the_band_is_covered_up_to_the_asked_top_between_the_top_layer_s_photos():
+    """The forest mast's size without the forest (0.721 m, 53.2 m, band 2-40 m, gopro-hero4 at 0.5 cm/px): the top
+    layer, held at 39.5 m and pitched up to see the asked top (48.3 m), spaced its photos by the rows halfway to the
+    layer below only, and the strip under the asked top midway between them was seen at 1.25-1.26 x the asked GSD
+    (99.5 % as planned on the old code). Spaced by what it covers up to the asked top, the asked side is covered whole,
+    and still 99 % with the photos 0.5 m and 1.5 degrees off."""
+    sc = scene(obstacles=[(20.0, 0.0, 0.721, 53.2)], goal=(45, 0, 5), box=((-10, -25), (50, 25)), band=(2.0, 40.0))
+    planned, planning = _planned(sc, {"targets": [{"obstacle": 0}], "camera": "gopro-hero4", "gsd_cm": 0.5})
+    doc = planned.document
+    assert doc["inspection"]["targets"][0]["faces_asked_m"][1] > 48.0
+    for d, least in ((doc, 1.0), (_off(doc, 4), 0.99)):
+        (side,) = plan_coverage(d, planned.scenario, planning)
+        assert side.asked_share >= least, side.to_dict()
+    top = max(p["layer"] for p in doc["inspection"]["photos"])
+    per = [sum(1 for p in doc["inspection"]["photos"] if p["layer"] == k) for k in (top - 1, top)]
+    assert per[1] > per[0]  # the top layer's photos nearer together round the axis
