@@ -41,10 +41,13 @@ def test_the_cut_is_filled_from_the_log_parts_that_came_first(sitl_binary, built
               f"{got['size']} bytes in {got['seconds']} s; first: gaps {first['gaps_boot_s']}, head {first.get('head_bytes')} B, "
               f"{first['probes']} probes, ranges {first['ranges']} ({first['bytes']} B), {first['seconds']} s")
         assert first["complete"] and first["probes"] <= 12, first
-        # Progress every 2 s or so all along, the gaps' part's long stream included.
-        lines = output[output.index("log download: log "):output.index("log download paused")].splitlines()
+        # Progress every 2 s or so all along, the gaps' part's long stream included, to the pause (or, where the
+        # generation's log is small enough to come whole within the budget, as 4.0.7's does, to its end).
+        begin = output.index("log download: log ")
+        end = output.index(" complete, ", begin) if got["complete"] else output.index("log download paused")
+        lines = output[begin:end].splitlines()
         progress = [ln for ln in lines if ln.startswith("log download: ") and "% (" in ln]
-        assert len(progress) >= BUDGET_S / 2 / 2, lines
+        assert len(progress) >= min(BUDGET_S, got["seconds"]) / 2 / 2, lines
         longest = max(b - a for a, b in first["gaps_boot_s"])
         assert longest >= LINK_CUT_S  # the cut, on the vehicle's clock (speed-up 2: twice the wall's)
         print(f"the gaps' parts: {first['bytes']} B at {first['ranges']}; received when they were in: "
