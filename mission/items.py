@@ -68,7 +68,8 @@ PHOTO_HOLD_S = 4.0
 SCAN_END_HOLD_S = 1.0
 # An inspection's scans (plan.json's inspection.legs of kind "scan": their photos, layers, corners and detours round
 # trees) are flown at this ground speed, the transits at the mission's (build_mission's ``scans``): a DO_CHANGE_SPEED
-# as the scan's first leg begins, another with the mission's speed as the transit after it begins. Issue 31: 4.0.7
+# as the leg into the scan's first point begins, another with the mission's speed as the transit after the scan
+# begins. Issue 31: 4.0.7
 # SITL cut the pass-through corners of the detours round trees by 0.8 m at 4.2-4.5 m/s, more than the 0.5 m flight
 # allowance (truth 0.66 m from a tree, margin 1 m); V4.7.0-dev stayed within. The same scene's scans at 2 m/s came
 # 1.01 m from a tree (a photo's stop overshot 0.4 m), at 1.5 m/s 1.18 m (docs/inspection.md). Every generation flown
@@ -163,7 +164,7 @@ An inspection's photo (plan.json's inspection.photos: its ``waypoint``, ``gimbal
 
 and a target's last photo is followed by ``level`` (the mount item at pitch 0, the gimbal manager's NEUTRAL
 flag, or ROI none) and a NAV_WAYPOINT at the same point held SCAN_END_HOLD_S. A scan's legs fly at SCAN_SPEED_M_S
-(a DO_CHANGE_SPEED after its first waypoint's items, the mission's speed again after its last's). A layer's photos share their pitch,
+(a DO_CHANGE_SPEED after the items of the waypoint before its first, the mission's speed again after its last's). A layer's photos share their pitch,
 so on DO_MOUNT_CONTROL and the gimbal manager a layer takes one mount item; an ROI's point moves with the yaw and
 the waypoint (it sets the mount's yaw and the vehicle's too), so there only a photo at the same point and angles
 as the last skips it. Before 2026-12-25 (issue 31's yard: 127 photos, 710 items, refused by 4.7 SITL) every photo
@@ -268,16 +269,17 @@ def scan_ranges(inspection: dict | None) -> list[tuple[int, int]]:
 
 
 def _scan_speeds(scans, n_waypoints: int, speed: float, scan_speed: float) -> dict[int, float]:
-    """{waypoint index: the speed set as the leg after it begins}: ``scan_speed`` at each scan's first waypoint,
-    ``speed`` again at its last (none at the goal, where the mission ends); nothing where the scans would not fly
-    slower. ValueError naming the scan for a range that is not the path's."""
+    """{waypoint index: the speed set as the leg after it begins}: ``scan_speed`` from the waypoint before each scan's
+    first (its first photo is then not flown into at the transit's speed: 3.5.4 overshot it by 1.3 m), ``speed`` again
+    at its last (none at the goal, where the mission ends); nothing where the scans would not fly slower. ValueError
+    naming the scan for a range that is not the path's."""
     if not (math.isfinite(scan_speed) and 0 < scan_speed < speed):
         return {}
     out = {}
     for n, (first, last) in enumerate(scans):
         if not 0 <= first < last < n_waypoints:
             raise ValueError(f"scan {n}: waypoints {first}..{last} are not a part of the path's {n_waypoints} points")
-        out[first] = scan_speed
+        out[max(first - 1, 0)] = scan_speed
         if last < n_waypoints - 1:
             out[last] = speed
     return out

@@ -245,8 +245,9 @@ def test_the_layout_before_fewer_items_is_still_built_for_older_logs(mount):
 @pytest.mark.parametrize("mount", mi.MOUNTS)
 def test_the_scans_are_flown_at_the_scan_speed_and_the_transits_at_the_mission_s(mount):
     """Issue 31: 4.0.7 cut the detour corners round trees by 0.8 m at 4.2-4.5 m/s. A DO_CHANGE_SPEED at the scan
-    speed as the scan's first leg begins (after the first photo's shutter, before the next photo's CONDITION_YAW,
-    which would hold it back), the mission's speed again as the transit after the scan begins."""
+    speed as the leg into the scan's first photo begins (3.5.4 overshot a first photo flown into at 5 m/s by 1.3 m;
+    before that photo's CONDITION_YAW, which would hold it back), the mission's speed again as the transit after the
+    scan begins."""
     wps = [dict(WPS[0]), dict(WPS[1]), {"lat": WPS[1]["lat"] + 1e-4, "lon": WPS[1]["lon"], "alt": WPS[1]["alt"]}, dict(WPS[2])]
     photos = [{"waypoint": 1, "gimbal_pitch_deg": 0.0, "gimbal_yaw_deg": 90.0, "target": "a"},
               {"waypoint": 2, "gimbal_pitch_deg": 0.0, "gimbal_yaw_deg": 180.0, "target": "a"}]
@@ -256,11 +257,11 @@ def test_the_scans_are_flown_at_the_scan_speed_and_the_transits_at_the_mission_s
     assert [(i.param1, i.param2) for i in speeds] == [(mi.SPEED_TYPE_GROUND, 4.0), (mi.SPEED_TYPE_GROUND, mi.SCAN_SPEED_M_S),
                                                       (mi.SPEED_TYPE_GROUND, 4.0)]
     slow, back = speeds[1].seq, speeds[2].seq
-    # the same pitch: no mount item but for an ROI, whose point moves with the yaw
-    assert items[slow - 1].command == mi.DO_DIGICAM_CONTROL and items[slow + 1 + (mount == "roi")].command == mi.CONDITION_YAW
+    # after the start (the waypoint before the scan's first), before the first photo's mount and CONDITION_YAW
+    assert items[slow - 1].seq == 3 and [i.command for i in items[slow + 1:slow + 3]] == [AFTER_START[mount], mi.CONDITION_YAW]
     assert items[back - 1].command == mi.NAV_WAYPOINT and items[back - 1].param1 == mi.SCAN_END_HOLD_S  # the levelled hold
     assert items[back + 1].command == mi.NAV_WAYPOINT and len(items) == len(plain) + 2
-    assert mi.photo_seqs(items) == [s + (s > slow) for s in mi.photo_seqs(plain)]
+    assert mi.photo_seqs(items) == [s + 1 for s in mi.photo_seqs(plain)]
     assert mi.build_mission(wps, 1.2, "land", photos=photos, mount=mount, scans=[(1, 2)]) == \
         mi.build_mission(wps, 1.2, "land", photos=photos, mount=mount)  # a mission slower than the scans': as it is
     assert [i.param2 for i in mi.build_mission(wps, 4.0, "land", photos=photos, mount=mount, scans=[(1, 3)])
