@@ -119,7 +119,7 @@ def adapt_text(text: str, version: tuple) -> tuple[str, list[str]]:
     return "\n".join(lines) + "\n", changes
 
 
-# The simulated barometer's air and board (issue 31: 4.0.7 photos 3.6 % low in height). 3.6 to 4.1's SITL makes
+# The simulated barometer's air and board (issue 31: 4.0.7 photos 3.6 % low in height). 3.6.12's and 4.0.7's SITL make
 # the pressure from the standard atmosphere (AP_Baro_SITL.cpp: AP_Baro::SimpleAtmosphere, 15 C at sea level, 6.5 K/km)
 # but the sensor's temperature from the board's warming alone (temperature_adjustment: SIM_TEMP_START 25 towards
 # SIM_TEMP_FLIGHT 35, SIM_TEMP_TCONST 30 s). The autopilot turns pressure into height with the ground temperature
@@ -130,6 +130,7 @@ def adapt_text(text: str, version: tuple) -> tuple[str, list[str]]:
 # simulated board is kept at the simulated air's temperature, a simulator parameter no real vehicle has. From ArduPilot
 # PR 18349 (2021-08) the board reads the air plus SIM_TEMP_BRD_OFF and SIM_TEMP_FLIGHT is gone; 4.7.0-dev converts
 # with the 1976 standard atmosphere's table in SITL (AP_BARO_1976_STANDARD_ATMOSPHERE_ENABLED), no temperature.
+# 4.1 (not read) is taken as 4.0, being before that PR; where it lacks SIM_TEMP_FLIGHT the line is ignored.
 # 3.5's simulated sensor reads 30 C at sea level, fixed (AP_Baro_HIL.cpp setHIL): ground_temperature_param.
 BOARD_AT_AIR_TEMPERATURE = ((3, 6), (4, 2))
 AIR_PARM = "air-temperature.parm"
