@@ -86,3 +86,33 @@ def test_the_feasibility_first_twin_is_what_replace_gives(town):
     np.testing.assert_array_equal(v, w)
     assert (v > 0).any()
     np.testing.assert_array_equal(p.evaluate(x)[0][v == 0], f[v == 0])
+
+
+def test_the_corner_edges_found_at_once_are_those_found_footprint_by_footprint(town):
+    """visibility._corner_edges over every footprint's vertices at once against the loop over footprints it replaced:
+    each convex corner's edge into it and out of it."""
+    from mstlbo.cost.polygons import convex_corners_each
+    from mstlbo.search import visibility
+
+    rings = [np.asarray(q.xy, float) for q in town.polygons]
+    rings.append(rings[0][::-1].copy())  # a clockwise one: its corners are not the convex corners given
+    for given, found in ((rings[:-1], True), (rings, False)):
+        corners = np.concatenate(convex_corners_each(town.polygons))
+        sizes = np.array([len(w) for w in given])
+        pe0 = np.cumsum(sizes) - sizes
+        n_circ = 7 + len(corners) + 2
+        prev, nxt = visibility._corner_edges(corners, given, pe0, n_circ, 7)
+        want_prev, want_next = np.full(n_circ, -1), np.full(n_circ, -1)
+        k = 7
+        for w, xy in enumerate(given):
+            u, v = xy - np.roll(xy, 1, axis=0), np.roll(xy, -1, axis=0) - xy
+            for i in np.nonzero(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0] > 1e-12)[0]:
+                if k < 7 + len(corners):
+                    want_prev[k], want_next[k] = pe0[w] + (i - 1) % len(xy), pe0[w] + i
+                k += 1
+        if found:
+            np.testing.assert_array_equal(prev, want_prev)
+            np.testing.assert_array_equal(nxt, want_next)
+            assert (prev[7:7 + len(corners)] >= 0).all()
+        else:
+            assert (prev == -1).all() and (nxt == -1).all()

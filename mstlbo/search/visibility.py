@@ -915,7 +915,10 @@ def _triangles(rings):
     if rings and hasattr(shapely, "constrained_delaunay_triangles"):
         # Every footprint's triangles, in order, their outlines' coordinates at once (a loop over the 10,000 parts
         # of a town's 2,700 footprints was 0.12 s of it, issue 33): each a closed ring of four points.
-        parts = shapely.get_parts(shapely.get_parts(shapely.constrained_delaunay_triangles([shapely.Polygon(r) for r in rings])))
+        # The footprints made at once (one ring each, closed as shapely.Polygon closes it; 2,700 one by one: 0.05 s).
+        sizes = [len(r) for r in rings]
+        shells = shapely.linearrings(np.concatenate(rings), indices=np.repeat(np.arange(len(rings)), sizes))
+        parts = shapely.get_parts(shapely.get_parts(shapely.constrained_delaunay_triangles(shapely.polygons(shells))))
         xy = shapely.get_coordinates(shapely.get_exterior_ring(parts))
         if len(xy) == 4 * len(parts):
             tri = np.asarray(xy, float).reshape(len(parts), 4, 2)[:, :3]
@@ -935,22 +938,33 @@ def _triangles(rings):
 
 
 
-def _corner_edges(corners, rings, pe0, n_circ: int, pole_count: int):
+def _ring_neighbours(pe0, pe1):
+    """For the footprints' vertices one after another (footprint w's are pe0[w]:pe1[w]), each one's previous and next
+    vertex's index round its own footprint."""
+    n = int(pe1[-1]) if len(pe1) else 0
+    before, after = np.arange(-1, n - 1, dtype=np.int64), np.arange(1, n + 1, dtype=np.int64)
+    before[pe0], after[pe1 - 1] = pe1 - 1, pe0
+    return before, after
+
+
+def _corner_edges(corners, rings, pe0, n_circ: int, pole_count: int, xy0=None, around=None):
     """Per circle, the indices of the two footprint edges that meet at its corner (the one into it, the one out),
     -1 for the others: where the corner circles are the footprints' convex corners in order (mstlbo.search.optimum's),
-    else -1 for all of them."""
+    else -1 for all of them. ``xy0``, ``around``: the rings' vertices one after another and their _ring_neighbours,
+    where the caller has them."""
     prev, nxt = np.full(n_circ, -1, np.int64), np.full(n_circ, -1, np.int64)
-    at, k = [], []
-    for w, xy in enumerate(rings):
-        u = xy - np.roll(xy, 1, axis=0)
-        v = np.roll(xy, -1, axis=0) - xy
-        convex = np.nonzero(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0] > 1e-12)[0]  # as polygons.convex_corners_outward
-        at.append(xy[convex])
-        k.append(np.column_stack([pe0[w] + (convex - 1) % len(xy), pe0[w] + convex]))
-    if not at or sum(len(a) for a in at) != len(corners) or not np.array_equal(np.concatenate(at), corners):
+    if not len(rings):
         return prev, nxt
-    k = np.concatenate(k).astype(np.int64)
-    prev[pole_count:pole_count + len(k)], nxt[pole_count:pole_count + len(k)] = k[:, 0], k[:, 1]
+    if xy0 is None:
+        xy0 = np.concatenate(rings)
+        around = _ring_neighbours(np.asarray(pe0, np.int64), np.asarray(pe0, np.int64) + [len(w) for w in rings])
+    before, after = around
+    u = xy0 - xy0[before]
+    v = xy0[after] - xy0
+    convex = np.nonzero(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0] > 1e-12)[0]  # as polygons.convex_corners_outward
+    if len(convex) != len(corners) or not np.array_equal(xy0[convex], corners):
+        return prev, nxt
+    prev[pole_count:pole_count + len(convex)], nxt[pole_count:pole_count + len(convex)] = before[convex], convex
     return prev, nxt
 
 
@@ -989,11 +1003,12 @@ class Levels:
         sizes = np.array([len(w) for w in rings], np.int64)
         pe1 = np.cumsum(sizes).astype(np.int64)
         pe0 = (pe1 - sizes).astype(np.int64)
+        around = _ring_neighbours(pe0, pe1)  # each vertex's neighbours round its footprint
         if rings:
             xy0 = np.concatenate(rings)
-            xy1 = np.concatenate([np.roll(w, -1, axis=0) for w in rings])
-            poly_lo = np.array([w.min(axis=0) for w in rings])
-            poly_hi = np.array([w.max(axis=0) for w in rings])
+            xy1 = xy0[around[1]]
+            poly_lo = np.minimum.reduceat(xy0, pe0, axis=0)
+            poly_hi = np.maximum.reduceat(xy0, pe0, axis=0)
             eceil = np.repeat(wall_ceil, sizes)
         else:
             xy0 = xy1 = np.empty((0, 2))
@@ -1015,7 +1030,7 @@ class Levels:
             _point_level(p[0], p[1], *args, np.inf) for p in (self.start, self.goal))
         self._circles = (ccx, ccy, ccr, cact)
         sdist, gdist = np.hypot(ccx - self.start[0], ccy - self.start[1]), np.hypot(ccx - self.goal[0], ccy - self.goal[1])
-        own_prev, own_next = _corner_edges(centers[pole_count:], rings, pe0, len(ccx), pole_count)
+        own_prev, own_next = _corner_edges(centers[pole_count:], rings, pe0, len(ccx), pole_count, xy0, around)
         self._head = args + (tri, tri_in, tri_rho, ostart, oitems.astype(np.int64), float(np.nextafter(top, np.inf)),
                              np.zeros(len(dr) + len(ex0), np.int64))
         self._tail = (sdist, gdist, own_prev, own_next, _blocks(ccx, ccy, ccr, sdist, gdist))
