@@ -153,3 +153,59 @@ def test_a_mast_taller_than_the_band_is_covered_up_to_the_asked_top_between_the_
     top = max(p["layer"] for p in doc["inspection"]["photos"])
     per = [sum(1 for p in doc["inspection"]["photos"] if p["layer"] == k) for k in (top - 1, top)]
     assert per[1] > per[0]  # the top layer's photos nearer together round the axis
+
+
+_HUGGED = {}
+
+
+def _hugged():
+    """A 10 x 6 m hall, 6 m high, with its roof, a 9 m tree 3 m west of its west face (its safe range 2.5 m round
+    with the allowance): planned once for the two tests that follow."""
+    if not _HUGGED:
+        hall = polygon("hall", [(15.0, -3.0), (25.0, -3.0), (25.0, 3.0), (15.0, 3.0)], 6.0)
+        sc = scene([hall], obstacles=[(10.0, 3.0, 1.0, 9.0)], goal=(40, 0, 5), band=(1.0, 20.0))
+        _HUGGED["planned"] = _planned(sc, {"targets": [{"polygon": "hall", "roof": True}], "camera": "generic",
+                                           "gsd_cm": 0.15})
+    return _HUGGED["planned"]
+
+
+def test_a_roof_is_climbed_to_from_the_last_layer_point_kept_not_from_one_dropped_in_a_tree_s_safe_range():
+    """Seed 31102's depot (0 % of its roof): the climb to the roof was placed above the last layer point planned,
+    a corner point inside a tree's safe range and so dropped with it; the leg from the last point kept ran
+    diagonally up across the structure's own safe range, no detour can end over the roof (a transit's end must be
+    clear seen from above), and every roof photo was dropped ('no collision-free way'). Now the climb is straight
+    up from the last point kept: the roof is covered and no photo is dropped for want of a way."""
+    planned, planning = _hugged()
+    faces = {f.face: f for f in plan_coverage(planned.document, planned.scenario, planning)}
+    assert faces["roof"].asked_share >= 0.99, faces["roof"].to_dict()
+    assert not any("no collision-free way" in n for n in planned.notes), planned.notes
+
+
+def test_a_face_behind_a_tree_s_safe_range_is_photographed_from_clear_positions_nearer_and_turned():
+    """The same hall: the tree's safe range cuts the west face's line at the standoff, and the photos beside it
+    leave the face's part behind it unseen (72.7 % of the face as planned on the old code; seed 31102's depot's
+    faces at 73-83 %). Photos added where the judgement's own camera model finds the faces unseen (_fill_unseen,
+    the pole fill's machinery: candidates nearer, above or below, turned sideways) cover it to the judgement, every
+    photo outside every safe range and held in the band."""
+    from test_inspection_scenes import _photos_outside_every_safe_range
+
+    planned, planning = _hugged()
+    _photos_outside_every_safe_range(planned.document, planning, held=FAST.allowance)
+    faces = {f.face: f for f in plan_coverage(planned.document, planned.scenario, planning)}
+    assert faces["face 3"].asked_share >= 0.97, faces["face 3"].to_dict()
+    assert any("leave parts of its faces unseen" in n for n in planned.notes), planned.notes
+
+
+def test_a_face_no_clear_position_sees_is_said_in_one_line_naming_the_target_the_face_and_the_share():
+    """Seed 31103's hall crosses the area's north edge less the allowance: its north face's line at the standoff
+    and every nearer one lie outside it, so most of the face is seen from nowhere the vehicle may fly (25.8 % as
+    planned) and the plan said nothing of it. Now one line names the target, the face and the share left."""
+    from mstlbo.inspection.scan import scan_target
+
+    hall = polygon("hall", [(15.0, -3.0), (25.0, -3.0), (25.0, 4.0), (15.0, 4.0)], 6.0)  # north face 0.4 m inside
+    sc, insp = inspection_for(scene([hall], box=((-10, -20), (50, 4.4)), band=(1.0, 20.0)),
+                              {"targets": [{"polygon": "hall"}], "camera": "generic", "gsd_cm": 0.15})
+    scan = scan_target(insp.targets[0], insp.spacing, with_allowance(sc, 0.5), inset=0.5)
+    said = [n for n in scan.notes if n.startswith("hall: face 2: ") and "left unphotographed" in n]
+    assert len(said) == 1, scan.notes
+    assert float(said[0].split(": ")[2].split(" %")[0]) > 90.0, said

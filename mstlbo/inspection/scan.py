@@ -470,14 +470,17 @@ def _fill_hidden_pole(planning: Scenario, target: Target, spacing: Spacing, z: f
     return sorted([*photos, *(float(ang[order[j]]) for j in added)])
 
 
-# The fill of what a pole's layers leave unseen by the judgement's own camera model (_fill_unseen_pole): the
-# candidate positions' angles round the axis, their distances to the axis as shares of the standoff's circle (down
-# to just outside the pole's own safe range), the altitude step, and the least a photo must add (a share of the
-# asked samples: a 4 s hold for a sliver is not worth it).
+# The fill of what a target's layers leave unseen by the judgement's own camera model (_fill_unseen): the
+# candidate positions' angles round a pole's axis, their distances to the axis (a prism's face) as shares of the
+# standoff (down to just outside the target's own safe range), the altitude step, the least a photo must add (a
+# share of the asked samples: a 4 s hold for a sliver is not worth it), the sideways turn of a prism's candidates,
+# and the share of a face's asked part left unseen beyond which the plan says so.
 UNSEEN_ANGLES = 72
 UNSEEN_RADII = (1.0, 0.8, 0.6, 0.45, 0.3)
 UNSEEN_Z_STEP = 2.0
 UNSEEN_MIN_SHARE = 0.002
+UNSEEN_YAW_DEG = 30.0
+UNSEEN_SAY_SHARE = 0.05
 BOUND_SLACK = 1.0  # the cheap bound's slack over the judgement's GSD limit (_unseen_bound)
 GIMBAL_UP_DEG = 20.0  # the simulated gimbal's MNT_ANGMAX_TIL (sitl/gimbal.py): the most a photo may pitch up
 
@@ -493,35 +496,39 @@ def _margin_camera(camera):
                    image_height_px=camera.image_height_px * sh / camera.sensor_height_mm)
 
 
-def _fill_unseen_pole(scan: Scan, spacing: Spacing, planning: Scenario) -> int:
-    """More photos round a pole where the scan's photos leave asked parts of its side unseen at the asked GSD by the
-    judgement's own camera model (mstlbo.inspection.surface: frames, sight lines past every obstacle, the pixel's
-    longer side on the surface), with the flight's margin (the frame less FLIGHT_POINTING_DEG, the GSD of a photo
-    FLIGHT_POSITION_M farther): the foot of a mast behind trees whose safe ranges hold the layers' photos out, and the
-    rows a top layer pitched up sees only near each photo. From the candidates (_unseen_candidates), greedily, the one
-    that adds the most, kept only where it still adds it taken FLIGHT_POSITION_M off along each axis (by the cheap
-    bound, _unseen_bound, near the model's own), until none adds UNSEEN_MIN_SHARE of the asked
-    samples; lazily, the bound standing for a candidate's gain until the model is asked. Each is put into the
-    flight where it lengthens it least along clear legs (_insert_photo). Returns how many were added."""
+def _fill_unseen(scan: Scan, spacing: Spacing, planning: Scenario) -> tuple[int, list]:
+    """More photos where the scan's photos leave asked parts of a target's faces (a pole's side, a prism's walls)
+    unseen at the asked GSD by the judgement's own camera model (mstlbo.inspection.surface: frames, sight lines past
+    every obstacle, the pixel's longer side on the surface), with the flight's margin (the frame less
+    FLIGHT_POINTING_DEG, the GSD of a photo FLIGHT_POSITION_M farther): the foot of a mast behind trees whose safe
+    ranges hold the layers' photos out, the rows a top layer pitched up sees only near each photo, a wall whose
+    line at the standoff runs outside the area or through trees' safe ranges. From the candidates
+    (_unseen_candidates), greedily, the one that adds the most, kept only where it still adds it taken
+    FLIGHT_POSITION_M off along each axis (by the cheap bound, _unseen_bound, near the model's own), until none
+    adds UNSEEN_MIN_SHARE of the asked samples; lazily, the bound standing for a candidate's gain until the model is
+    asked. Each is put into the flight where it lengthens it least along clear legs (_insert_photo). Returns how
+    many were added, and per face whose asked part is still left unseen beyond UNSEEN_SAY_SHARE, (face, share)."""
     from .surface import covered as _covered, occluders, photo_view, sample_step, target_faces
 
     target = scan.target
-    if target.kind != "pole" or scan.asked is None or not scan.photos:
-        return 0
+    if scan.asked is None or not scan.photos:
+        return 0, []
     cam, d, gsd = spacing.camera, spacing.standoff, spacing.gsd_cm
     shrunk = _margin_camera(cam)
     insp = {"targets": [target.to_dict()]}
     w, h = spacing.footprint
     z_top = planning.z_max + 0.5 * h
-    (face,) = [f for f in target_faces(insp, z_top, sample_step(insp, z_top, min(w, h))) if f.kind == "cylinder"]
+    faces = [f for f in target_faces(insp, z_top, sample_step(insp, z_top, min(w, h))) if f.kind != "roof"]
     lo, hi = scan.asked
-    sel = (face.v >= lo - 1e-9) & (face.v <= hi + 1e-9)
-    pts, nrm = face.points[sel], face.normals[sel]
+    sels = [(f.v >= lo - 1e-9) & (f.v <= hi + 1e-9) for f in faces]
+    pts = np.vstack([f.points[q] for f, q in zip(faces, sels)])
+    nrm = np.vstack([f.normals[q] for f, q in zip(faces, sels)])
+    which = np.concatenate([np.full(int(q.sum()), k) for k, q in enumerate(sels)])  # each point's face
     if not len(pts):
-        return 0
-    cx, cy = target.center
-    big = target.radius + d
-    occ = occluders(planning, insp, z_top, ((cx - big - 1.0, cy - big - 1.0), (cx + big + 1.0, cy + big + 1.0)))
+        return 0, []
+    xy = np.asarray(target.xy, float) if target.kind == "prism" else np.array([target.center])
+    big = d + (target.radius if target.kind == "pole" else 0.0) + 1.0
+    occ = occluders(planning, insp, z_top, (tuple(xy.min(axis=0) - big), tuple(xy.max(axis=0) + big)))
 
     def sees(c, yaw, pitch, idx):
         v = photo_view(shrunk, occ, pts[idx], nrm[idx], c, yaw, pitch)
@@ -534,18 +541,40 @@ def _fill_unseen_pole(scan: Scan, spacing: Spacing, planning: Scenario) -> int:
         done |= sees(np.asarray(ph.position, float), ph.yaw_deg, ph.pitch_deg, every)
     need = max(1, math.ceil(UNSEEN_MIN_SHARE * len(pts)))
     if (~done).sum() < need:
-        return 0
+        return 0, []
     left = np.flatnonzero(~done)
-    cands = _unseen_candidates(target, spacing, planning, pts[left, 2])
-    if not cands:
-        return 0
-    poles = [o for o in _poles_near(planning, np.vstack([pts[:, :2], [c[:2] for c, *_ in cands]]), 0.0)
+    cands = _unseen_candidates(target, spacing, planning, pts[left], which[left])
+    added = 0
+    if cands:
+        added, seen = _greedy_unseen(scan, spacing, planning, cands, pts[left], nrm[left], which[left], need,
+                                     lambda c, yaw, pitch, on: sees(c, yaw, pitch, left[on]), shrunk, faces, pts)
+        done[left[seen]] = True
+    said = []
+    for k, f in enumerate(faces):
+        asked = which == k
+        share = float((~done & asked).sum()) / max(1, int(asked.sum()))
+        if share > UNSEEN_SAY_SHARE:
+            said.append((f.face, share))
+    return added, said
+
+
+def _greedy_unseen(scan: Scan, spacing: Spacing, planning: Scenario, cands: list, pts, nrm, which, need: int, sees,
+                   shrunk, faces, asked_pts) -> tuple[int, np.ndarray]:
+    """_fill_unseen's greedy choice among ``cands`` of the photos that see the unseen points ``pts`` (their faces'
+    indices ``which`` into ``faces``): lazily over the cheap bound, then the model (``sees(c, yaw, pitch, on)`` on
+    the indices ``on`` of ``pts``), then the bound taken FLIGHT_POSITION_M off. Returns how many were added and
+    which of ``pts`` they see. The trunks the bound counts are those near ``asked_pts`` (every asked point) and the
+    candidates."""
+    target = scan.target
+    cx, cy = np.asarray(target.xy, float).mean(axis=0) if target.kind == "prism" else target.center
+    poles = [o for o in _poles_near(planning, np.vstack([asked_pts[:, :2], [c[:2] for c, *_ in cands]]), 0.0)
              if not (abs(o.east - cx) < 1e-9 and abs(o.north - cy) < 1e-9)]
-    est = _unseen_bound(shrunk, gsd, cands, pts[left], nrm[left], poles)
+    gsd = spacing.gsd_cm
+    est = _unseen_bound(shrunk, gsd, cands, pts, nrm, poles)
     # each candidate's row: the bound, then what the camera model gives (1), then what it gives taken off (2); each
     # only on the points the row before holds (the model's own is near the bound and, where checked, within it)
     state = np.zeros(len(cands), int)
-    todo = np.ones(len(left), bool)
+    todo = np.ones(len(pts), bool)
     value = est.sum(axis=1)  # what each row adds to what is left
     added = 0
     offsets = [np.array(v, float) * FLIGHT_POSITION_M for v in
@@ -557,9 +586,9 @@ def _fill_unseen_pole(scan: Scan, spacing: Spacing, planning: Scenario) -> int:
         c, yaw, pitch, dist = cands[k]
         on = np.flatnonzero(est[k])
         if state[k] == 0:
-            est[k, on] = sees(c, yaw, pitch, left[on])
+            est[k, on] = sees(c, yaw, pitch, on)
         elif state[k] == 1:  # what it still adds taken off (by the bound: it is near the model's own), kept only that
-            off = _unseen_bound(shrunk, gsd, [(c + o, yaw, pitch, dist) for o in offsets], pts[left[on]], nrm[left[on]], poles)
+            off = _unseen_bound(shrunk, gsd, [(c + o, yaw, pitch, dist) for o in offsets], pts[on], nrm[on], poles)
             est[k, on] &= off.all(axis=0)
             if _fits(planning, c) is not None:
                 est[k] = False
@@ -568,35 +597,88 @@ def _fill_unseen_pole(scan: Scan, spacing: Spacing, planning: Scenario) -> int:
         if state[k] < 3:
             continue
         newly = est[k] & todo
+        layer = int(np.argmin(np.abs(np.asarray(scan.layers, float) - c[2]))) if scan.layers else 0
+        face = faces[int(np.bincount(which[newly]).argmax())].face  # the face it sees most of
+        photo = Photo((float(c[0]), float(c[1]), float(c[2])), yaw, pitch, target.name, face, layer, float(dist),
+                      spacing.camera.gsd_cm(float(dist)))
+        if not _insert_photo(scan, planning, photo):  # no clear leg to it: not taken
+            est[k] = False
+            value[k] = 0
+            continue
         todo &= ~newly
         value -= est[:, newly].sum(axis=1)
-        layer = int(np.argmin(np.abs(np.asarray(scan.layers, float) - c[2]))) if scan.layers else 0
-        photo = Photo((float(c[0]), float(c[1]), float(c[2])), yaw, pitch, target.name, "side", layer, float(dist),
-                      cam.gsd_cm(float(dist)))
-        _insert_photo(scan, planning, photo)
         added += 1
-    return added
+    return added, ~todo
 
 
-def _unseen_candidates(target: Target, spacing: Spacing, planning: Scenario, rows_z: np.ndarray) -> list:
-    """Where _fill_unseen_pole may add a photo of a pole's rows at heights ``rows_z``: [(position, yaw, pitch,
+def _unseen_candidates(target: Target, spacing: Spacing, planning: Scenario, pts: np.ndarray, which: np.ndarray) -> list:
+    """Where _fill_unseen may add a photo of the unseen points ``pts`` (of the faces ``which``): a pole's
+    (_unseen_pole_candidates) or a prism's (_unseen_prism_candidates)."""
+    if target.kind == "pole":
+        return _unseen_pole_candidates(target, spacing, planning, pts[:, 2])
+    return _unseen_prism_candidates(target, spacing, planning, pts, which)
+
+
+def _unseen_rows(planning: Scenario, rows_z: np.ndarray):
+    """The candidates' altitudes for rows at heights ``rows_z`` (in UNSEEN_Z_STEP), held in the band, each with the
+    row it aims at (the nearest: beyond the band, pitched towards it)."""
+    rows = np.unique(np.round(rows_z / UNSEEN_Z_STEP) * UNSEEN_Z_STEP)
+    for z in np.unique(np.clip(rows, planning.z_min, planning.z_max)):
+        yield float(z), float(rows[np.argmin(np.abs(rows - z))])
+
+
+def _aim(aim: float, z: float, dist: float) -> float:
+    """The pitch (whole degrees, at most GIMBAL_UP_DEG up) towards a row at ``aim`` from ``z``, ``dist`` away."""
+    return float(round(min(GIMBAL_UP_DEG, max(-90.0, math.degrees(math.atan2(aim - z, dist))))))
+
+
+def _unseen_pole_candidates(target: Target, spacing: Spacing, planning: Scenario, rows_z: np.ndarray) -> list:
+    """Where _fill_unseen may add a photo of a pole's rows at heights ``rows_z``: [(position, yaw, pitch,
     distance to the surface)], round the axis every UNSEEN_ANGLES-th of a turn, on circles from the standoff's in to
-    just outside the pole's own safe range, at the rows' altitudes (in UNSEEN_Z_STEP) held in the band, pitched
-    towards the nearest row where it lies beyond the band (whole degrees, at most GIMBAL_UP_DEG up), the camera
-    at the axis; only those outside every safe range (clear_points)."""
+    just outside the pole's own safe range, at the rows' altitudes (_unseen_rows), pitched towards the nearest row
+    where it lies beyond the band (_aim), the camera at the axis; only those outside every safe range
+    (clear_points)."""
     d, (cx, cy) = spacing.standoff, target.center
     own = target.radius + planning.safety_margin + CLEAR_STEP
     radii = sorted({max(own, target.radius + f * d) for f in UNSEEN_RADII}, reverse=True)
     ang = 2.0 * math.pi * np.arange(UNSEEN_ANGLES) / UNSEEN_ANGLES
-    rows = np.unique(np.round(rows_z / UNSEEN_Z_STEP) * UNSEEN_Z_STEP)
     cands = []
-    for z in np.unique(np.clip(rows, planning.z_min, planning.z_max)):
-        aim = rows[np.argmin(np.abs(rows - z))]
+    for z, aim in _unseen_rows(planning, rows_z):
         for rr in radii:
             xy = np.column_stack([cx + rr * np.cos(ang), cy + rr * np.sin(ang)])
-            pitch = float(round(min(GIMBAL_UP_DEG, max(-90.0, math.degrees(math.atan2(aim - z, rr - target.radius))))))
-            for (x, y) in xy[clear_points(planning, xy, float(z))]:
-                cands.append((np.array([x, y, float(z)]), bearing(cx - x, cy - y), pitch, rr - target.radius))
+            pitch = _aim(aim, z, rr - target.radius)
+            for (x, y) in xy[clear_points(planning, xy, z)]:
+                cands.append((np.array([x, y, z]), bearing(cx - x, cy - y), pitch, rr - target.radius))
+    return cands
+
+
+def _unseen_prism_candidates(target: Target, spacing: Spacing, planning: Scenario, pts: np.ndarray,
+                             which: np.ndarray) -> list:
+    """Where _fill_unseen may add a photo of a prism's unseen wall points ``pts`` (of the faces ``which``):
+    [(position, yaw, pitch, distance to the face)], on lines parallel to each such face from the standoff's in to
+    just outside its safe range (UNSEEN_RADII), every half the photos' spacing along it, over the unseen part and
+    half a photo's width beyond, at the rows' altitudes (_unseen_rows) pitched towards rows beyond the band (_aim),
+    the camera square on and turned UNSEEN_YAW_DEG either way (a part beside a tree or near the area's edge seen
+    from along the face); only those outside every safe range (clear_points)."""
+    d, (w, _) = spacing.standoff, spacing.footprint
+    xy = np.asarray(target.xy, float)
+    own = planning.safety_margin + CLEAR_STEP
+    dists = sorted({max(own, f * d) for f in UNSEEN_RADII}, reverse=True)
+    cands = []
+    for k in np.unique(which):
+        a, b = xy[k], xy[(k + 1) % len(xy)]
+        t = (b - a) / float(np.hypot(*(b - a)))
+        normal = np.array([t[1], -t[0]])
+        u = (pts[which == k, :2] - a) @ t
+        ss = np.arange(u.min() - 0.5 * w, u.max() + 0.5 * w + 1e-9, 0.5 * spacing.along)
+        square = bearing(-normal[0], -normal[1])
+        for z, aim in _unseen_rows(planning, pts[which == k, 2]):
+            for dist in dists:
+                line = a + ss[:, None] * t + dist * normal
+                pitch = _aim(aim, z, dist)
+                for (x, y) in line[clear_points(planning, line, z)]:
+                    for turn in (0.0, -UNSEEN_YAW_DEG, UNSEEN_YAW_DEG):
+                        cands.append((np.array([x, y, z]), (square + turn) % 360.0, pitch, dist))
     return cands
 
 
@@ -635,31 +717,32 @@ def _unseen_bound(camera, gsd: float, cands: list, pts: np.ndarray, nrm: np.ndar
     return out
 
 
-def _insert_photo(scan: Scan, planning: Scenario, photo: Photo) -> None:
+def _insert_photo(scan: Scan, planning: Scenario, photo: Photo) -> bool:
     """Put ``photo`` into the scan's flight where it lengthens it least: between two consecutive points (not before
     the first or after the last: a transit's ends), or out from one and back to it, along legs outside every safe
-    range (clearance_check); where none is clear, the cheapest between two points (its legs are planned round where
-    the flight is assembled, mstlbo.inspection.tour)."""
+    range (clearance_check). Where none is clear, nothing is put (False): a detour round a leg that cuts a safe range
+    can fail where the flight is assembled (mstlbo.inspection.tour), and the photo would be dropped there."""
     p = np.asarray(photo.position, float)
     pos = [np.asarray(q, float) for q, _ in scan.points]
 
     def clear(a, b) -> bool:
         return not clearance_check(planning, np.array([a, b]))[1]
 
-    best, fallback = None, None
+    best = None
     for i in range(len(pos) - 1):
         a, b = pos[i], pos[i + 1]
         between = float(np.linalg.norm(a - p) + np.linalg.norm(p - b) - np.linalg.norm(a - b))
-        if fallback is None or between < fallback[0]:
-            fallback = (between, i, False)
         if (best is None or between < best[0]) and clear(a, p) and clear(p, b):
             best = (between, i, False)
         back = 2.0 * float(np.linalg.norm(a - p))
         if (best is None or back < best[0]) and clear(a, p):
             best = (back, i, True)
-    _, i, out_and_back = best or fallback
+    if best is None:
+        return False
+    _, i, out_and_back = best
     here = scan.points[i][0]
     scan.points[i + 1:i + 1] = [(tuple(photo.position), photo)] + ([(here, None)] if out_and_back else [])
+    return True
 
 
 def _arc_step(d: float, keep: float) -> float:
@@ -958,6 +1041,27 @@ def _with_raised_runs(planning: Scenario, ring: list, z: float, layer: int, targ
     return out
 
 
+def _keep_fitting(scan: Scan, planning: Scenario, candidates: list, dropped: dict) -> None:
+    """Append to the scan's points the ``candidates`` [(position, Photo or None)] that can be flown to (_fits),
+    merging a photo into a point already there; a roof photo that cannot is counted in ``dropped`` (a layer's were
+    counted from its plain ring), and so is a layer's photo placed on a clear part yet refused by the clearance
+    check (rare)."""
+    for p, photo in candidates:
+        why = _fits(planning, p)
+        if why is not None:
+            if photo is not None and photo.layer < 0:
+                dropped[why] = dropped.get(why, 0) + 1
+            elif photo is not None:
+                key = f"{why} (placed beside it, refused by the clearance check)"
+                dropped[key] = dropped.get(key, 0) + 1
+            continue
+        if scan.points and np.linalg.norm(np.subtract(scan.points[-1][0], p)) < SAME_POINT:
+            if photo is not None and scan.points[-1][1] is None:
+                scan.points[-1] = (p, photo)
+            continue
+        scan.points.append((p, photo))
+
+
 def scan_target(target: Target, spacing: Spacing, planning: Scenario, entry_hint=None, inset: float = 0.0) -> Scan:
     """The scan of ``target`` (its layers, then its roof where asked), starting at the layer point nearest
     ``entry_hint`` (ENU xy; default the scenario's start). ``planning``: the scenario as planned, every safe range
@@ -1057,34 +1161,32 @@ def scan_target(target: Target, spacing: Spacing, planning: Scenario, entry_hint
                                 f"{band.z_min:g} m{held.replace(' less', ' plus')}")
         shape = shapely.Polygon(target.xy) if target.kind == "prism" else shapely.Point(*target.center).buffer(target.radius, 32)
         lanes = _roof(target, spacing, shape)
-        if candidates:  # climb where the last layer ended, then over the roof: never across its edge below the ceiling
-            last = candidates[-1][0]
-            candidates.append(((last[0], last[1], z_roof), None))
-        for x, y, (yaw, face) in lanes:
-            candidates.append(((x, y, z_roof), Photo((x, y, z_roof), yaw, -90.0, target.name, face, -1, spacing.standoff, gsd)))
-    for p, photo in candidates:
-        why = _fits(planning, p)
-        if why is not None:
-            if photo is not None and photo.layer < 0:  # a roof photo (a layer's were counted from the plain ring)
-                dropped[why] = dropped.get(why, 0) + 1
-            elif photo is not None:  # placed on a clear part yet refused by the clearance check: rare, and said
-                key = f"{why} (placed beside it, refused by the clearance check)"
-                dropped[key] = dropped.get(key, 0) + 1
-            continue
-        if scan.points and np.linalg.norm(np.subtract(scan.points[-1][0], p)) < SAME_POINT:
-            if photo is not None and scan.points[-1][1] is None:
-                scan.points[-1] = (p, photo)
-            continue
-        scan.points.append((p, photo))
+        roof = [((x, y, z_roof), Photo((x, y, z_roof), yaw, -90.0, target.name, face, -1, spacing.standoff, gsd))
+                for x, y, (yaw, face) in lanes]
+    _keep_fitting(scan, planning, candidates, dropped)
+    if target.roof:
+        # climb where the last layer ended (its last point kept: a corner point dropped inside a tree's safe range
+        # put the climb there, and it was dropped too: seed 31102's depot flew diagonally up through a tree to its
+        # roof, no detour could end over the roof, and all 16 roof photos were dropped), then over the roof: never
+        # across its edge below the ceiling
+        if scan.points:
+            last = scan.points[-1][0]
+            roof.insert(0, ((last[0], last[1], z_roof), None))
+        _keep_fitting(scan, planning, roof, dropped)
     _ends_in_the_clear(scan, planning, [q for r in rings or [ring] for q in r])
     near = [ph.distance_m for ph in scan.photos if ph.distance_m < spacing.standoff - 1e-9]
     if near:
         scan.notes.append(f"{target.name}: {len(near)} of its photo(s) nearer than the standoff (down to {min(near):.2f} m: a "
                           "finer GSD), where the line at the standoff lies outside the area")
-    unseen = _fill_unseen_pole(scan, spacing, planning)
+    unseen, said = _fill_unseen(scan, spacing, planning)
     if unseen:
-        scan.notes.append(f"{target.name}: {unseen} photo(s) added where the layers' photos leave parts of its side unseen "
-                          "at the asked GSD (round, nearer, above or below the trees' safe ranges in the way)")
+        how = ("its side unseen at the asked GSD (round, nearer, above or below the trees' safe ranges in the way)"
+               if target.kind == "pole" else "its faces unseen at the asked GSD (nearer, above or below, or turned past "
+               "the safe ranges and the area's edge in the way)")
+        scan.notes.append(f"{target.name}: {unseen} photo(s) added where the layers' photos leave parts of {how}")
+    for face, share in said:
+        scan.notes.append(f"{target.name}: {face}: {100.0 * share:.1f} % of its asked part is seen at the asked GSD from no "
+                          "clear position inside the area the planner tries (with the flight's margin): left unphotographed")
     for why, count in dropped.items():
         why = why.replace("outside the area", f"outside the area{held}", 1)
         scan.notes.append(f"{target.name}: {count} photo(s) dropped: {why}")
