@@ -209,3 +209,21 @@ def test_a_face_no_clear_position_sees_is_said_in_one_line_naming_the_target_the
     said = [n for n in scan.notes if n.startswith("hall: face 2: ") and "left unphotographed" in n]
     assert len(said) == 1, scan.notes
     assert float(said[0].split(": ")[2].split(" %")[0]) > 90.0, said
+
+
+def test_a_face_whose_only_clear_line_is_just_outside_its_safe_range_is_photographed_from_there_in_short_rows():
+    """A 6 x 4 m shed, 4 m high, its north face 1.7 m from the area's edge less the allowance: every line at the
+    standoff or nearer lies outside the area but the one just outside the face's safe range (1.5 m), which the
+    nearer photos do not reach (_nearer stops a step short) and the fill's lines at shares of the standoff missed
+    (seed 31101's hall: 92.9 % of its north face; 0 % here before the fill, 80.6 % with it but without that line,
+    whose photos are 1.6 m high: rows 2 m apart left strips). Photos from there, in rows half that height apart,
+    cover it, every photo outside every safe range and held in the band and the area."""
+    from test_inspection_scenes import _photos_outside_every_safe_range
+
+    shed = polygon("shed", [(15.0, -2.0), (21.0, -2.0), (21.0, 2.0), (15.0, 2.0)], 4.0)
+    planned, planning = _planned(scene([shed], box=((-10, -20), (50, 4.2))), {"targets": [{"polygon": "shed"}],
+                                                                              "camera": "generic", "gsd_cm": 0.15})
+    _photos_outside_every_safe_range(planned.document, planning, held=FAST.allowance)
+    assert max(p["enu"][1] for p in planned.document["inspection"]["photos"]) <= 4.2 - FAST.allowance + 1e-9
+    faces = {f.face: f for f in plan_coverage(planned.document, planned.scenario, planning)}
+    assert faces["face 2"].asked_share >= 0.97, faces["face 2"].to_dict()

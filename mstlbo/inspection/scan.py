@@ -507,7 +507,8 @@ def _fill_unseen(scan: Scan, spacing: Spacing, planning: Scenario) -> tuple[int,
     FLIGHT_POSITION_M off along each axis (by the cheap bound, _unseen_bound, near the model's own), until none
     adds UNSEEN_MIN_SHARE of the asked samples; lazily, the bound standing for a candidate's gain until the model is
     asked. Each is put into the flight where it lengthens it least along clear legs (_insert_photo). Returns how
-    many were added, and per face whose asked part is still left unseen beyond UNSEEN_SAY_SHARE, (face, share)."""
+    many were added, and per face whose asked part is still left unseen beyond UNSEEN_SAY_SHARE by the judgement's own
+    measure (the planned photos, no margin), (face, share)."""
     from .surface import covered as _covered, occluders, photo_view, sample_step, target_faces
 
     target = scan.target
@@ -549,6 +550,12 @@ def _fill_unseen(scan: Scan, spacing: Spacing, planning: Scenario) -> tuple[int,
         added, seen = _greedy_unseen(scan, spacing, planning, cands, pts[left], nrm[left], which[left], need,
                                      lambda c, yaw, pitch, on: sees(c, yaw, pitch, left[on]), shrunk, faces, pts)
         done[left[seen]] = True
+    # what is left is said by the judgement's own measure (without the flight's margin, which holds a near photo's
+    # GSD to one 0.5 m farther: seed 31101's hall face 2, 99.4 % as planned, was 16 % short with it)
+    rest = np.flatnonzero(~done)
+    for ph in scan.photos:
+        v = photo_view(cam, occ, pts[rest], nrm[rest], np.asarray(ph.position, float), ph.yaw_deg, ph.pitch_deg)
+        done[rest[v.seen & _covered(v.gsd, gsd)]] = True
     said = []
     for k, f in enumerate(faces):
         asked = which == k
@@ -656,14 +663,17 @@ def _unseen_prism_candidates(target: Target, spacing: Spacing, planning: Scenari
                              which: np.ndarray) -> list:
     """Where _fill_unseen may add a photo of a prism's unseen wall points ``pts`` (of the faces ``which``):
     [(position, yaw, pitch, distance to the face)], on lines parallel to each such face from the standoff's in to
-    just outside its safe range (UNSEEN_RADII), every half the photos' spacing along it, over the unseen part and
-    half a photo's width beyond, at the rows' altitudes (_unseen_rows) pitched towards rows beyond the band (_aim),
+    just outside its safe range (UNSEEN_RADII, and that edge itself), every half the photos' spacing along it, over the unseen part and
+    half a photo's width beyond, at altitudes half that distance's photo height apart over the unseen rows, held in
+    the band and pitched towards rows beyond it (_aim),
     the camera square on and turned UNSEEN_YAW_DEG either way (a part beside a tree or near the area's edge seen
     from along the face); only those outside every safe range (clear_points)."""
     d, (w, _) = spacing.standoff, spacing.footprint
     xy = np.asarray(target.xy, float)
     own = planning.safety_margin + CLEAR_STEP
-    dists = sorted({max(own, f * d) for f in UNSEEN_RADII}, reverse=True)
+    # and the line just outside the safe range: near the area's edge the only one inside it (seed 31101's hall,
+    # 1.7 m from the edge less the allowance: its north face's west end seen from there, turned, past the corner)
+    dists = sorted({own, *(max(own, f * d) for f in UNSEEN_RADII)}, reverse=True)
     cands = []
     for k in np.unique(which):
         a, b = xy[k], xy[(k + 1) % len(xy)]
@@ -672,10 +682,15 @@ def _unseen_prism_candidates(target: Target, spacing: Spacing, planning: Scenari
         u = (pts[which == k, :2] - a) @ t
         ss = np.arange(u.min() - 0.5 * w, u.max() + 0.5 * w + 1e-9, 0.5 * spacing.along)
         square = bearing(-normal[0], -normal[1])
-        for z, aim in _unseen_rows(planning, pts[which == k, 2]):
-            for dist in dists:
-                line = a + ss[:, None] * t + dist * normal
-                pitch = _aim(aim, z, dist)
+        rows = pts[which == k, 2]
+        for dist in dists:
+            # rows half a photo's height apart at that distance (a near photo's frame is short: 2 m steps left
+            # strips between), each below or above the band aimed at from its edge
+            step = 0.5 * spacing.footprint[1] * dist / d
+            line = a + ss[:, None] * t + dist * normal
+            for aim in np.arange(rows.min(), rows.max() + step, step):
+                z = float(np.clip(aim, planning.z_min, planning.z_max))
+                pitch = _aim(float(aim), z, dist)
                 for (x, y) in line[clear_points(planning, line, z)]:
                     for turn in (0.0, -UNSEEN_YAW_DEG, UNSEEN_YAW_DEG):
                         cands.append((np.array([x, y, z]), (square + turn) % 360.0, pitch, dist))
@@ -1186,7 +1201,7 @@ def scan_target(target: Target, spacing: Spacing, planning: Scenario, entry_hint
         scan.notes.append(f"{target.name}: {unseen} photo(s) added where the layers' photos leave parts of {how}")
     for face, share in said:
         scan.notes.append(f"{target.name}: {face}: {100.0 * share:.1f} % of its asked part is seen at the asked GSD from no "
-                          "clear position inside the area the planner tries (with the flight's margin): left unphotographed")
+                          "clear position inside the area the planner tries: left unphotographed")
     for why, count in dropped.items():
         why = why.replace("outside the area", f"outside the area{held}", 1)
         scan.notes.append(f"{target.name}: {count} photo(s) dropped: {why}")
