@@ -27,3 +27,35 @@ def test_the_scenario_encoded_ahead_gives_the_same_bytes(tmp_path):
     # Changed since (deep inside): encoded where written, the change in it.
     doc["scenario"]["obstacles"][0]["radius"] = 9.75
     assert export.plan_json(doc) == json.dumps(doc, indent=2, allow_nan=False) + "\n" != whole
+
+
+# In a fresh interpreter (forking from pytest's process, with its threads, is what restarts.side_by_side avoids).
+NOT_WAITED = """
+import json, time
+from mstlbo.optimise import restarts
+
+def nap(s, v):
+    time.sleep(s)
+    return v
+
+out = {}
+for name, slow in (("slow", 3.0), ("quick", 0.0)):
+    beside = restarts.Alongside(lambda: nap(slow, "encoded"), wait=False)
+    t = time.perf_counter()
+    got = list(restarts._forked_map(restarts._call, [(nap, 0.02, 1), (nap, 0.15, 2), (beside.run,)], 2))
+    out[name] = {"got": got, "s": time.perf_counter() - t}
+print(json.dumps(out))
+"""
+
+
+def test_an_alongside_not_waited_for_is_taken_only_where_it_is_done():
+    """The polishes' worker beside them (restarts.Alongside(wait=False), a map's plan.json scenario): the polishes'
+    results are not held back for it; where it is done by then it comes too."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", NOT_WAITED], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert out["slow"]["got"] == [1, 2] and out["slow"]["s"] < 1.5
+    assert out["quick"]["got"] == [1, 2, ["value", "encoded"]]

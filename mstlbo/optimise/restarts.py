@@ -79,10 +79,13 @@ class Alongside:
     """fn() computed by a forked worker beside the polish runs, where one core would otherwise wait for
     the slower of them (explore_then_polish; mstlbo.planning.plan's reference optimum, 0.1 s of a town's
     plan); where no worker computed it (the runs one after another), ``value()`` computes it here.
-    ``value()`` returns what fn returned, or raises what it raised."""
+    ``value()`` returns what fn returned, or raises what it raised. ``wait`` False: the polishes' end is not waited
+    past for it (where it is not done by then, the worker is ended and computed() is False: a map's plan.json
+    scenario, which the plan then encodes where it is written)."""
 
-    def __init__(self, fn):
+    def __init__(self, fn, wait: bool = True):
         self.fn = fn
+        self.wait = wait
         self._outcome = None
 
     def run(self):
@@ -160,16 +163,26 @@ def _forked_task(i: int):
 
 
 def _forked_map(fn, jobs: list, workers: int):
-    """fn(*job) for each job, in order, computed by ``workers`` forked processes (results pickled back)."""
+    """fn(*job) for each job, in order, computed by ``workers`` forked processes (results pickled back); the last one
+    only where it is done by the time the others are, if it is an Alongside's that is not waited for."""
     import multiprocessing
 
     global _FORKED
     _FORKED = (fn, jobs)
+    last = getattr(jobs[-1][0], "__self__", None) if jobs else None
+    optional = isinstance(last, Alongside) and not last.wait
     try:
         sys.stdout.flush()
         sys.stderr.flush()  # a forked process would write what is buffered a second time
         with multiprocessing.get_context("fork").Pool(min(workers, len(jobs))) as pool:
-            yield from pool.imap(_forked_task, range(len(jobs)))
+            results = pool.imap(_forked_task, range(len(jobs)))
+            for _ in range(len(jobs) - optional):
+                yield next(results)
+            if optional:
+                try:
+                    yield results.next(timeout=0)
+                except multiprocessing.TimeoutError:
+                    pass  # not done: ended with the pool
     finally:
         _FORKED = None
 
