@@ -310,12 +310,13 @@ def test_bad_tlogs_are_one_line(capsys, tmp_path, plan, case):
 # ---------------------------------------------------------------- our own run: flown.csv against its .BIN
 
 def write_run_with_bin(tmp_path, plan, gap=(4.0, 5.5), with_t0=True, gaps=None, nav_error=(0.0, 0.0, 0.0), truth=False,
-                       shift=None, amsl_error=0.0, arm_record=True):
+                       shift=None, amsl_error=0.0, arm_record=True, stamp_lag=0.0):
     """A run directory as a SITL flight leaves it: flown.csv at 20 Hz from the mission start (with the link lost
     for ``gap`` seconds, or for each of ``gaps``), run.json, and the flight's .BIN. ``nav_error``: the estimate
     (flown.csv's east/north/up and the log's POS) minus the truth (the log's SIM); ``truth``: flown.csv has the
     truth columns too (4.x sends SIM_STATE; 3.5 and 3.6 do not); ``shift``: (t_from, t_to, (de, dn, du)) moves
-    flown.csv's estimate there (a position the two sources disagree on)."""
+    flown.csv's estimate there (a position the two sources disagree on); ``stamp_lag``: flown.csv's samples carry
+    the position of that many seconds before their stamps (telemetry's own stamping delay)."""
     run = tmp_path / "run"
     run.mkdir()
     (run / "plan.json").write_text(plan.read_text())
@@ -328,7 +329,7 @@ def write_run_with_bin(tmp_path, plan, gap=(4.0, 5.5), with_t0=True, gaps=None, 
     keep = np.ones(len(t), bool)
     for a, b in gaps or [gap]:
         keep &= ~((t > a) & (t < b))
-    true_x = sample(frames, boot)[keep]
+    true_x = sample(frames, boot - stamp_lag)[keep]
     x = true_x + np.asarray(nav_error, float)
     if shift is not None:
         moved = (t[keep] >= shift[0]) & (t[keep] <= shift[1])
@@ -396,6 +397,17 @@ def test_tables_that_differ_say_why(tmp_path, plan):
     v = ct["verdict"]
     assert v.startswith("flown.csv and the DataFlash log differ: cross-track by up to"), v
     assert "the positions themselves differ by up to 0.3" in v and "gap(s) the link lost, where the log has 1" in v, v
+
+
+def test_telemetry_stamped_late_is_said_and_taken_out_of_the_position_comparison(tmp_path, plan):
+    """3.5.4 SITL: some flights' GLOBAL_POSITION_INT carried a position one 50 Hz tick older than its time_boot_ms
+    (the stream's phase), and flown.csv 'differed' from the log by 0.10 m p95 with the clocks exactly aligned."""
+    run = write_run_with_bin(tmp_path, plan, stamp_lag=0.05)
+    dc = analyze_run(run)["dataflash_check"]
+    assert dc["time_alignment"]["telemetry_lag_s"] == pytest.approx(0.05, abs=0.003)
+    assert dc["position_difference"]["horizontal"]["max"] < 0.03
+    assert dc["position_difference"]["at_the_clocks"]["horizontal"]["p95"] > 0.05
+    assert f"the positions the log has {dc['time_alignment']['telemetry_lag_s'] * 1000:.0f} ms before their stamps" in (run / "report.md").read_text()
 
 
 def test_every_gap_is_left_out_of_the_position_difference_not_only_the_listed_ones(tmp_path, plan):

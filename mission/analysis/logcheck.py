@@ -362,10 +362,14 @@ def check_run_log(run_dir: Path, a: Analysis, run_info: dict, thresholds: Thresh
                        "dataflash_s": [float(bin_t[0]), float(bin_t[-1])],
                        "dataflash_after_flown_csv_s": float(max(0.0, bin_t[-1] - flown.t[-1])),
                        "dataflash_samples": int(len(bin_t)), "flown_csv_samples": int(len(flown.t))}
-    out["position_difference"] = _position_difference(flown, bin_t, vlog.flight.enu, every_gap)
+    lag = _stamp_lag(vlog.flight, flown, shift, every_gap) if how.startswith("run.json") else 0.0
+    out["time_alignment"]["telemetry_lag_s"] = round(lag, 4)
+    out["position_difference"] = _position_difference(flown, bin_t + lag, vlog.flight.enu, every_gap)
+    if lag:
+        out["position_difference"]["at_the_clocks"] = _position_difference(flown, bin_t, vlog.flight.enu, every_gap)
     if _truth_of(flown) is not None and _truth_of(vlog.flight) is not None:
         out["truth_difference"] = _truth_difference(flown, bin_t, vlog.flight)
-    out["cross_track"] = same_part_cross_track(a, vlog.flight, bin_t, every_gap, window)
+    out["cross_track"] = same_part_cross_track(a, vlog.flight, bin_t + lag, every_gap, window)
     return out
 
 
@@ -496,18 +500,44 @@ def _clock_shift(vlog: VehicleLog, flown, run_info: dict) -> tuple[float, str]:
     return _fit_shift(vlog.flight, flown), "fitted: the shift that lays the log's track best on flown.csv's"
 
 
-def _fit_shift(log, flown) -> float:
-    def cost(s):
-        t = log.t + s
-        m = (t >= flown.t[0]) & (t <= flown.t[-1])
-        if m.sum() < 2:
-            return math.inf
-        at = np.column_stack([np.interp(t[m], flown.t, flown.enu[:, k]) for k in range(3)])
-        return float(np.mean(np.sum((at - log.enu[m]) ** 2, axis=1)))
+# The exact clocks still leave the telemetry's own stamping: 3.5.4 SITL's GLOBAL_POSITION_INT carried a position
+# one 50 Hz tick (20 ms) older than its time_boot_ms in some flights and none in others (the stream's phase), so
+# positions at 5 m/s "differed" by 0.1 m. Up to STAMP_LAG_MAX_S is fitted and said; a larger one is a clock fault.
+STAMP_LAG_MAX_S = 0.1
 
-    grid = np.arange(-3.0, 3.0 + 1e-9, 0.05)
+
+def _stamp_lag(log, flown, shift: float, gaps=()) -> float:
+    """Seconds to add to the log's (exactly aligned) times so that its positions lie best on flown.csv's: the
+    delay between a position and the stamp telemetry gives it, within STAMP_LAG_MAX_S. 0 under 1 ms, and 0 where
+    it does not explain the difference (halves its RMS at least): a stretch where the two sources really differ
+    must not be fitted away."""
+    lag = _fit_shift(log, flown, around=shift, half_width=STAMP_LAG_MAX_S, gaps=gaps) - shift
+    if abs(lag) < 0.001 or _track_cost(log, flown, shift + lag, gaps) > 0.25 * _track_cost(log, flown, shift, gaps):
+        return 0.0
+    return lag
+
+
+def _track_cost(log, flown, s: float, gaps=()) -> float:
+    """Mean squared distance between the log's positions (times + s) and flown.csv's at those times, outside
+    flown.csv's ``gaps`` (where it has nothing to compare)."""
+    t = log.t + s
+    m = (t >= flown.t[0]) & (t <= flown.t[-1])
+    for a, b in gaps:
+        m &= ~((t > a) & (t < b))
+    if m.sum() < 2:
+        return math.inf
+    at = np.column_stack([np.interp(t[m], flown.t, flown.enu[:, k]) for k in range(3)])
+    return float(np.mean(np.sum((at - log.enu[m]) ** 2, axis=1)))
+
+
+def _fit_shift(log, flown, around: float = 0.0, half_width: float = 3.0, gaps=()) -> float:
+    def cost(s):
+        return _track_cost(log, flown, s, gaps)
+
+    step = min(0.05, half_width / 10)
+    grid = np.arange(around - half_width, around + half_width + 1e-9, step)
     best = float(grid[int(np.argmin([cost(s) for s in grid]))])
-    lo, hi = best - 0.05, best + 0.05
+    lo, hi = max(best - step, around - half_width), min(best + step, around + half_width)
     for _ in range(40):  # golden section to well under a millisecond
         m1, m2 = hi - 0.618 * (hi - lo), lo + 0.618 * (hi - lo)
         if cost(m1) < cost(m2):

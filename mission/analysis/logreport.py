@@ -114,6 +114,17 @@ def _navigation_section(log: dict) -> str:
             f"along the track.\n\n{table}")
 
 
+def _lag_text(dc: dict) -> str:
+    """The telemetry's own stamping delay, where one was fitted (logcheck._stamp_lag)."""
+    lag = dc["time_alignment"].get("telemetry_lag_s") or 0.0
+    raw = dc["position_difference"].get("at_the_clocks", {}).get("horizontal")
+    if not lag or not raw:
+        return ""
+    return (f" flown.csv's samples carry the positions the log has {abs(lag) * 1000:.0f} ms "
+            f"{'before' if lag > 0 else 'after'} their stamps (the telemetry's own stamping): taken out for the "
+            f"position comparison below (at the clocks alone: horizontal p95 {_m(raw['p95'], 3)} m).")
+
+
 def _dataflash_section(dc: dict) -> str:
     if "error" in dc:
         return f"## flown.csv against the vehicle's DataFlash log\n\nNot compared: {dc['error']}\n"
@@ -137,7 +148,7 @@ def _dataflash_section(dc: dict) -> str:
     truth_txt = (f" Truth in flown.csv vs the log's SIM: horizontal max {_m(truth['horizontal']['max'], 3)} m, vertical max "
                  f"{_m(truth['vertical']['max'], 3)} m." if truth else "")
     return (f"## flown.csv against the vehicle's DataFlash log\n\n`{dc['file']}`; {mission} Clocks aligned by "
-            f"{dc['time_alignment']['how']} (shift {dc['time_alignment']['shift_s']:+.3f} s).\n\n"
+            f"{dc['time_alignment']['how']} (shift {dc['time_alignment']['shift_s']:+.3f} s).{_lag_text(dc)}\n\n"
             f"Samples the link lost: {g['count']} gap(s) in flown.csv longer than {_m(g.get('limit_s'))} s: {gaps}; "
             f"{g['dataflash_samples_inside']} log samples fall inside them. flown.csv covers t {cov['flown_csv_s'][0]:.1f}-"
             f"{cov['flown_csv_s'][1]:.1f} s, the log {cov['dataflash_s'][0]:.1f}-{cov['dataflash_s'][1]:.1f} s "
