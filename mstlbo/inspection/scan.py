@@ -618,7 +618,8 @@ def _greedy_unseen(scan: Scan, spacing: Spacing, planning: Scenario, cands: list
     return added, ~todo
 
 
-def _unseen_candidates(target: Target, spacing: Spacing, planning: Scenario, pts: np.ndarray, which: np.ndarray) -> list:
+def _unseen_candidates(target: Target, spacing: Spacing, planning: Scenario, pts: np.ndarray,
+                       which: np.ndarray) -> list:
     """Where _fill_unseen may add a photo of the unseen points ``pts`` (of the faces ``which``): a pole's
     (_unseen_pole_candidates) or a prism's (_unseen_prism_candidates)."""
     if target.kind == "pole":
@@ -663,11 +664,11 @@ def _unseen_prism_candidates(target: Target, spacing: Spacing, planning: Scenari
                              which: np.ndarray) -> list:
     """Where _fill_unseen may add a photo of a prism's unseen wall points ``pts`` (of the faces ``which``):
     [(position, yaw, pitch, distance to the face)], on lines parallel to each such face from the standoff's in to
-    just outside its safe range (UNSEEN_RADII, and that edge itself), every half the photos' spacing along it, over the unseen part and
-    half a photo's width beyond, at altitudes half that distance's photo height apart over the unseen rows, held in
-    the band and pitched towards rows beyond it (_aim),
-    the camera square on and turned UNSEEN_YAW_DEG either way (a part beside a tree or near the area's edge seen
-    from along the face); only those outside every safe range (clear_points)."""
+    just outside its safe range (UNSEEN_RADII, and that edge itself), every half the photos' spacing along it, over
+    the unseen part and half a photo's width beyond, at altitudes half that distance's photo height apart over the
+    unseen rows, held in the band and pitched towards rows beyond it (_aim), the camera square on and turned
+    UNSEEN_YAW_DEG either way (a part beside a tree or near the area's edge seen from along the face); only those
+    outside every safe range (clear_points)."""
     d, (w, _) = spacing.standoff, spacing.footprint
     xy = np.asarray(target.xy, float)
     own = planning.safety_margin + CLEAR_STEP
