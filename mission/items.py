@@ -92,15 +92,16 @@ SCAN_SPEED_M_S = 1.5
 # refused before anything is sent; above MISSION_ITEMS_WARN a 16 KB board refuses it at upload (mission.vehicle.
 # upload's MissionTooLarge says the vehicle's own N), and the planner warns.
 MISSION_ITEMS_MOST = 1306
-MISSION_ITEMS_WARN = 650  # the 16 KB boards of 4.x (4.7 SITL's among them); the 15 KB ones' 303 is named, not warned
+MISSION_ITEMS_WARN = 650  # the 16 KB boards of 4.x (4.7 SITL's own storage); the 15 KB ones' 303 is named, not warned
 
 
 def mission_size_warning(count: int) -> str | None:
     """The warning for a mission of ``count`` items (seq 0 included) above MISSION_ITEMS_WARN, else None."""
     if count <= MISSION_ITEMS_WARN:
         return None
-    return (f"the mission is {count} items: a board with 16 KB of storage keeps 650 on 4.7 (its SITL among them) and "
-            f"4.x, 718 on 3.5/3.6, one with 15 KB 303, one with 32 KB 1306: the upload fails where this vehicle keeps fewer")
+    return (f"the mission is {count} items: a board with 16 KB of storage keeps 650 on 4.x, 718 on 3.5/3.6, one with "
+            f"15 KB 303, one with 32 KB 1306, more with BRD_SD_MISSION (4.1 on): the upload fails where this vehicle keeps "
+            "fewer")
 
 
 def mission_size_refusal(count: int, photos: int) -> str | None:
