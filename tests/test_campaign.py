@@ -141,11 +141,13 @@ def test_a_vehicle_that_is_not_there(tmp_path):
         plan = write_plan(tmp_path / "in", AROUND)
         out = tmp_path / "camp"
         argv = ["verify", "--runs", "2", "--jobs", "2", "--yes", "--plan", str(plan), "--out", str(out), "--no-progress",
-                "--connect", good.url, "--connect", f"tcpout://127.0.0.1:{port}"]
+                "--connect", good.url, "--connect", f"tcpout://127.0.0.1:{port}",
+                "--connect-timeout", "10"]  # the absent one's wait, not the default 30 s; the good one connects in ~1 s
         r = run_verify(argv)
     assert r.returncode == 1
     doc = json.loads((out / "campaign.json").read_text())
     assert sorted(e["status"] for e in doc["runs"]) == ["failed", "ok"]
+    assert [e["error"] for e in doc["runs"] if e["status"] == "failed"] == [f"no autopilot heard at tcpout://127.0.0.1:{port} within 10 s"]
 
 
 def test_an_infeasible_plan_never_flies(vehicles, tmp_path):

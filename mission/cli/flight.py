@@ -34,7 +34,6 @@ from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageEr
                      run_dir_for, say, write_mission_files, write_plan_files)
 from .rundir import RunRecord
 
-CONNECT_TIMEOUT_S = 30.0
 READY_TIMEOUT_S = 120.0
 FAILURES = (LinkError, ReadinessError, SafetyError, UploadError, FlightError)
 
@@ -90,7 +89,8 @@ def fly_command(args, plan_first=None) -> int:
 def _check_args(args) -> None:
     for name, ok in (("speed", args.speed is None or 0 < args.speed <= 20), ("speedup", 0 < args.speedup <= 100),
                      ("max_home_distance", args.max_home_distance > 0), ("instance", 0 <= args.instance <= 100),
-                     ("link_loss_wait", 0 < args.link_loss_wait <= 3600)):
+                     ("link_loss_wait", 0 < args.link_loss_wait <= 3600),
+                     ("connect_timeout", 0 < args.connect_timeout <= 3600)):
         if not ok:
             raise UsageError(f"--{name.replace('_', '-')}: {getattr(args, name)} is out of range")
     from .live import live_target
@@ -352,7 +352,7 @@ async def _session(job: Job, url: str):
     rec = job.record
     try:
         with rec.phase("connect"):
-            job.link = await open_link(url, CONNECT_TIMEOUT_S, mavlink=job.args.mavlink, solo=job.args.udp == "solo", say=say)
+            job.link = await open_link(url, job.args.connect_timeout, mavlink=job.args.mavlink, solo=job.args.udp == "solo", say=say)
         from .live import start_live
 
         job.live, job.live_task = start_live(job, job.link)  # from the first heartbeat: open_link has heard it

@@ -110,6 +110,9 @@ def main_parser() -> argparse.ArgumentParser:
     fly.add_argument("--mavlink", choices=("auto", "1", "2"), default="auto",
                      help="MAVLink version: 1 (pymavlink; a 3DR Solo's link), 2 (MAVSDK), or auto: over UDP from the framing "
                           "of the vehicle's heartbeats, otherwise 2 (default: auto)")
+    fly.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+                     help="wait this long for the first heartbeat of an autopilot at the connection before giving up "
+                          "(default: 30)")
     fly.add_argument("--link-loss-wait", type=float, default=120.0, metavar="S",
                      help="while the vehicle may be flying, keep listening this long after its telemetry stops before "
                           "leaving it unwatched (default: 120)")

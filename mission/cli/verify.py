@@ -386,7 +386,7 @@ def flight_argv(camp: Campaign, i: int, seed: int, target: str) -> list[str]:
     a = camp.args
     argv = ["--plan", str(camp.plan_path), "--out", str(run_dir(camp, i)), "--no-progress", "--no-viewer",
             *(["--speed", repr(a.speed)] if a.speed is not None else []), "--end", a.end, "--max-home-distance", repr(a.max_home_distance),
-            "--seed", str(a.seed), "--disturbance-seed", str(seed)]
+            "--seed", str(a.seed), "--disturbance-seed", str(seed), "--connect-timeout", repr(a.connect_timeout)]
     if camp.vargs.connect:  # simulators: the campaign judges each from its telemetry, its log stays where it is
         return ["--connect", target, "--yes", "--no-log-download", *argv]
     argv += ["--sitl", "--instance", target, "--speedup", repr(a.speedup), "--sitl-binary", str(a.found_sitl_binary),
