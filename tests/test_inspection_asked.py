@@ -82,12 +82,10 @@ def test_a_mast_taller_than_the_band_is_judged_on_its_asked_faces_with_the_whole
     assert any("records no asked heights" in n for n in old["notes"])
 
 
-def test_a_near_pair_s_overlap_is_measured_on_its_own_grid_not_the_coarse_shared_one(monkeypatch):
+def _near_pair(monkeypatch, along: float):
     """Two photos 2 m from a wall (footprints 2.7 x 2.0 m), planned 30 % of a footprint apart (70 % front overlap),
-    the plan's standoff 10 m (the shared grid 0.5 m: five columns across such a footprint). The second was taken
-    0.06 m further along, as flown in SITL. The pair's overlap is 1 - s / w on its own grid: 70 % planned, 67.8 %
-    flown, and the check passes; on the old shared grid it read 80 % planned and 60 % flown (one column of five) and
-    failed against the 65 % it then needed (three-targets on V4.7.0-dev, photos 65/66)."""
+    the plan's standoff 10 m (the shared grid 0.5 m: five columns across such a footprint), the second taken
+    ``along`` further along the wall: (the judgement, the planned spacing, the footprint's width, doc, scenario)."""
     cam = PRESETS["generic"]
     d = enu_dict(start=(0, 0, 5), goal=(40, -20, 5), obstacles=[], box=((-10, -30), (50, 20)), band=(1.0, 20.0), margin=1.0)
     d["polygons"] = [{"name": "wall", "outline": [geo(e, n) for e, n in [(5, 5), (35, 5), (35, 6), (5, 6)]], "height": 10.0}]
@@ -106,8 +104,15 @@ def test_a_near_pair_s_overlap_is_measured_on_its_own_grid_not_the_coarse_shared
                        "face": "face 0", "layer": 0, "distance_m": near, "expected_gsd_cm_px": cam.gsd_cm(near)}
                       for k, c in enumerate(planned)]
     doc = {"flight_allowance_m": ALLOWANCE, "inspection": insp}
-    taken = [(planned[0], 0.0, 0.0), ((planned[1][0] + 0.06, planned[1][1], planned[1][2]), 0.0, 0.0)]
-    r = _judged(monkeypatch, doc, sc, taken)
+    taken = [(planned[0], 0.0, 0.0), ((planned[1][0] + along, planned[1][1], planned[1][2]), 0.0, 0.0)]
+    return _judged(monkeypatch, doc, sc, taken), s, w, doc, sc
+
+
+def test_a_near_pair_s_overlap_is_measured_on_its_own_grid_not_the_coarse_shared_one(monkeypatch):
+    """The second photo taken 0.06 m further along, as flown in SITL. The pair's overlap is 1 - s / w on its own
+    grid: 70 % planned, 67.8 % flown, and the check passes; on the old shared grid it read 80 % planned and 60 %
+    flown (one column of five) and failed against the 65 % it then needed (three-targets on V4.7.0-dev, photos 65/66)."""
+    r, s, w, doc, sc = _near_pair(monkeypatch, 0.06)
     pair = r["overlap"]["front"]["least"]
     assert pair["planned"] == [0, 1]
     assert pair["as_planned"] == pytest.approx(0.7, abs=0.015)
@@ -117,6 +122,21 @@ def test_a_near_pair_s_overlap_is_measured_on_its_own_grid_not_the_coarse_shared
     from mstlbo.inspection.coverage import plan_overlaps
     (mine,) = plan_overlaps(doc, sc)
     assert mine["planned"] == [0, 1] and mine["overlap"] == pytest.approx(pair["as_planned"], abs=1e-12)
+
+
+@pytest.mark.parametrize("along, passes", [(0.3, True), (0.8, False)])
+def test_a_pair_may_lose_what_one_photo_off_by_the_flight_allowance_costs_it(monkeypatch, along, passes):
+    """0.3 m further along (within the planner's 0.5 m allowance) costs this small-footprint pair 11 points, more than
+    the 5 points a pair may lose where the allowance costs it less: it passes, needing 70 % less what one photo 0.5 m
+    off costs (18.5 points: 51.5 %); 0.8 m (a position the 1 m check still passes) leaves 40 % and fails. On the code
+    before, 0.3 m failed against 65 % (4.0.7 SITL, OSM scene: a pair beside a tree, 68.2 % planned, 62.2 % flown)."""
+    r, s, w, _, _ = _near_pair(monkeypatch, along)
+    pair = r["overlap"]["front"]["least"]
+    assert pair["share"] == pytest.approx(1 - (s + along) / w, abs=0.015)
+    assert pair["flight_allowance_loss"] == pytest.approx(0.5 / w, abs=0.015)
+    assert pair["required"] == pytest.approx(0.7 - 0.5 / w, abs=0.02)
+    assert next(c for c in r["checks"] if c["name"] == "inspection_front_overlap")["passed"] is passes
+    assert next(c for c in r["checks"] if c["name"] == "inspection_position")["passed"]
 
 
 if __name__ == "__main__":  # pragma: no cover

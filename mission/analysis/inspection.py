@@ -28,9 +28,9 @@ import numpy as np
 from mstlbo.inspection.camera import camera_from
 from mstlbo.inspection.coverage import asked_parts
 # The geometry and the definition of "covered at the asked GSD" are the planner's too (one piece of code)
-from mstlbo.inspection.surface import (GSD_TOLERANCE, Face, View, angle_between_deg, asked_mask, axis, covered,
-                                       footprint_outline, neighbour_pairs, occluders, pair_overlaps, photo_view,
-                                       sample_step, target_faces)
+from mstlbo.inspection.surface import (FLIGHT_POSITION_M, GSD_TOLERANCE, Face, View, angle_between_deg, asked_mask,
+                                       axis, covered, footprint_outline, neighbour_pairs, occluders, pair_overlaps,
+                                       photo_view, sample_step, target_faces)
 from mstlbo.world.errors import ScenarioError
 
 from ..items import DO_GIMBAL_MANAGER_PITCHYAW, DO_MOUNT_CONTROL, DO_SET_ROI, DO_SET_ROI_LOCATION
@@ -41,7 +41,12 @@ from .measure import stats
 COVERED_SHARE = 0.95  # the share of the asked faces' area that must be covered (done-when of issue 31)
 MAX_POSITION_ERROR_M = 1.0  # every planned photo taken within this of its planned position (3D)
 MAX_POINTING_ERROR_DEG = 3.0  # and its camera axis within this of the planned axis
-OVERLAP_SLACK = 0.05  # a neighbour pair's measured overlap may fall this far (a share) below the asked overlap
+# A neighbour pair's measured overlap may fall this far (a share) below the asked overlap, or as far as one of its
+# planned photos moved by the planner's flight allowance (surface.FLIGHT_POSITION_M, along any axis) takes it, where
+# more: a pair beside a tree loses many points to an error the position check allows, as a near photo's small
+# footprint does (4.0.7 SITL, OSM scene: photos 0.27 and 0.35 m off, one of them half hidden by a tree, took a pair
+# from 68.2 % planned to 62.2 %).
+OVERLAP_SLACK = 0.05
 MATCH_RADIUS_M = 5.0  # a log photo farther than this from a planned photo is not that photo
 MOUNT_NEAR_S = 0.5  # an MNT record this close in time to a photo gives its mount angles
 ROW_UNCOVERED = 0.05  # a row of a face's grid with more than this share unseen is part of an unphotographed band
@@ -370,7 +375,9 @@ def judge(plan_doc: dict, scenario, vlog: VehicleLog, log_path, match: bool = Tr
                        "smaller footprint's shorter side, never coarser than the coverage grid); neighbours: "
                        "consecutive planned photos of one target, face and layer (front), a photo and the nearest one "
                        "of the next layer on the same face (side); roof lanes' side overlap is not judged; a pair needs "
-                       f"the asked overlap, or the plan's own where less, less {100 * OVERLAP_SLACK:g} points",
+                       f"the asked overlap, or the plan's own where less, less {100 * OVERLAP_SLACK:g} points or what "
+                       f"one of its planned photos moved {FLIGHT_POSITION_M:g} m (the planner's flight allowance, along "
+                       "any axis) would lose, where more",
             "samples": f"every face sampled on a grid of {step:.3g} m cells, from the ground to its height",
             "asked": "the part of each face the camera can photograph at the asked GSD from inside the altitude band "
                      "(held the flight allowance inside it), up (and down) to the heights the planner records "
@@ -573,13 +580,24 @@ def _footprint_entry(d: dict, view: View, face_of, faces, step) -> dict:
             "seen_area_m2": round(sum(v["area_m2"] for v in on.values()), 3), "faces": on}
 
 
+def _one_moved(a, b, d: float) -> list[tuple]:
+    """The pair of poses a, b ((position, yaw, pitch, roll)) with one of them moved ``d`` along an axis (east, north,
+    up, either way): the flight errors the planner allows (surface.FLIGHT_POSITION_M), one photo at a time."""
+    out = []
+    for axis_ in np.vstack([np.eye(3), -np.eye(3)]) * d:
+        out.append(((np.asarray(a[0], float) + axis_, *a[1:]), b))
+        out.append((a, (np.asarray(b[0], float) + axis_, *b[1:])))
+    return out
+
+
 def _overlaps(planned, plan_of, views, drawn, face_of, faces, planned_view, asked: dict, geometry) -> dict:
     """Front and side overlap of the planned neighbours (surface.neighbour_pairs), from the photos taken for them
     (either missing: not measured, and counted), beside the overlap the planned photos themselves give the pair,
     both measured on the pair's own grid (surface.pair_overlaps: the pair's footprints' region of its face, at a
     step from the smaller footprint), as the planner's coverage measures it (mstlbo.inspection.coverage.
     plan_overlaps): a pair must overlap the asked overlap, or the plan's own where that is less (two photos either
-    side of a part a tree hides from every position, placed so by the plan), less OVERLAP_SLACK. ``geometry``:
+    side of a part a tree hides from every position, placed so by the plan), less OVERLAP_SLACK or the most one of
+    the planned photos moved FLIGHT_POSITION_M would lose (``flight_allowance_loss``), where more. ``geometry``:
     (camera, occluders, the plan's targets by name, the shared grid's step, z_top)."""
     camera, occ, by_name, step, z_top = geometry
     taken = {i: j for j, i in plan_of.items()}
@@ -606,12 +624,16 @@ def _overlaps(planned, plan_of, views, drawn, face_of, faces, planned_view, aske
                 return np.asarray(q["enu"], float), q["gimbal_yaw_deg"], q["gimbal_pitch_deg"], 0.0
 
             seen = [planned_view(i).seen[on], planned_view(k).seen[on], views[taken[i]].seen[on], views[taken[k]].seen[on]]
-            (as_planned, share), cell = pair_overlaps(camera, occ, by_name[f.target], f, step, z_top, seen,
-                                                      [(pose_planned(i), pose_planned(k)),
-                                                       (pose_taken(taken[i]), pose_taken(taken[k]))])
-        need = max(0.0, min(asked[kind], as_planned) - OVERLAP_SLACK)
+            pa, pk = pose_planned(i), pose_planned(k)
+            moved = _one_moved(pa, pk, FLIGHT_POSITION_M)
+            (as_planned, share, *off), cell = pair_overlaps(
+                camera, occ, by_name[f.target], f, step, z_top, seen + seen[:2] * len(moved),
+                [(pa, pk), (pose_taken(taken[i]), pose_taken(taken[k])), *moved])
+        loss = max(0.0, as_planned - min(off)) if fi >= 0 else 0.0
+        need = max(0.0, min(asked[kind], as_planned) - max(OVERLAP_SLACK, loss))
         out[kind].append({"planned": [i, k], "what": _label(planned[i]), "share": share, "as_planned": as_planned,
-                          "required": need, "grid_m": None if cell is None else round(cell, 4)})
+                          "flight_allowance_loss": round(loss, 4), "required": need,
+                          "grid_m": None if cell is None else round(cell, 4)})
     for kind in ("front", "side"):
         got = out[kind]
         vals = [p["share"] for p in got]
@@ -655,7 +677,8 @@ def _checks(r: dict, planned, matched, overlap, front, side, match) -> list[dict
                 checks.append((f"inspection_{kind}_overlap", worst["share"] >= worst["required"], worst["share"],
                                worst["required"], f"the {kind} neighbours with the least overlap over what they need: photos "
                                f"{worst['planned'][0]} and {worst['planned'][1]} ({worst['what']}); each pair needs the asked "
-                               f"{100 * asked:g} % (or the plan's own, where less) less {100 * OVERLAP_SLACK:g} points"))
+                               f"{100 * asked:g} % (or the plan's own, where less) less {100 * OVERLAP_SLACK:g} points "
+                               f"(or what one photo {FLIGHT_POSITION_M:g} m off costs it, where more)"))
     return [{"name": n, "passed": bool(ok), "value": v, "limit": lim, "what": what} for n, ok, v, lim, what in checks]
 
 
