@@ -17,7 +17,8 @@ Other senders and other behaviour, for the safety tests: ``gimbal`` (a 1 Hz HEAR
 154, MAV_TYPE_GIMBAL, autopilot INVALID, base_mode 1, as the Solo's gimbal sends it), ``other_gcs_mode``
 (a mode chosen by someone else: a pilot, a second ground station, the vehicle's own failsafe),
 ``param_log`` (every PARAM_SET with the armed state at that moment), ``params`` (start values; the
-Solo's FENCE_ACTION 0 among them), ``fence`` (a polygon already on the vehicle).
+Solo's FENCE_ACTION 0 among them; a name not in it is not answered, as ArduPilot answers no read of a
+parameter it lacks), ``fence`` (a polygon already on the vehicle).
 
 Transports: TCP server on 127.0.0.1 (``url``), or UDP (``udp_to=(host, port)``: it sends from its own
 port to the GCS, as SoloLink's controller does, and answers whoever writes to that port).
@@ -59,7 +60,9 @@ FIRMWARE_LACKS = {
 # source); when that began is not known here: this double assumes 4.5.
 FENCE_POINT_UNTIL = (4, 5)
 DEFAULT_PARAMS = {"FENCE_ENABLE": 0.0, "FENCE_TYPE": 7.0, "FENCE_ALT_MAX": 100.0, "FENCE_ACTION": 1.0, "FENCE_MARGIN": 2.0,
-                  "FENCE_TOTAL": 0.0, "RTL_ALT": 1500.0, "BATT_FS_LOW_ACT": 0.0, "FS_THR_ENABLE": 0.0, "FS_GCS_ENABLE": 0.0}
+                  "FENCE_TOTAL": 0.0, "RTL_ALT": 1500.0, "BATT_FS_LOW_ACT": 0.0, "FS_THR_ENABLE": 0.0, "FS_GCS_ENABLE": 0.0,
+                  "WPNAV_ACCEL": 250.0}  # 4.x's, whatever the firmware (3.5-4.0's 100: a test sets it); without it
+# every flight's read of it waited out its 3 s (a test pops it to fly a vehicle that does not answer for it)
 PREARM_BIT = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 EKF_GOOD = (mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_VELOCITY_VERT
             | mavlink.EKF_POS_HORIZ_ABS | mavlink.EKF_POS_VERT_ABS)

@@ -233,27 +233,33 @@ def test_old_generations_streaming_nothing_unasked_fly(tmp_path, firmware, mavli
 
 
 @pytest.mark.parametrize("accel, asked, flown, warned", [(100.0, None, 3.1, False), (250.0, None, 5.0, False),
-                                                         (100.0, "5", 5.0, True), (100.0, "3", 3.0, False)])
+                                                         (100.0, "5", 5.0, True), (100.0, "3", 3.0, False),
+                                                         (None, None, 5.0, False)])
 def test_a_gentle_waypoint_acceleration_slows_the_mission_unless_a_speed_was_asked(tmp_path, capsys, accel, asked,
                                                                                   flown, warned):
     """ArduCopter 3.5 to 4.0 default to WPNAV_ACCEL 100: in SITL their corners came 0.5 m inside the plan at 5 m/s,
     into the safety margin (4.x's 250: 0.17 m). With no --speed the mission flies at 5*sqrt(100/250) = 3.1 m/s,
     where the corners are as tight as 4.x's at 5 (the DO_CHANGE_SPEED uploaded, the run's mission.waypoints and
     run.json say so); an asked --speed is flown as asked, with a warning before consent where its corners are
-    wider. The owner's WPNAV_ACCEL is never changed."""
+    wider. The owner's WPNAV_ACCEL is never changed. A vehicle that answers no read of it (None): unknown, flown at
+    5 m/s, no warning, and the flight goes on."""
     port = free_udp_port()
-    with FakeVehicle(home=HOME, time_scale=10.0, udp_to=("127.0.0.1", port), mavlink1=True, firmware=(3, 6),
-                     params={"WPNAV_ACCEL": accel}) as vehicle:
+    vehicle = FakeVehicle(home=HOME, time_scale=10.0, udp_to=("127.0.0.1", port), mavlink1=True, firmware=(3, 6),
+                          params={"WPNAV_ACCEL": accel})
+    if accel is None:
+        del vehicle.params["WPNAV_ACCEL"]
+    with vehicle:
         code, out, run = fly_udp(tmp_path, port, "--yes", *(["--speed", asked] if asked else []))
     said = capsys.readouterr().out
     assert code == 0, run.get("error")
-    assert ("WARNING: WPNAV_ACCEL is 100 cm/s/s" in said) == warned
-    assert run["cornering"]["WPNAV_ACCEL"] == accel and run["cornering"]["speed_chosen"] == (asked is None and accel < 250)
+    assert ("WARNING: WPNAV_ACCEL" in said) == warned
+    assert run["cornering"]["WPNAV_ACCEL"] == accel
+    assert run["cornering"]["speed_chosen"] == (asked is None and accel is not None and accel < 250)
     assert run["speed_m_s"] == flown and run["mission_items"][2]["param2"] == flown
     uploaded = [m for m in vehicle.got("MISSION_ITEM_INT") + vehicle.got("MISSION_ITEM") if m.get("command") == 178]
     assert uploaded and {round(m["param2"], 3) for m in uploaded} == {flown}
     assert from_wpl((out / "mission.waypoints").read_text())[2].param2 == flown
-    assert vehicle.params["WPNAV_ACCEL"] == accel  # never changed
+    assert vehicle.params.get("WPNAV_ACCEL") == accel  # never changed (nor set where the vehicle lacked it)
 
 
 async def test_fence_points_read_back_to_their_float32_resolution():
