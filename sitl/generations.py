@@ -91,6 +91,8 @@ def adapt_line(line: str, version: tuple) -> tuple[str | None, str | None]:
         return None, f"{name} dropped: named SR{int(name[3:name.index('_')]) - 1}_{name[name.index('_') + 1:]} before 4.7"
     if (old := param_name(name, version)) != name:
         return f"{old} {value}  # adapted: {name} from 4.7", f"{name} written {old} (its name before 4.7)"
+    if name == "BRD_SD_MISSION" and version < (4, 1):  # 3.5 and 3.6 refuse a defaults file with a name they lack
+        return None, "BRD_SD_MISSION dropped: new in 4.1 (the mission kept in a file)"
     if name == "SIM_WIND_T" and version < (3, 6):
         return None, "SIM_WIND_T dropped: new in 3.6 (3.5's wind is the same at every height)"
     if name == "GPS1_DELAY_MS" and version < (4, 6):

@@ -131,7 +131,7 @@ def test_a_mission_the_vehicle_cannot_keep_is_refused_at_upload_in_one_line_and_
     n = len(run["mission_items"])
     assert n > 650 and code == 1 and run["status"] == "failed", (code, run["status"], run.get("error"))
     assert run["error"].startswith(f"the vehicle refused the mission: it keeps at most 650 items, this mission is {n};")
-    assert "WARNING: the mission is" in out and "keeps 650 on 4.7" in out
+    assert "WARNING: the mission is" in out and "keeps 650 on 4.x" in out
     assert [m["count"] for m in mission_uploads(fake_vehicle)] == [n] and fake_vehicle.commands(MAV_CMD_ARM) == []
 
 

@@ -41,12 +41,15 @@ def test_each_generation_gets_the_names_it_knows():
     v46 = names(adapt_text(text, (4, 6, 0))[0])
     assert not any(n.startswith("MAV1_") for n in v46) and v46["SR0_POSITION"] == today["SR0_POSITION"]
     assert v46["GPS1_DELAY_MS"] == today["GPS1_DELAY_MS"] and v46["FENCE_ACTION"] == "5"
+    assert v46["BRD_SD_MISSION"] == today["BRD_SD_MISSION"]
     v40 = names(adapt_text(text, (4, 0, 7))[0])
     assert "GPS1_DELAY_MS" not in v40 and v40["GPS_DELAY_MS"] == today["GPS1_DELAY_MS"] and v40["FENCE_ACTION"] == "2"
+    assert "BRD_SD_MISSION" not in v40  # 4.1's: 3.5.4 SITL stops at "invalid param BRD_SD_MISSION in defaults file"
     v35, changes = adapt_text(text, (3, 5, 4))
-    assert names(v35)["FENCE_ACTION"] == "1" and len(changes) == 7  # 5 MAV1_, GPS1_DELAY_MS, FENCE_ACTION
+    assert names(v35)["FENCE_ACTION"] == "1" and len(changes) == 8  # 5 MAV1_, GPS1_DELAY_MS, FENCE_ACTION, BRD_SD_MISSION
     assert all(len(ln) < 100 for ln in v35.splitlines())  # ArduPilot reads 100-byte lines
-    assert set(names(v35)) == set(today) - {n for n in today if n.startswith("MAV1_")} - {"GPS1_DELAY_MS"} | {"GPS_DELAY_MS"}
+    assert set(names(v35)) == (set(today) - {n for n in today if n.startswith("MAV1_")} - {"GPS1_DELAY_MS", "BRD_SD_MISSION"}
+                               | {"GPS_DELAY_MS"})
 
 
 def test_the_simulated_board_is_kept_at_the_simulated_air_s_temperature_where_the_baro_converts_with_it(tmp_path):

@@ -162,14 +162,10 @@ def test_boots_at_home_reports_version_arms_and_stops_cleanly(sitl_binary, tmp_p
         print(f"\nSITL {banner}: port open after {started:.2f} s wall")
 
         # Every parameter SITL was given reached the vehicle; the only unknown names are the stream rates
-        # up to 4.6 (SR0_*: 4.7 names them MAV1_*; for older generations the file was written without MAV1_*),
-        # and before 4.1 BRD_SD_MISSION (the mission kept in a file, AP_BoardConfig's SD_MISSION from 4.1).
+        # up to 4.6 (SR0_*: 4.7 names them MAV1_*; for older generations the file was written without MAV1_*).
         onboard, loaded = vehicle_params(link), loaded_params(sitl)
         unknown = {n for n in loaded if n not in onboard}
-        expected = {n for n in loaded if n.startswith("SR0_")} if fw.version >= (4, 7) else set()
-        if fw.version < (4, 1):
-            expected |= {"BRD_SD_MISSION"} & loaded.keys()
-        assert unknown == expected
+        assert unknown == ({n for n in loaded if n.startswith("SR0_")} if fw.version >= (4, 7) else set())
         for name in loaded.keys() - unknown:
             assert onboard[name] == pytest.approx(loaded[name], abs=1e-4), name
 
