@@ -1119,7 +1119,7 @@ def scan_target(target: Target, spacing: Spacing, planning: Scenario, entry_hint
         if not target.roof:
             raise ScenarioError(planning.source, where, why)
         scan.notes.append(f"{target.name}: no face is photographed, only its roof: {why.split(': ', 1)[1]}")
-    scan.asked = asked_faces(target.height, spacing, planning.z_min, planning.z_max)  # layer_plan's (bottom, top)
+    scan.asked = (float(bottom), float(top))  # asked_faces: layer_plan's (bottom, top), as worked out above
     # One line per target the band cannot photograph whole: the asked part (what coverage is judged on)
     if face_top is None:
         scan.notes.append(f"{target.name}: faces asked up to {top:.1f} m (it is taller than the box; the band's top "
