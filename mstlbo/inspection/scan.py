@@ -509,7 +509,7 @@ def _fill_unseen(scan: Scan, spacing: Spacing, planning: Scenario) -> tuple[int,
     asked. Each is put into the flight where it lengthens it least along clear legs (_insert_photo). Returns how
     many were added, and per face whose asked part is still left unseen beyond UNSEEN_SAY_SHARE by the judgement's own
     measure (the planned photos, no margin), (face, share)."""
-    from .surface import covered as _covered, occluders, photo_view, sample_step, target_faces
+    from .surface import asked_mask, covered as _covered, occluders, photo_view, sample_step, target_faces
 
     target = scan.target
     if scan.asked is None or not scan.photos:
@@ -520,11 +520,10 @@ def _fill_unseen(scan: Scan, spacing: Spacing, planning: Scenario) -> tuple[int,
     w, h = spacing.footprint
     z_top = planning.z_max + 0.5 * h
     faces = [f for f in target_faces(insp, z_top, sample_step(insp, z_top, min(w, h))) if f.kind != "roof"]
-    lo, hi = scan.asked
-    sels = [(f.v >= lo - 1e-9) & (f.v <= hi + 1e-9) for f in faces]
-    pts = np.vstack([f.points[q] for f, q in zip(faces, sels)])
-    nrm = np.vstack([f.normals[q] for f, q in zip(faces, sels)])
-    which = np.concatenate([np.full(int(q.sum()), k) for k, q in enumerate(sels)])  # each point's face
+    sel = asked_mask(faces, {target.name: scan.asked})  # the asked part, as the judgement's
+    pts = np.vstack([f.points for f in faces])[sel]
+    nrm = np.vstack([f.normals for f in faces])[sel]
+    which = np.concatenate([np.full(len(f.points), k) for k, f in enumerate(faces)])[sel]  # each point's face
     if not len(pts):
         return 0, []
     xy = np.asarray(target.xy, float) if target.kind == "prism" else np.array([target.center])
