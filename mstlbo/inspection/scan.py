@@ -1124,14 +1124,15 @@ def scan_target(target: Target, spacing: Spacing, planning: Scenario, entry_hint
         scan.notes.append(f"{target.name}: faces asked up to {top:.1f} m (it is taller than the box; the band's top "
                           f"{band.z_max:g} m, photos held up to {planning.z_max:g} m)")
     elif layers and (bottom > 1e-9 or top < face_top - 1e-9):
-        part = (f"from {bottom:.1f} to {top:.1f} m" if bottom > 1e-9 and top < face_top - 1e-9 else
-                f"from {bottom:.1f} m" if bottom > 1e-9 else f"up to {top:.1f} m")
-        band_end = ([f"the band's floor {band.z_min:g} m"] if bottom > 1e-9 else []) + \
-                   ([f"the band's top {band.z_max:g} m"] if top < face_top - 1e-9 else [])
+        low, high = bottom > 1e-9, top < face_top - 1e-9  # the foot, the top left out
+        part = (f"from {bottom:.1f} to {top:.1f} m" if low and high else
+                f"from {bottom:.1f} m" if low else f"up to {top:.1f} m")
+        band_end = ([f"the band's floor {band.z_min:g} m"] if low else []) + \
+                   ([f"the band's top {band.z_max:g} m"] if high else [])
         fix = []
-        if bottom > 1e-9:
+        if low:
             fix.append("lower the band's floor")
-        if top < face_top - 1e-9:
+        if high:
             ceiling = ceiling_for_whole(target.height, spacing, planning.z_min, planning.z_max, inset)
             fix.append(f"raise the band's ceiling{'' if ceiling is None else f' to {ceiling:.1f} m'}")
         scan.notes.append(f"{target.name}: faces asked {part} of {face_top:.1f} m ({' and '.join(band_end)}); "
