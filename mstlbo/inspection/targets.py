@@ -169,10 +169,11 @@ def inspection_for(scenario: Scenario, section: dict | None, source: str | None 
             if not path.is_absolute() and base_dir is not None and not entry.get("_cli"):
                 path = Path(base_dir) / path
             # Read twice, a file's features would be added twice (each inside itself): say which naming was first
-            if path.resolve() in files_named:
-                raise ScenarioError(source, where, f"{path}: the file is already named by {files_named[path.resolve()]} "
+            key = path.resolve()
+            if key in files_named:
+                raise ScenarioError(source, where, f"{path}: the file is already named by {files_named[key]} "
                                     "(each structure is inspected once)")
-            files_named[path.resolve()] = where
+            files_named[key] = where
             for kind, item, label in import_file(path):
                 found = _existing(scenario, kind, item)
                 if found is None and kind == "pole":
