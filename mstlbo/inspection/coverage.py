@@ -115,6 +115,27 @@ def _hidden(scenario: Scenario, own: tuple[str, int], a: np.ndarray, b: np.ndarr
     return hidden
 
 
+def _samples(doc: dict, scenario: Scenario, step: float | None):
+    """What plan_coverage and plan_overlaps measure plan.json's photos on, set up as the judgement sets it up: the
+    camera, z_top, the grid's ``step`` (default: the judgement's), the targets' faces, their points and normals
+    (concatenated) and the occluders (``scenario``'s obstacles) over them and the photos. None: no face."""
+    insp = doc["inspection"]
+    camera = camera_from(insp["camera"], "plan.json", "inspection.camera")
+    h = insp["footprint_m"]["height"]
+    z_top = float(scenario.z_max) + 0.5 * h  # as the judgement's
+    if step is None:
+        step = sample_step(insp, z_top, min(insp["footprint_m"]["width"], h))
+    faces = target_faces(insp, z_top, step)
+    if not faces:
+        return None
+    pts = np.vstack([f.points for f in faces])
+    nrm = np.vstack([f.normals for f in faces])
+    photos = insp["photos"]
+    corners = np.vstack([pts[:, :2], *([np.array([q["enu"][:2] for q in photos], float)] if photos else [])])
+    occ = occluders(scenario, insp, z_top, (corners.min(axis=0) - 1.0, corners.max(axis=0) + 1.0))
+    return camera, z_top, step, faces, pts, nrm, occ
+
+
 def asked_parts(doc: dict, scenario: Scenario) -> tuple[dict[str, tuple[float, float]], str | None]:
     """Each target's asked part of its faces, (bottom, top) m (docs/inspection.md, "The asked faces"): plan.json's
     ``faces_asked_m`` as the planner recorded it (mstlbo.inspection.scan.asked_faces), or, for a plan made before
@@ -158,21 +179,13 @@ def plan_coverage(doc: dict, scenario: Scenario, planning: Scenario, step: float
 
     planning = with_band_inset(planning, (doc.get("flight_allowance_m") or 0.0) if inset is None else inset)
     insp = doc["inspection"]
-    camera = camera_from(insp["camera"], "plan.json", "inspection.camera")
     d = insp["standoff_m"]
-    h = insp["footprint_m"]["height"]
     gsd = insp["gsd_cm_px"]
-    z_top = float(scenario.z_max) + 0.5 * h  # as the judgement's
-    if step is None:
-        step = sample_step(insp, z_top, min(insp["footprint_m"]["width"], h))
-    faces = target_faces(insp, z_top, step)
-    if not faces:
+    got = _samples(doc, scenario, step)
+    if got is None:
         return []
-    pts = np.vstack([f.points for f in faces])
-    nrm = np.vstack([f.normals for f in faces])
+    camera, _, _, faces, pts, nrm, occ = got
     photos = insp["photos"]
-    corners = np.vstack([pts[:, :2], *([np.array([q["enu"][:2] for q in photos], float)] if photos else [])])
-    occ = occluders(scenario, insp, z_top, (corners.min(axis=0) - 1.0, corners.max(axis=0) + 1.0))
     best = np.full(len(pts), np.inf)
     for q in photos:
         best = np.minimum(best, photo_view(camera, occ, pts, nrm, np.asarray(q["enu"], float), q["gimbal_yaw_deg"],
@@ -207,20 +220,12 @@ def plan_overlaps(doc: dict, scenario: Scenario, step: float | None = None) -> l
     pair's own grid (surface.pair_overlaps) as the judgement measures a pair's ``as_planned``: {kind, planned: [i,
     k], target, face, overlap, grid_m}. ``scenario`` as planned (its obstacles hide faces)."""
     insp = doc["inspection"]
-    camera = camera_from(insp["camera"], "plan.json", "inspection.camera")
-    h = insp["footprint_m"]["height"]
-    z_top = float(scenario.z_max) + 0.5 * h
-    if step is None:
-        step = sample_step(insp, z_top, min(insp["footprint_m"]["width"], h))
-    faces = target_faces(insp, z_top, step)
+    got = _samples(doc, scenario, step)
     photos = insp["photos"]
-    if not faces or not photos:
+    if got is None or not photos:
         return []
-    pts = np.vstack([f.points for f in faces])
-    nrm = np.vstack([f.normals for f in faces])
+    camera, z_top, step, faces, pts, nrm, occ = got
     face_of = np.concatenate([np.full(len(f.points), k) for k, f in enumerate(faces)])
-    corners = np.vstack([pts[:, :2], np.array([q["enu"][:2] for q in photos], float)])
-    occ = occluders(scenario, insp, z_top, (corners.min(axis=0) - 1.0, corners.max(axis=0) + 1.0))
     by_name = {t["name"]: t for t in insp["targets"]}
     index = {(f.target, f.face): k for k, f in enumerate(faces)}
     cache: dict = {}
