@@ -121,23 +121,18 @@ def target_faces(insp: dict, z_top: float, step: float) -> list[Face]:
             for k in range(len(xy)):
                 a, b = xy[k], xy[(k + 1) % len(xy)]
                 length = float(np.hypot(*(b - a)))
-                tang = (b - a) / length
-                normal = np.array([tang[1], -tang[0], 0.0])  # outward: counter-clockwise footprint
                 us = _grid(length, step)
                 cc, rr = np.meshgrid(np.arange(len(us)), np.arange(len(vs)))
-                pts = np.column_stack([a[0] + us[cc.ravel()] * tang[0], a[1] + us[cc.ravel()] * tang[1], vs[rr.ravel()]])
-                faces.append(Face(t["name"], f"face {k}", "wall", pts, np.tile(normal, (len(pts), 1)),
+                pts, nrm = face_points(t, f"face {k}", us[cc.ravel()], vs[rr.ravel()], z_top)  # outward: counter-clockwise
+                faces.append(Face(t["name"], f"face {k}", "wall", pts, nrm,
                                   (length / len(us)) * (h / len(vs)), rr.ravel(), cc.ravel(), us[cc.ravel()], vs[rr.ravel()],
                                   (len(vs), len(us)), h))
             shape = shapely.Polygon(xy)
         else:
             c, r = np.asarray(t["center_enu"], float), float(t["radius_m"])
             us = _grid(2 * math.pi * r, min(step, 2 * math.pi * r / CYLINDER_COLUMNS))
-            ang = us / r
             cc, rr = np.meshgrid(np.arange(len(us)), np.arange(len(vs)))
-            a = ang[cc.ravel()]
-            normals = np.column_stack([np.cos(a), np.sin(a), np.zeros_like(a)])
-            pts = np.column_stack([c[0] + r * normals[:, 0], c[1] + r * normals[:, 1], vs[rr.ravel()]])
+            pts, normals = face_points(t, "side", us[cc.ravel()], vs[rr.ravel()], z_top)
             faces.append(Face(t["name"], "side", "cylinder", pts, normals, (2 * math.pi * r / len(us)) * (h / len(vs)),
                               rr.ravel(), cc.ravel(), us[cc.ravel()], vs[rr.ravel()], (len(vs), len(us)), h))
             shape = shapely.Point(*c).buffer(r, 64)
