@@ -101,7 +101,8 @@ def test_the_corner_edges_found_at_once_are_those_found_footprint_by_footprint(t
         sizes = np.array([len(w) for w in given])
         pe0 = np.cumsum(sizes) - sizes
         n_circ = 7 + len(corners) + 2
-        prev, nxt = visibility._corner_edges(corners, given, pe0, n_circ, 7)
+        around = visibility._ring_neighbours(pe0, pe0 + sizes)
+        prev, nxt = visibility._corner_edges(corners, np.concatenate(given), around, n_circ, 7)
         want_prev, want_next = np.full(n_circ, -1), np.full(n_circ, -1)
         k = 7
         for w, xy in enumerate(given):

@@ -947,17 +947,14 @@ def _ring_neighbours(pe0, pe1):
     return before, after
 
 
-def _corner_edges(corners, rings, pe0, n_circ: int, pole_count: int, xy0=None, around=None):
+def _corner_edges(corners, xy0, around, n_circ: int, pole_count: int):
     """Per circle, the indices of the two footprint edges that meet at its corner (the one into it, the one out),
     -1 for the others: where the corner circles are the footprints' convex corners in order (mstlbo.search.optimum's),
-    else -1 for all of them. ``xy0``, ``around``: the rings' vertices one after another and their _ring_neighbours,
-    where the caller has them."""
+    else -1 for all of them. ``xy0``, ``around``: the footprints' vertices one after another and their
+    _ring_neighbours."""
     prev, nxt = np.full(n_circ, -1, np.int64), np.full(n_circ, -1, np.int64)
-    if not len(rings):
+    if not len(xy0):
         return prev, nxt
-    if xy0 is None:
-        xy0 = np.concatenate(rings)
-        around = _ring_neighbours(np.asarray(pe0, np.int64), np.asarray(pe0, np.int64) + [len(w) for w in rings])
     before, after = around
     u = xy0 - xy0[before]
     v = xy0[after] - xy0
@@ -1030,7 +1027,7 @@ class Levels:
             _point_level(p[0], p[1], *args, np.inf) for p in (self.start, self.goal))
         self._circles = (ccx, ccy, ccr, cact)
         sdist, gdist = np.hypot(ccx - self.start[0], ccy - self.start[1]), np.hypot(ccx - self.goal[0], ccy - self.goal[1])
-        own_prev, own_next = _corner_edges(centers[pole_count:], rings, pe0, len(ccx), pole_count, xy0, around)
+        own_prev, own_next = _corner_edges(centers[pole_count:], xy0, around, len(ccx), pole_count)
         self._head = args + (tri, tri_in, tri_rho, ostart, oitems.astype(np.int64), float(np.nextafter(top, np.inf)),
                              np.zeros(len(dr) + len(ex0), np.int64))
         self._tail = (sdist, gdist, own_prev, own_next, _blocks(ccx, ccy, ccr, sdist, gdist))
