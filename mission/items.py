@@ -228,7 +228,7 @@ def build_mission(waypoints: list[dict], speed: float | None = None, end: str = 
     items = [Item(0, FRAME_GLOBAL_INT, NAV_WAYPOINT, x=e7(start["lat"]), y=e7(start["lon"]), z=0.0, current=1)]
     # Copter takes off straight up where it stands (lat/lon 0: here); the home check makes that the start.
     items.append(Item(1, rel, NAV_TAKEOFF, z=float(start["alt"])))
-    items.append(Item(2, FRAME_MISSION, DO_CHANGE_SPEED, param1=SPEED_TYPE_GROUND, param2=float(speed)))
+    _change_speed(items, speed)  # seq 2: the mission's speed
     at = _photos_by_waypoint(photos, len(waypoints), mount)
     speed_after = _scan_speeds(scans, len(waypoints), speed, scan_speed)
     pointed = [None]  # the mount item last commanded (see _add_photo); None: none yet, or levelled since
@@ -256,6 +256,10 @@ def build_mission(waypoints: list[dict], speed: float | None = None, end: str = 
     return items
 
 
+class ScanError(ValueError):
+    """A scan of plan.json's inspection.legs that is not a part of the path (build_mission, scan_ranges)."""
+
+
 def scan_ranges(inspection: dict | None) -> list[tuple[int, int]]:
     """The (first, last) waypoints of each scan of plan.json's ``inspection`` (its legs of kind "scan"); none for a
     plain plan or one planned before the legs were recorded."""
@@ -264,7 +268,7 @@ def scan_ranges(inspection: dict | None) -> list[tuple[int, int]]:
     for n, leg in enumerate(scans):
         w = leg.get("waypoints")
         if not (isinstance(w, list) and len(w) == 2 and all(isinstance(v, int) for v in w)):
-            raise ValueError(f"scan {n}: waypoints must be its first and last waypoint, got {w!r}")
+            raise ScanError(f"scan {n}: waypoints must be its first and last waypoint, got {w!r}")
         out.append((w[0], w[1]))
     return out
 
@@ -279,7 +283,7 @@ def _scan_speeds(scans, n_waypoints: int, speed: float, scan_speed: float) -> di
     out = {}
     for n, (first, last) in enumerate(scans):
         if not 0 <= first < last < n_waypoints:
-            raise ValueError(f"scan {n}: waypoints {first}..{last} are not a part of the path's {n_waypoints} points")
+            raise ScanError(f"scan {n}: waypoints {first}..{last} are not a part of the path's {n_waypoints} points")
         out[max(first - 1, 0)] = scan_speed
         if last < n_waypoints - 1:
             out[last] = speed

@@ -18,7 +18,7 @@ from pathlib import Path
 from mstlbo.world.scenario import ScenarioError
 
 from ..items import (DEFAULT_MOUNT, DEFAULT_SPEED_M_S, DO_CHANGE_SPEED, NAV_WAYPOINT, build_mission, hold_s,
-                     mission_size_refusal, mission_size_warning, photo_seqs, scan_ranges, waypoint_seqs)
+                     ScanError, mission_size_refusal, mission_size_warning, photo_seqs, scan_ranges, waypoint_seqs)
 from ..vehicle.fence import describe_fence, flight_fence_action, install_fence, restore_fence
 from ..vehicle.connect import open_link
 from ..vehicle.firmware import refusal
@@ -64,6 +64,7 @@ class Job:
     speed: float = DEFAULT_SPEED_M_S  # the mission's (m/s): --speed, else chosen for the vehicle (safety.cornering)
     photos: list = field(default_factory=list)  # an inspection's (plan.json's inspection.photos)
     mount: str = DEFAULT_MOUNT  # the gimbal item its photos point the camera with (mission.items.MOUNTS)
+    scans: list = field(default_factory=list)  # its scans' waypoint ranges, flown slower (mission.items.scan_ranges)
 
 
 def fly_command(args, plan_first=None) -> int:
@@ -136,12 +137,12 @@ def _prepare(args) -> Job:
     speed = DEFAULT_SPEED_M_S if args.speed is None else args.speed  # until the vehicle's WPNAV_ACCEL is read
     photos = _photos_of(args, doc)
     try:
-        items = build_mission(doc["waypoints"], speed, args.end, photos=photos,
-                              scans=scan_ranges(doc.get("inspection")))
+        scans = scan_ranges(doc.get("inspection"))
+        items = build_mission(doc["waypoints"], speed, args.end, photos=photos, scans=scans)
     except ValueError as exc:  # a photo or scan plan.json got wrong: one line naming the file and the photo or scan
         if not photos:
             raise
-        raise UsageError(f"{args.plan}: inspection.{'legs' if str(exc).startswith('scan') else 'photos'}: {exc}") from None
+        raise UsageError(f"{args.plan}: inspection.{'legs' if isinstance(exc, ScanError) else 'photos'}: {exc}") from None
     too_many = mission_size_refusal(len(items), len(photos))
     if too_many:  # before anything is written or sent
         raise UsageError(f"{args.plan or 'plan'}: inspection: {too_many}" if photos else f"plan: {too_many}")
@@ -165,7 +166,8 @@ def _prepare(args) -> Job:
         record.data["inspection"] = {"photos": len(photos), "photo_seqs": photo_seqs(items), "mount": DEFAULT_MOUNT}
     if args.sitl:
         record.data.update(disturbance=dict(args.disturbance), vehicle_profile=args.vehicle)
-    return Job(args, run_dir, scenario, doc, path_enu, items, record, bool(args.sitl), speed=speed, photos=photos)
+    return Job(args, run_dir, scenario, doc, path_enu, items, record, bool(args.sitl), speed=speed, photos=photos,
+               scans=scans)
 
 
 def _photos_of(args, doc: dict) -> list:
@@ -462,7 +464,7 @@ def _fly_at(job: Job, speed: float) -> None:
     its items, the run's mission.waypoints and mission.plan, and run.json say what is flown."""
     job.speed = speed
     job.items = build_mission(job.doc["waypoints"], speed, job.args.end, photos=job.photos, mount=job.mount,
-                              scans=scan_ranges(job.doc.get("inspection")))
+                              scans=job.scans)
     job.record.data.update(mission_items=[i.to_dict() for i in job.items], speed_m_s=speed)
     if job.photos:
         job.record["inspection"].update(photo_seqs=photo_seqs(job.items), mount=job.mount)
