@@ -517,15 +517,21 @@ def _share(cov_faces, name, whole: bool = False) -> float | None:
     return sum(f["area_m2"] * f["covered_share"] for f in fs) / a if a else None
 
 
+UNASKED_WHY = "beyond what the camera can photograph at the asked GSD from inside the altitude band"
+
+
 def _unasked(f: Face, out_of: np.ndarray, ok: np.ndarray, asked) -> dict:
     """The part of a face outside the asked heights: its height ranges (below the bottom, above the top), area and
     the share of it the photos covered anyway (information)."""
     lo, hi = asked if asked is not None else (0.0, f.height_m)
     ranges = ([[0.0, round(lo, 2)]] if lo > 1e-9 else []) + ([[round(hi, 2), round(f.height_m, 2)]] if hi < f.height_m - 1e-9 else [])
-    where = " and ".join(("below" if a == 0.0 else "above") + f" {b if a == 0.0 else a:.2f} m" for a, b in ranges)
     return {"target": f.target, "face": f.face, "height_m": ranges, "area_m2": round(float(out_of.sum() * f.cell_m2), 3),
-            "covered_share": float(ok[out_of].mean()),
-            "why": f"{where}: beyond what the camera can photograph at the asked GSD from inside the altitude band"}
+            "covered_share": float(ok[out_of].mean()), "why": f"{unasked_where(ranges)}: {UNASKED_WHY}"}
+
+
+def unasked_where(ranges) -> str:
+    """An unasked part's height ranges ([[0, bottom]] and/or [[top, height]]) in words: 'below B m and above T m'."""
+    return " and ".join(f"below {b:.2f} m" if a == 0.0 else f"above {a:.2f} m" for a, b in ranges)
 
 
 def _bands(f: Face, uncovered: np.ndarray) -> list[dict]:
@@ -602,6 +608,15 @@ def _overlaps(planned, plan_of, views, drawn, face_of, faces, planned_view, aske
     camera, occ, by_name, step, z_top = geometry
     taken = {i: j for j, i in plan_of.items()}
     index = {(f.target, f.face): k for k, f in enumerate(faces)}
+
+    def pose_taken(j):
+        d = drawn[j]
+        return d["position"], d["yaw"], d["pitch"], d["roll"]
+
+    def pose_planned(n):
+        q = planned[n]
+        return np.asarray(q["enu"], float), q["gimbal_yaw_deg"], q["gimbal_pitch_deg"], 0.0
+
     out = {"front": [], "side": [], "not_measured": 0}
     for kind, i, k in neighbour_pairs(planned):
         if i not in taken or k not in taken:
@@ -609,27 +624,18 @@ def _overlaps(planned, plan_of, views, drawn, face_of, faces, planned_view, aske
             continue
         fi = index.get((planned[i]["target"], planned[i]["face"]), -1)  # the pair's own face
         if fi < 0:
-            share = as_planned = 0.0
+            share = as_planned = loss = 0.0
             cell = None
         else:
             on = face_of == fi
             f = faces[fi]
-
-            def pose_taken(j):
-                d = drawn[j]
-                return d["position"], d["yaw"], d["pitch"], d["roll"]
-
-            def pose_planned(n):
-                q = planned[n]
-                return np.asarray(q["enu"], float), q["gimbal_yaw_deg"], q["gimbal_pitch_deg"], 0.0
-
             seen = [planned_view(i).seen[on], planned_view(k).seen[on], views[taken[i]].seen[on], views[taken[k]].seen[on]]
             pa, pk = pose_planned(i), pose_planned(k)
             moved = _one_moved(pa, pk, FLIGHT_POSITION_M)
             (as_planned, share, *off), cell = pair_overlaps(
                 camera, occ, by_name[f.target], f, step, z_top, seen + seen[:2] * len(moved),
                 [(pa, pk), (pose_taken(taken[i]), pose_taken(taken[k])), *moved])
-        loss = max(0.0, as_planned - min(off)) if fi >= 0 else 0.0
+            loss = max(0.0, as_planned - min(off))
         need = max(0.0, min(asked[kind], as_planned) - max(OVERLAP_SLACK, loss))
         out[kind].append({"planned": [i, k], "what": _label(planned[i]), "share": share, "as_planned": as_planned,
                           "flight_allowance_loss": round(loss, 4), "required": need,
@@ -655,7 +661,7 @@ def _checks(r: dict, planned, matched, overlap, front, side, match) -> list[dict
                f"share of the asked faces' area covered at the asked GSD (x {GSD_TOLERANCE:g})"
                + (f"; least: {worst['target']} {worst['face']} {100 * worst['covered_share']:.1f} %" if worst else "")
                + (f"; the whole structure {100 * cov['whole']['covered_share']:.1f} % (not asked: "
-                  + ", ".join(f"{u['target']} {u['face']} {u['why'].split(':')[0]}" for u in cov["unasked"]) + ")"
+                  + ", ".join(f"{u['target']} {u['face']} {unasked_where(u['height_m'])}" for u in cov["unasked"]) + ")"
                   if cov["unasked"] else ""))]
     if match and planned:
         ph = r["photos"]

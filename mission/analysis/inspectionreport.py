@@ -61,9 +61,11 @@ def _whole(cov: dict) -> str:
 
 
 def _unasked(u: dict) -> str:
+    from .inspection import UNASKED_WHY
+
     spans = " and ".join(f"{a:.1f}-{b:.1f} m" for a, b in u["height_m"])
     return (f"{u['target']} {u['face']} {spans} up ({u['area_m2']:.1f} m2, {100 * u['covered_share']:.0f} % of it covered "
-            f"anyway): {u['why'].split(': ', 1)[-1]}")
+            f"anyway): {UNASKED_WHY}")
 
 
 def _where(u: dict) -> str:
