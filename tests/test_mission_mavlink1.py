@@ -252,7 +252,7 @@ def test_a_gentle_waypoint_acceleration_slows_the_mission_unless_a_speed_was_ask
         code, out, run = fly_udp(tmp_path, port, "--yes", *(["--speed", asked] if asked else []))
     said = capsys.readouterr().out
     assert code == 0, run.get("error")
-    assert ("WARNING: WPNAV_ACCEL" in said) == warned
+    assert ("WARNING: WPNAV_ACCEL is 100 cm/s/s" in said) == warned
     assert run["cornering"]["WPNAV_ACCEL"] == accel
     assert run["cornering"]["speed_chosen"] == (asked is None and accel is not None and accel < 250)
     assert run["speed_m_s"] == flown and run["mission_items"][2]["param2"] == flown
