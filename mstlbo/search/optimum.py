@@ -266,14 +266,14 @@ class _LevelsAhead:
         os.close(w)
         return cls(pid, r)
 
-    def _read(self, block: bool) -> bool:
-        """Read what the searcher wrote (waiting for something where ``block``); False once it has ended."""
+    def _read(self) -> bool:
+        """Wait for what the searcher writes and read it; False once it has ended (answer() reads what is ready
+        without waiting)."""
         import select
 
         if self.fd is None:
             return False
-        if not select.select([self.fd], [], [], None if block else 0.0)[0]:
-            return True
+        select.select([self.fd], [], [], None)
         return self._consume()
 
     def _consume(self) -> bool:
@@ -302,7 +302,7 @@ class _LevelsAhead:
         where it has not searched t and is not searching it."""
         while self.fd is not None and select_ready(self.fd) and self._consume():
             pass
-        while t not in self.got and self.current == t and self._read(True):
+        while t not in self.got and self.current == t and self._read():
             pass
         return self.got.pop(t, None)
 
