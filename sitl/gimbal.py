@@ -1,4 +1,6 @@
-"""A simulated servo gimbal and servo-triggered camera for SITL, for an inspection's photos (issue 31).
+"""A simulated gimbal and servo-triggered camera for SITL, for an inspection's photos (issue 31): ArduPilot's servo
+gimbal (the default, ``--sitl-gimbal servo``) or the Solo's own MAVLink gimbal simulation (``--sitl-gimbal mavlink``,
+SITL's ``--gimbal``; below).
 
 ArduPilot's own SITL setup for a gimbal is Tools/autotest/default_params/copter-gimbal.parm (4.7.0-dev: MNT1_TYPE 1,
 a servo mount, on SERVO5-7 as roll, tilt and pan). The file is read from the SITL binary's own source tree when
@@ -33,6 +35,12 @@ TRIGGER_SERVO = 8
 SERVO_MIN_PWM, SERVO_MAX_PWM = 1100, 1900  # SERVOn_MIN/MAX's defaults, which move_servo maps the angle range onto
 TILT_MIN_DEG, TILT_MAX_DEG = -90.0, 20.0
 PAN_FUNCTION = 6
+GIMBALS = ("servo", "mavlink")  # --sitl-gimbal's choices
+# The Solo's MAVLink gimbal simulation: SITL's --gimbal (libraries/SITL/SIM_Gimbal.cpp on 3.5.4, 3.6.12 and 4.0.7,
+# SIM_SoloGimbal.cpp on V4.7.0-dev), wired to the vehicle's SERIAL1 by sitl/solo_gimbal.py's relay
+MAVLINK_GIMBAL_ARG = "--gimbal"
+MAVLINK_GIMBAL_SERIAL = 1  # the SERIALn the relay makes SITL's link to the gimbal (instance 0's SERIAL1 is TCP 5762)
+MOUNT_TYPE_SOLO = 2  # AP_Mount's Mount_Type_SoloGimbal (3.5.4-4.0.7), Type::SoloGimbal (V4.7.0-dev)
 
 
 def source_tree(binary) -> Path | None:
@@ -42,9 +50,13 @@ def source_tree(binary) -> Path | None:
     return tree if tree is not None and (tree / "ArduCopter").is_dir() else None
 
 
-def params_text(version: tuple | None, binary=None) -> tuple[str, str]:
+def params_text(version: tuple | None, binary=None, gimbal: str = "servo") -> tuple[str, str]:
     """(the parameter file's text for ``version`` (None: today's names), where its mount lines came from)."""
     v = (99, 0) if version is None else tuple(version[:2])
+    if gimbal == "mavlink":
+        return _mavlink_text(v), "plan-and-fly's own (the Solo's MAVLink gimbal, SITL --gimbal)"
+    if gimbal != "servo":
+        raise ValueError(f"gimbal must be one of {', '.join(GIMBALS)}, got {gimbal!r}")
     tree = source_tree(binary) if binary is not None else None
     lines = ["# plan-and-fly: a servo gimbal and servo camera trigger for an inspection (sitl/gimbal.py)"]
     found = tree / GIMBAL_PARM if tree is not None else None
@@ -70,15 +82,32 @@ def params_text(version: tuple | None, binary=None) -> tuple[str, str]:
         lines += ["# the tilt range (centidegrees): down to the roof, as 4.2's MNT1_PITCH_MIN/MAX defaults",
                   f"MNT_ANGMIN_TIL {int(TILT_MIN_DEG * 100)}", f"MNT_ANGMAX_TIL {int(TILT_MAX_DEG * 100)}",
                   "MNT_STAB_TILT 1", "MNT_STAB_ROLL 1"]
-    lines.append(f"# camera: a servo trigger on SERVO{TRIGGER_SERVO} (function 10)")
-    lines.append(f"SERVO{TRIGGER_SERVO}_FUNCTION 10")
-    lines.append("CAM1_TYPE 1" if v >= (4, 4) else "CAM_TRIGG_TYPE 0")
-    return "\n".join(lines) + "\n", source
+    return "\n".join(lines + _camera_lines(v)) + "\n", source
 
 
-def write_params(workdir: Path, version: tuple | None, binary=None) -> tuple[Path, str]:
-    """RUN/sitl/camera-gimbal.parm for this generation; (its path, where its mount lines came from)."""
-    text, source = params_text(version, binary)
+def _camera_lines(v: tuple) -> list[str]:
+    return [f"# camera: a servo trigger on SERVO{TRIGGER_SERVO} (function 10)", f"SERVO{TRIGGER_SERVO}_FUNCTION 10",
+            "CAM1_TYPE 1" if v >= (4, 4) else "CAM_TRIGG_TYPE 0"]
+
+
+def _mavlink_text(v: tuple) -> str:
+    """The Solo's MAVLink gimbal: AP_Mount's SoloGimbal backend (type 2 on every generation read: 3.5.4, 3.6.12 and
+    4.0.7's Mount_Type_SoloGimbal, V4.7.0-dev's Type::SoloGimbal, compiled into SITL there by AP_HAL/board/sitl.h's
+    HAL_SOLO_GIMBAL_ENABLED 1), talking MAVLink on SERIAL1 (which sitl/solo_gimbal.py's relay wires to the simulated
+    gimbal; SERIAL1_PROTOCOL's default is MAVLink already, set here so that no other file's value takes the port). Its
+    joint limits are the simulator's own (SIM_Gimbal: elevation -135 to +45 degrees), wider than the plans' -90 to
+    +20. The camera is the servo trigger as with the servo gimbal: the simulated gimbal has no camera (V4.7's
+    AP_Camera_SoloGimbal drives a GoPro over the gimbal's MAVLink, which SIM_SoloGimbal does not answer)."""
+    prefix = "MNT1" if v >= (4, 2) else "MNT"
+    lines = ["# plan-and-fly: the Solo's MAVLink gimbal (SITL --gimbal) and a servo camera trigger (sitl/gimbal.py)",
+             f"# mount: AP_Mount's SoloGimbal backend, its MAVLink on SERIAL{MAVLINK_GIMBAL_SERIAL} (the relay to SITL's --gimbal)",
+             f"{prefix}_TYPE {MOUNT_TYPE_SOLO}", f"SERIAL{MAVLINK_GIMBAL_SERIAL}_PROTOCOL 1"]
+    return "\n".join(lines + _camera_lines(v)) + "\n"
+
+
+def write_params(workdir: Path, version: tuple | None, binary=None, gimbal: str = "servo") -> tuple[Path, str]:
+    """RUN/sitl/camera-gimbal.parm for this generation and gimbal; (its path, where its mount lines came from)."""
+    text, source = params_text(version, binary, gimbal)
     path = Path(workdir) / PARM_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text, encoding="utf-8")

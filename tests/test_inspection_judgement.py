@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dataflash import FORMATS, e7
-from mission.analysis.inspection import judge, match_in_order
+from mission.analysis.inspection import gimbal_pose, judge, match_in_order
 from mstlbo.inspection.surface import (Occluders, camera_frame, edge_margin, footprint_outline, photo_view, pixel_gsd_cm,
                                        target_faces)
 from mission.analysis.logs import read_vehicle_log
@@ -32,6 +32,9 @@ CAM_FORMATS = {**FORMATS, "CAM": (170, "QBHIHLLeeeccC", "TimeUS,I,Img,GPSTime,GP
 # 3.5.4-4.0.7's CAM (libraries/DataFlash/LogStructure.h, AP_Logger/LogStructure.h): no instance, no image number, no MNT
 OLD_CAM_FORMATS = {**FORMATS, "CAM": (170, "QIHLLeeeccC", "TimeUS,GPSTime,GPSWeek,Lat,Lng,Alt,RelAlt,GPSAlt,Roll,Pitch,Yaw"),
                    "RCOU": (172, "QHHHHHHHHHHHHHH", "TimeUS,C1,C2,C3,C4,C5,C6,C7,C8,C9,C10,C11,C12,C13,C14")}
+# The Solo gimbal's joint angles (AP_Mount/SoloGimbal.cpp write_logs; V4.7.0-dev's by TimeUS, 4.0.7's by TimeMS, read alike)
+GMB1 = (173, "Qffffffffff", "TimeUS,dt,dax,day,daz,dvx,dvy,dvz,jx,jy,jz")
+GMB_FORMATS, OLD_GMB_FORMATS = {**CAM_FORMATS, "GMB1": GMB1}, {**OLD_CAM_FORMATS, "GMB1": GMB1}
 TILT_MIN, TILT_MAX = -90.0, 20.0  # MNT_ANGMIN_TIL / MNT_ANGMAX_TIL, as sitl/gimbal.py sets them before 4.2
 HALL = [(20.0, -3.0), (30.0, -3.0), (30.0, 3.0), (20.0, 3.0)]  # 10 x 6 m, counter-clockwise
 
@@ -56,10 +59,13 @@ def hall(tmp_path_factory):
     return sc, planned.document, np.asarray(planned.document["path_enu"], float), path
 
 
-def photo_records(doc, path_enu, scenario, offsets=None, yaw_off=None, drop=(), old=False, mount=True, servo=False):
+def photo_records(doc, path_enu, scenario, offsets=None, yaw_off=None, drop=(), old=False, mount=True, servo=False,
+                  gimbal=None):
     """CAM (and MNT) records at the planned photos as the kinematic flight (tests/synthetic_logs.py) passes them:
     ``offsets`` {photo: ENU metres added}, ``yaw_off`` {photo: degrees added to the camera's yaw}, ``drop`` photos
-    never taken. The vehicle's yaw is the camera's (the vehicle turns to it); MNT gives the pitch and earth yaw."""
+    never taken. The vehicle's yaw is the camera's (the vehicle turns to it); MNT gives the pitch and earth yaw.
+    ``gimbal``: the Solo's MAVLink gimbal's GMB1 as well, its elevation joint at the planned pitch ("moved") or at 0
+    ("stuck": V4.7.0-dev's simulated gimbal, whose MNT still logs the target)."""
     frames = keyframes(path_enu)
     out = []
     for k, q in enumerate(doc["inspection"]["photos"]):
@@ -80,6 +86,9 @@ def photo_records(doc, path_enu, scenario, offsets=None, yaw_off=None, drop=(), 
             if mount:
                 p = q["gimbal_pitch_deg"]
                 out.append((t, "MNT", (0, 0.0, 0.0, p, p, math.nan, 0.0, yaw, yaw, math.nan)))
+        if gimbal:  # 25 Hz in the log; the nearest one 0.02 s from the photo
+            el = math.radians(q["gimbal_pitch_deg"]) if gimbal == "moved" else 0.0
+            out.append((t - 0.02, "GMB1", (0.04, 0, 0, 0, 0, 0, 0, 0.0, el, 0.0)))
     return out
 
 
@@ -94,7 +103,8 @@ def flown_log(tmp_path, hall, name="flight.BIN", **kw):
     params = [(1.0, "PARM", (n.encode(), v, v)) for n, v in (("SERVO6_FUNCTION", 7.0), ("MNT_ANGMIN_TIL", 100 * TILT_MIN),
                                                            ("MNT_ANGMAX_TIL", 100 * TILT_MAX))] if kw.get("servo") else []
     log, _ = dataflash_flight({**doc, "path_enu": flown.tolist()}, sc, tmp_path / name,
-                              formats=OLD_CAM_FORMATS if old else CAM_FORMATS,
+                              formats=(OLD_GMB_FORMATS if old else GMB_FORMATS) if kw.get("gimbal") else
+                              OLD_CAM_FORMATS if old else CAM_FORMATS,
                               extra_records=params + photo_records(doc, flown, sc, **kw))
     return log
 
@@ -210,6 +220,36 @@ def test_a_face_nobody_photographed_is_listed_with_its_heights(tmp_path, hall):
     band = [u for u in r["coverage"]["unphotographed"] if u["face"] == "face 0"]
     assert band and band[0]["height_m"][0] == pytest.approx(0.0, abs=0.3) and band[0]["height_m"][1] == pytest.approx(6.0, abs=0.3)
     assert not check(r, "inspection_coverage")["passed"]
+
+
+def test_the_solo_gimbal_s_joint_angles_give_the_camera_s_axis_before_mnt_s_target(tmp_path, hall):
+    """The Solo's MAVLink gimbal: GMB1's joints turn the vehicle's attitude into the camera's axis. Where they moved
+    to the plan (4.0.7 SITL's simulated gimbal), the photos pass on them; where the joints stayed at 0 while MNT
+    logs the target as the actual angle (V4.7.0-dev's AP_Mount_SoloGimbal and its simulated gimbal), the roof's
+    photos looking down are judged level and fail: MNT is not what the gimbal did."""
+    sc, doc, _, _ = hall
+    assert any(q["gimbal_pitch_deg"] == -90.0 for q in doc["inspection"]["photos"])
+    for old in (False, True):  # 4.x's CAM with MNT beside, 4.0's without
+        r = judged(tmp_path, hall, old=old, gimbal="moved")
+        assert r["log"]["mount_angles"].startswith("GMB1") and r["log"]["records"]["GMB1"] > 20
+        assert all(p["pointing"]["pitch"].startswith("GMB1") and not p["pointing_commanded"] for p in r["photos"]["list"])
+        assert r["photos"]["pointing_error_deg"]["max"] < 0.01 and r["passed"], [c for c in r["checks"] if not c["passed"]]
+    r = judged(tmp_path, hall, gimbal="stuck")
+    c = check(r, "inspection_pointing")
+    assert not c["passed"] and c["value"] == pytest.approx(90.0, abs=0.01), c
+    down = [p for p in r["photos"]["list"] if doc["inspection"]["photos"][p["planned_index"]]["gimbal_pitch_deg"] == -90.0]
+    assert down and all(abs(p["camera_pitch_deg"]) < 0.01 for p in down)
+
+
+def test_gimbal_pose_turns_the_vehicle_by_the_joints_in_312_order():
+    """gimbal_pose against the axis worked by hand: elevation pitches the camera in the vehicle's frame (so the
+    vehicle's own pitch adds), the azimuth joint turns it right of the nose, the roll joint rolls the image."""
+    assert gimbal_pose((0, 0, 90), (0, math.radians(-30), 0)) == pytest.approx((90.0, -30.0, 0.0), abs=1e-9)
+    assert gimbal_pose((0, 10, 90), (0, math.radians(-30), 0))[1] == pytest.approx(-20.0, abs=1e-9)
+    assert gimbal_pose((0, 0, 350), (0, 0, math.radians(15))) == pytest.approx((5.0, 0.0, 0.0), abs=1e-9)
+    assert gimbal_pose((0, 0, 0), (math.radians(4), 0, 0))[2] == pytest.approx(4.0, abs=1e-9)
+    # straight down from a vehicle yawed 30 degrees: the axis is down whatever the yaw
+    assert gimbal_pose((0, 0, 30), (0, math.radians(-90), 0))[1] == pytest.approx(-90.0, abs=1e-6)
 
 
 def test_a_3x_log_without_mount_angles_uses_the_commanded_pitch_and_says_so(tmp_path, hall):

@@ -97,3 +97,56 @@ def test_every_planned_photo_is_taken_where_and_as_planned(flown, sitl_binary):
         worst = [max(a, b) for a, b in zip(worst, (pos, yaw, pitch))]
     print(f"worst: position {worst[0]:.2f} m, heading {worst[1]:.2f} deg, pitch {worst[2]:.2f} deg over {len(photos)} photos")
     assert worst[0] <= POSITION_M and worst[1] <= ANGLE_DEG and worst[2] <= ANGLE_DEG, worst
+
+
+@pytest.fixture(scope="module")
+def flown_mavlink_gimbal(sitl_binary, tmp_path_factory):
+    """The same mast flown with the Solo's MAVLink gimbal simulation (``--sitl-gimbal mavlink``: SITL's --gimbal
+    through sitl/solo_gimbal.py's relay on TCP 5762, which the command claims itself). Only where it can point the
+    camera (docs/inspection.md, "SITL's gimbal and camera"): 4.0.x; 3.5 and 3.6's simulation answers no parameter
+    message, V4.7.0-dev's holds the gimbal to the vehicle's body."""
+    version = binary_version(sitl_binary)
+    if version is None or tuple(version[:2]) != (4, 0):
+        pytest.skip(f"SITL's simulated MAVLink gimbal points no camera on {version}: only 4.0.x's does "
+                    "(docs/inspection.md, SITL's gimbal and camera)")
+    from sitl.slots import claim_port
+    from sitl.solo_gimbal import GIMBAL_PORT
+
+    probe = claim_port([GIMBAL_PORT])  # the flight claims it itself: here only whether it is free now
+    if probe is None:
+        pytest.skip(f"TCP {GIMBAL_PORT} (the simulated gimbal's) is held by another run")
+    probe.release()
+    base = tmp_path_factory.mktemp("inspection-mavlink-gimbal")
+    (base / "mast.json").write_text(json.dumps(MAST))
+    out = base / "run"
+    cmd = [*CLI, "--sitl", "--sitl-binary", str(sitl_binary), "--sitl-gimbal", "mavlink",
+           "--instance", str(free_instance(prefer=range(40, 50))), "--speedup", "5", "--scenario", str(base / "mast.json"),
+           "--max-fes", "20000", "--out", str(out), "--no-progress"]
+    p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=420)
+    return out, p.returncode, p.stdout
+
+
+def test_the_solo_mavlink_gimbal_points_every_photo_and_the_judgement_reads_its_joints(flown_mavlink_gimbal):
+    """The relay set the gimbal's GMB_K_RATE and the gimbal echoed it; the log holds the gimbal's own GMB1; the report
+    judges every photo's pointing from it (not from the commanded pitch), the roof photo looking down by the
+    gimbal's elevation joint, and passes: every photo within 1 m and 3 degrees, the faces covered."""
+    from pymavlink import DFReader
+
+    out, code, output = flown_mavlink_gimbal
+    run = json.loads((out / "run.json").read_text())
+    cg = run["sitl"]["camera_gimbal"]
+    assert cg["gimbal"] == "mavlink" and cg["relay"]["k_rate_echoed"] == 2.0, cg
+    assert "--gimbal" in run["sitl"]["command"]
+    log = DFReader.DFReader_binary(str(out / run["sitl"]["files"]["dataflash_log"]))
+    elevations = []
+    while (m := log.recv_match(type=["GMB1"])) is not None:
+        elevations.append(math.degrees(m.jy))
+    assert elevations and min(elevations) < -80, (len(elevations), min(elevations or [0]))  # it moved: the roof
+    r = json.loads((out / "report.json").read_text())["inspection"]
+    assert r["log"]["mount_angles"].startswith("GMB1"), r["log"]
+    photos = r["photos"]
+    assert photos["planned"] == photos["matched"] >= 5, photos
+    assert all(p["pointing"]["pitch"].startswith("GMB1") and not p["pointing_commanded"] for p in photos["list"])
+    assert min(p["camera_pitch_deg"] for p in photos["list"]) < -85
+    assert photos["position_error_m"]["max"] <= POSITION_M and photos["pointing_error_deg"]["max"] <= ANGLE_DEG, photos
+    assert code == 0 and all(c["passed"] for c in r["checks"]), (output[-3000:], r["checks"])

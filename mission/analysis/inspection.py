@@ -10,7 +10,11 @@ mount's own yaw where MNT reports one (4.x); 3.x and 4.0 log no angle for a serv
 yaw axis, so there the camera looks where the vehicle heads. The camera's pitch is MNT's (4.x: a servo mount has no
 feedback, so that is the angle it drove its servo to); without MNT it is the commanded one: the mission's last
 DO_MOUNT_CONTROL or DO_GIMBAL_MANAGER_PITCHYAW started before the photo (the log's CMD and MISE), else the matched
-planned photo's. Each photo says which (``pointing``).
+planned photo's. Each photo says which (``pointing``). The Solo's MAVLink gimbal (AP_Mount's SoloGimbal, SITL's
+``--gimbal``) reports its own joint angles, which the log keeps as GMB1 (jx, jy, jz: roll, elevation, azimuth of the
+gimbal in the vehicle's frame, ArduPilot's 312 Euler order); where the log has GMB1, the camera's axis is the
+vehicle's attitude (CAM's) turned by them, taken before MNT (V4.7.0-dev's MNT for that mount logs its target as its
+actual angle: AP_Mount_SoloGimbal::get_attitude_quaternion).
 
 The geometry (the faces sampled, what hides what, a photo's view, the pixel's size on the surface and the definition
 of covered) is mstlbo.inspection.surface, which the planner's coverage measures its plans with too. The camera
@@ -48,7 +52,8 @@ MAX_POINTING_ERROR_DEG = 3.0  # and its camera axis within this of the planned a
 # from 68.2 % planned to 62.2 %).
 OVERLAP_SLACK = 0.05
 MATCH_RADIUS_M = 5.0  # a log photo farther than this from a planned photo is not that photo
-MOUNT_NEAR_S = 0.5  # an MNT record this close in time to a photo gives its mount angles
+MOUNT_NEAR_S = 0.5  # an MNT (or GMB1) record this close in time to a photo gives its mount angles
+MEASURED_FROM = ("GMB1", "MNT", "servo output")  # the pitch sources that are the log's, not the mission's command
 ROW_UNCOVERED = 0.05  # a row of a face's grid with more than this share unseen is part of an unphotographed band
 MAX_RUNS = 12  # a band's runs along the face listed at most
 MOUNT_COMMANDS = {DO_MOUNT_CONTROL: "DO_MOUNT_CONTROL", DO_GIMBAL_MANAGER_PITCHYAW: "DO_GIMBAL_MANAGER_PITCHYAW",
@@ -106,15 +111,15 @@ def read_log_photos(path, vlog: VehicleLog, frame) -> tuple[list[LogPhoto], dict
     try:
         reader = _open_dfreader(path)
         try:
-            rec = {n: _records(reader, n) for n in ("CAM", "TRIG", "MNT", "PARM", "RCOU")}
+            rec = {n: _records(reader, n) for n in ("CAM", "TRIG", "MNT", "GMB1", "PARM", "RCOU")}
         finally:
             _close_dfreader(reader)
     except VehicleLogError as exc:
         raise InspectionError(str(exc)) from None
-    counts = {k: v.n for k, v in rec.items() if v is not None and v.n and k in ("CAM", "TRIG", "MNT")}
+    counts = {k: v.n for k, v in rec.items() if v is not None and v.n and k in ("CAM", "TRIG", "MNT", "GMB1")}
     cam = rec["CAM"] if rec["CAM"] is not None and rec["CAM"].n else rec["TRIG"]
     info = {"message": None if cam is None or not cam.n else cam.name, "counts": counts,
-            "mount": "MNT" if "MNT" in counts else None}
+            "mount": "GMB1" if "GMB1" in counts else "MNT" if "MNT" in counts else None}
     if cam is None or not cam.n:
         return [], info
     try:
@@ -125,8 +130,9 @@ def read_log_photos(path, vlog: VehicleLog, frame) -> tuple[list[LogPhoto], dict
     except VehicleLogError as exc:
         raise InspectionError(str(exc)) from None
     e, n, _ = frame.to_enu(lat, lon, rel)
+    gmb = _joint_series(rec["GMB1"], vlog)
     mnt = _mount_series(rec["MNT"], vlog)
-    servo = None if mnt is not None else _servo_tilt(rec["PARM"], rec["RCOU"], vlog)
+    servo = None if mnt is not None or gmb is not None else _servo_tilt(rec["PARM"], rec["RCOU"], vlog)
     info["servo"] = None if servo is None else servo["what"]
     truth = vlog.truth if vlog.truth is not None and "up" in vlog.truth else None
     photos = []
@@ -138,7 +144,13 @@ def read_log_photos(path, vlog: VehicleLog, frame) -> tuple[list[LogPhoto], dict
         m = _mount_near(mnt, t[k])
         cam_yaw, yaw_from = float(yaw[k]) % 360.0, "the vehicle's yaw (CAM): no mount yaw in the log"
         cam_pitch, pitch_from, cam_roll = None, None, 0.0
-        if m is not None:
+        j = _mount_near(gmb, t[k])
+        if j is not None:
+            cam_yaw, cam_pitch, cam_roll = gimbal_pose((float(roll[k]), float(pitch[k]), float(yaw[k])),
+                                                       (j["jx"], j["jy"], j["jz"]))
+            yaw_from = pitch_from = GIMBAL_POSE_FROM
+            m = {**(m or {}), **{f"joint_{a}_deg": math.degrees(j[f"j{a}"]) for a in "xyz"}}
+        elif m is not None:
             if math.isfinite(m["yaw_earth"]):
                 cam_yaw, yaw_from = m["yaw_earth"] % 360.0, "MNT YawE (the mount's earth-frame yaw)"
             elif math.isfinite(m["yaw_body"]):
@@ -171,6 +183,44 @@ def _mount_series(mnt, vlog) -> dict | None:
     return {"t": mnt.time()[keep] - vlog.t0_boot_s, "pitch": col("Pitch"), "roll": col("Roll"), "yaw_body": col("YawB"),
             "yaw_earth": col("YawE"), "desired_pitch": col("DPitch", "DesPitch"), "desired_yaw_earth": col("DYawE"),
             "desired_yaw_body": col("DYawB")}
+
+
+GIMBAL_POSE_FROM = "GMB1 (the MAVLink gimbal's own joint angles) turning the vehicle's attitude (CAM)"
+
+
+def _joint_series(gmb1, vlog) -> dict | None:
+    """GMB1's joint angles (radians) by time, or None where the log has none."""
+    if gmb1 is None or not gmb1.n or not all(c in gmb1.chars for c in ("jx", "jy", "jz")):
+        return None
+    return {"t": gmb1.time() - vlog.t0_boot_s, "jx": gmb1.col("jx"), "jy": gmb1.col("jy"), "jz": gmb1.col("jz")}
+
+
+def _dcm(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """ArduPilot's Matrix3::from_euler (321, radians): body to NED."""
+    cr, sr, cp, sp, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+    return np.array([[cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy],
+                     [cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy],
+                     [-sp, sr * cp, cr * cp]])
+
+
+def _dcm312(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """ArduPilot's Matrix3::from_euler312 (radians): the gimbal's frame in the vehicle's, as SIM_Gimbal reports its
+    joints (``rotmat_copter_gimbal.transposed().to_euler312()``)."""
+    c3, s3, c2, s2, c1, s1 = math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll), math.cos(yaw), math.sin(yaw)
+    return np.array([[c1 * c3 - s1 * s2 * s3, -c2 * s1, s3 * c1 + c3 * s2 * s1],
+                     [c3 * s1 + s3 * s2 * c1, c1 * c2, s1 * s3 - s2 * c1 * c3],
+                     [-s3 * c2, s2, c3 * c2]])
+
+
+def gimbal_pose(vehicle_rpy_deg, joints_rad) -> tuple[float, float, float]:
+    """(yaw compass degrees, pitch degrees up, roll degrees right) of a MAVLink gimbal's camera (its x axis) from the
+    vehicle's roll, pitch, yaw (degrees) and the gimbal's joint angles (GMB1 jx, jy, jz, radians, 312 order)."""
+    r = _dcm(*(math.radians(float(a)) for a in vehicle_rpy_deg)) @ _dcm312(*(float(a) for a in joints_rad))
+    n, e, d = r[:, 0]
+    yaw = math.degrees(math.atan2(e, n)) % 360.0
+    pitch = math.degrees(math.atan2(-d, math.hypot(n, e)))
+    roll = math.degrees(math.atan2(r[2, 1], r[2, 2]))  # the 321 roll of the camera's frame: about its axis
+    return yaw, pitch, roll
 
 
 def _params(parm) -> dict[str, float]:
@@ -388,7 +438,8 @@ def judge(plan_doc: dict, scenario, vlog: VehicleLog, log_path, match: bool = Tr
             "pointing_error": "the angle between the planned camera axis and the one the log gives",
         },
         "log": {"file": str(log_path), "photo_message": held["message"], "records": held["counts"],
-                "mount_angles": "MNT (the mount's own report)" if held["mount"] else
+                "mount_angles": GIMBAL_POSE_FROM if held["mount"] == "GMB1" else
+                                "MNT (the mount's own report)" if held["mount"] else
                                 f"no mount record; the pitch from {held['servo']}" if held.get("servo") else
                                 "none in the log: the camera's pitch is the commanded one (see each photo's pointing)"},
         "camera": camera.to_dict(), "gsd_cm_px_asked": asked, "gsd_tolerance": GSD_TOLERANCE,
@@ -476,7 +527,7 @@ def judge(plan_doc: dict, scenario, vlog: VehicleLog, log_path, match: bool = Tr
             row.update(planned_index=i, target=q["target"], face=q["face"], layer=q["layer"], position_error_m=pos_err,
                        **({"position_error_estimate_m": float(np.linalg.norm(p.position - np.asarray(q["enu"], float)))}
                           if measured_on == "truth" else {}),
-                       pointing_error_deg=point_err, pointing_commanded=not p.pitch_from.startswith(("MNT", "servo output")),
+                       pointing_error_deg=point_err, pointing_commanded=not p.pitch_from.startswith(MEASURED_FROM),
                        expected_gsd_cm_px=q["expected_gsd_cm_px"])
             matched.append((i, pos_err, point_err))
         rows.append(row)
@@ -697,9 +748,9 @@ def _notes(r, photos, held, match, why) -> list[str]:
     if photos and not held["mount"]:
         out.append("the log holds no mount record (MNT): each photo's camera yaw is the vehicle's, its pitch "
                    + ("the tilt servo's output (what the mount drove it to, not measured)" if held.get("servo") else "the commanded one"))
-    commanded = sum(1 for p in photos if p.pitch_from and not p.pitch_from.startswith(("MNT", "servo output")))
+    commanded = sum(1 for p in photos if p.pitch_from and not p.pitch_from.startswith(MEASURED_FROM))
     if held["mount"] and commanded:
-        out.append(f"{commanded} photo(s) had no MNT record within {MOUNT_NEAR_S:g} s: their pitch is the commanded one")
+        out.append(f"{commanded} photo(s) had no {held['mount']} record within {MOUNT_NEAR_S:g} s: their pitch is the commanded one")
     return out
 
 

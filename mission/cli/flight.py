@@ -71,6 +71,15 @@ def fly_command(args, plan_first=None) -> int:
     """``plan_first``: an inspection's planning (mission.cli.inspection.inspect_only), which writes its plan.json
     in the run directory; that plan is then flown as --plan flies one."""
     _check_args(args)
+    claim = _claim_gimbal_instance(args)  # before planning: a taken instance 0 should not cost a plan first
+    try:
+        return _fly_command(args, plan_first)
+    finally:
+        if claim is not None:
+            claim.release()
+
+
+def _fly_command(args, plan_first) -> int:
     if plan_first is not None:
         code = plan_first(args)
         if code != EXIT_OK:  # an infeasible scan is not flown (its files say why)
@@ -113,6 +122,40 @@ def _check_args(args) -> None:
             args.found_sitl_binary = find_binary(args.sitl_binary)
         except SitlNotFound as exc:
             raise UsageError(str(exc)) from None
+    check_gimbal_args(args)
+
+
+def check_gimbal_args(args) -> None:
+    """--sitl-gimbal mavlink: only with --sitl."""
+    if getattr(args, "sitl_gimbal", None) == "mavlink" and not args.sitl:
+        raise UsageError("--sitl-gimbal mavlink: only with --sitl (it is SITL's simulated gimbal)")
+
+
+def _claim_gimbal_instance(args):
+    """With --sitl-gimbal mavlink, TCP 5762 (where SITL's simulated gimbal connects, whatever the instance:
+    sitl/solo_gimbal.py) claimed for the whole command, and SITL instance 0 too where the flight's own SITL runs
+    elsewhere (5762 is instance 0's SERIAL1), or one line, exit 2: nobody else who claims (the tests, verify --ray,
+    another such flight) can start a SITL there meanwhile, and one already there (its ports bound) is not collided
+    with."""
+    if getattr(args, "sitl_gimbal", None) != "mavlink":
+        return None
+    from sitl.slots import LOCK_DIR, Claim, claim_instances, claim_port
+    from sitl.solo_gimbal import GIMBAL_INSTANCE, GIMBAL_PORT
+
+    port = claim_port([GIMBAL_PORT])
+    if port is None:
+        raise UsageError(f"--sitl-gimbal mavlink: TCP {GIMBAL_PORT}, where SITL's simulated gimbal connects whatever the "
+                         f"instance, is taken (claimed in {LOCK_DIR}, or in use: SITL instance {GIMBAL_INSTANCE}'s SERIAL1 "
+                         "is there); try again once it is free")
+    if args.instance == GIMBAL_INSTANCE:
+        return port
+    inst = claim_instances(1, candidates=[GIMBAL_INSTANCE])
+    if inst is None:
+        port.release()
+        raise UsageError(f"--sitl-gimbal mavlink: SITL instance {GIMBAL_INSTANCE} is taken (claimed in {LOCK_DIR}, or its "
+                         f"TCP ports in use), and its SERIAL1 is TCP {GIMBAL_PORT}, where the simulated gimbal connects; "
+                         "try again once it is free")
+    return Claim(port.values + inst.values, port._fds + inst._fds)
 
 
 # ---------------------------------------------------------------- the plan
@@ -311,15 +354,25 @@ async def _with_sitl(job: Job):
     binary = job.args.found_sitl_binary  # found by _check_args, before planning
     lat, lon, _ = job.scenario.start_geo
     model, params, setup = sitl_setup(job.args, job.args.disturbance, job.run_dir, lat, job.items[-1].seq)
-    if job.photos:  # the photos need a gimbal and a camera: SITL's servo gimbal and servo trigger (sitl/gimbal.py)
+    extra, relay = [], None
+    if job.photos:  # the photos need a gimbal and a camera: SITL's servo (or MAVLink) gimbal, servo trigger (sitl/gimbal.py)
         from sitl import gimbal
         from sitl.generations import binary_version
 
-        path, source = gimbal.write_params(job.run_dir / "sitl", binary_version(binary), binary)
+        kind = job.args.sitl_gimbal or "servo"
+        path, source = gimbal.write_params(job.run_dir / "sitl", binary_version(binary), binary, kind)
         params = [*params, path]
-        setup["camera_gimbal"] = {"params": str(path.relative_to(job.run_dir)), "mount_lines_from": source}
+        setup["camera_gimbal"] = {"gimbal": kind, "params": str(path.relative_to(job.run_dir)), "mount_lines_from": source}
+        if kind == "mavlink":  # the gimbal reaches its vehicle through our relay, which sets its GMB_K_RATE
+            from sitl.solo_gimbal import GimbalRelay, serial1_args
+
+            try:
+                relay = GimbalRelay().start()  # TCP 5762 was claimed before planning (_claim_gimbal_instance)
+            except OSError as exc:
+                return EXIT_FAILED, "failed", f"--sitl-gimbal mavlink: cannot listen on TCP 5762 for the gimbal: {exc.strerror or exc}"
+            extra = [gimbal.MAVLINK_GIMBAL_ARG, *serial1_args(binary_version(binary), relay.vehicle_port)]
     sitl = SitlProcess(binary, home=(lat, lon, 0.0, 0.0), instance=job.args.instance, speedup=job.args.speedup,
-                       workdir=job.run_dir / "sitl", model=model, params=params)
+                       workdir=job.run_dir / "sitl", model=model, params=params, extra_args=extra)
     job.record["sitl"] = {"binary": str(binary), "instance": job.args.instance, "speedup": job.args.speedup,
                           "command": sitl.command, **setup}
     try:
@@ -331,6 +384,9 @@ async def _with_sitl(job: Job):
         return EXIT_FAILED, "failed", str(exc)
     finally:
         sitl.stop()
+        if relay is not None:
+            relay.stop()
+            job.record["sitl"]["camera_gimbal"]["relay"] = relay.report()
         _keep_sitl_files(job, sitl)
 
 

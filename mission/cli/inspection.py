@@ -27,6 +27,14 @@ def add_options(group) -> None:
     group.add_argument("--overlap", metavar="FRONT,SIDE", help="front (along a layer) and side (between layers) overlap, "
                                                                 "percent (default: 70,60)")
     group.add_argument("--roof", action="store_true", help="photograph the targets' roofs too, looking down")
+    from sitl.gimbal import GIMBALS
+
+    group.add_argument("--sitl-gimbal", choices=GIMBALS, default=None,
+                       help="with --sitl, the simulated gimbal an inspection's camera is pointed with: 'servo', ArduPilot's "
+                            "servo gimbal (default), or 'mavlink', the Solo's own MAVLink gimbal simulation (SITL's --gimbal, "
+                            "AP_Mount's SoloGimbal; its angles judged from the log's GMB1), wired through a relay on TCP "
+                            "5762, where it connects whatever the instance: one such flight per machine at a time, "
+                            "5762 and instance 0 claimed for it")
 
 
 def asked(args) -> bool:

@@ -182,6 +182,8 @@ def run_main(argv) -> int:
         raise UsageError("--plan and --scenario together: a plan.json carries its own scenario, which would be flown")
     from .inspection import asked, inspect_only
 
+    if getattr(args, "sitl_gimbal", None) == "mavlink" and not args.sitl:  # the flight's own check is not reached
+        raise UsageError("--sitl-gimbal mavlink: only with --sitl (it is SITL's simulated gimbal)")
     if asked(args):  # a structure scan (mstlbo.inspection): planned, then flown unless --plan-only
         if args.plan:
             raise UsageError("--plan with an inspection's flags (--inspect, --camera, --gsd, ... or the scenario's 'inspect' "

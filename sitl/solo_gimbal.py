@@ -1,0 +1,191 @@
+"""The Solo's MAVLink gimbal simulation (SITL's ``--gimbal``) wired to its vehicle through a relay of ours, with the
+one gimbal parameter the simulation lacks (issue 31; ``plan-and-fly --sitl --sitl-gimbal mavlink``).
+
+Why a relay. The simulated gimbal (libraries/SITL/SIM_Gimbal.cpp on 3.5.4, 3.6.12 and 4.0.7, SIM_SoloGimbal.cpp on
+V4.7.0-dev) is a TCP client of 127.0.0.1:5762, hard-coded, and its parameter table starts every value at 0, GMB_K_RATE
+included. ArduPilot's SoloGimbal driver (AP_Mount/SoloGimbal.cpp, ``SoloGimbal::get_mode``, the same on every
+generation read) stays in GIMBAL_MODE_IDLE while the gimbal's GMB_K_RATE is 0 and then sends no GIMBAL_CONTROL at
+all: the simulated gimbal never moves (flown on 4.0.7 without the relay: 17 photos, the joints' elevation 0 whatever
+the mission asked, the azimuth joint turning against every yaw of the vehicle, pointing errors up to 179.6 degrees).
+The real gimbal's firmware holds GMB_K_RATE 2.0 (its volatile default). ArduPilot never sets it and, from 4.0, keeps
+the gimbal's port private (no GCS message is routed to it), so the value is set on the wire: the relay listens on
+127.0.0.1:5762 for the gimbal, SITL's SERIAL1 (the port the gimbal would otherwise reach) is made a TCP client of the
+relay's second port (``--uartC tcpclient:...`` before 4.5, ``--serial1 tcpclient:...`` from 4.5: V4.7.0-dev refuses
+``--uartC``), every byte is passed on unchanged both ways, and once the vehicle's first HEARTBEAT has reached the
+gimbal (the simulation answers nothing before) the relay sends the gimbal one PARAM_SET GMB_K_RATE 2.0, again with
+each vehicle HEARTBEAT until the gimbal's PARAM_VALUE of it passes back to the vehicle (which reads it as the real
+gimbal's: SoloGimbal_Parameters::handle_param_value, and logs it as a PARM record).
+
+The port: 5762 is SITL instance 0's SERIAL1 (5760 + 10 * I + 2), so the relay needs instance 0 unused, and only one
+such flight can run on a machine at a time; whoever starts one claims instance 0 (sitl/slots.py), wherever its own
+SITL runs (mission/cli/flight.py).
+"""
+from __future__ import annotations
+
+import selectors
+import socket
+import threading
+import time
+
+from .process import BASE_PORT
+
+GIMBAL_PORT = 5762  # SIM_Gimbal / SIM_SoloGimbal's target_port, on 127.0.0.1
+GIMBAL_INSTANCE = 0  # the SITL instance whose SERIAL1 is GIMBAL_PORT
+K_RATE = 2.0  # the Solo gimbal firmware's own GMB_K_RATE (its volatile default, k_rate = 2.0)
+GIMBAL_COMPONENT = 154  # MAV_COMP_ID_GIMBAL
+GCS_SYSTEM, GCS_COMPONENT = 255, 190
+assert BASE_PORT + 10 * GIMBAL_INSTANCE + 2 == GIMBAL_PORT
+
+
+def serial1_args(version: tuple | None, port: int) -> list[str]:
+    """SITL's arguments that make its SERIAL1 a TCP client of 127.0.0.1:``port`` (the relay's vehicle side)."""
+    v = (99, 0) if version is None else tuple(version[:2])
+    flag = "--serial1" if v >= (4, 5) else "--uartC"
+    return [flag, f"tcpclient:127.0.0.1:{port}"]
+
+
+def _mavlink():
+    from pymavlink.dialects.v20 import ardupilotmega
+
+    return ardupilotmega
+
+
+class GimbalRelay:
+    """The relay (module docstring): :meth:`start` binds both ports (raises OSError where 5762 is taken), serves them
+    on a daemon thread until :meth:`stop`. :attr:`vehicle_port` is the port SITL's SERIAL1 connects to;
+    :meth:`report` says what passed."""
+
+    def __init__(self, gimbal_port: int = GIMBAL_PORT, k_rate: float = K_RATE):
+        self.gimbal_port, self.k_rate = gimbal_port, float(k_rate)
+        self._gimbal_listen = self._vehicle_listen = None
+        self._gimbal = self._vehicle = None
+        self._pending = {"gimbal": bytearray(), "vehicle": bytearray()}  # bytes for a side not yet connected
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._t0 = time.monotonic()
+        self.counts = {"to_gimbal": 0, "to_vehicle": 0, "param_sets": 0}
+        self.events: dict[str, float] = {}
+        self.k_rate_echoed: float | None = None
+        m = _mavlink()
+        self._to_gimbal_parser = m.MAVLink(None)
+        self._to_vehicle_parser = m.MAVLink(None)
+        for p in (self._to_gimbal_parser, self._to_vehicle_parser):
+            p.robust_parsing = True  # bytes that are not a frame are skipped, never raised on
+        self._encoder = m.MAVLink(None, srcSystem=GCS_SYSTEM, srcComponent=GCS_COMPONENT)
+
+    vehicle_port: int | None = None  # set by start(), as gimbal_port_bound (gimbal_port, or the kernel's for 0)
+    gimbal_port_bound: int | None = None
+
+    def start(self) -> "GimbalRelay":
+        g = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        g.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as SITL binds: a closed run's TIME_WAIT is no owner
+        try:
+            g.bind(("127.0.0.1", self.gimbal_port))
+        except OSError:
+            g.close()
+            raise
+        g.listen(1)
+        v = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        v.bind(("127.0.0.1", 0))  # an ephemeral port: the kernel's, nobody else's
+        v.listen(1)
+        self._gimbal_listen, self._vehicle_listen = g, v
+        self.gimbal_port_bound, self.vehicle_port = g.getsockname()[1], v.getsockname()[1]
+        self._thread = threading.Thread(target=self._serve, name="solo-gimbal-relay", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        for s in (self._gimbal, self._vehicle, self._gimbal_listen, self._vehicle_listen):
+            if s is not None:
+                s.close()
+
+    def __enter__(self) -> "GimbalRelay":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def report(self) -> dict:
+        return {"gimbal_port": self.gimbal_port, "vehicle_port": self.vehicle_port,
+                "k_rate_set": self.k_rate, "k_rate_echoed": self.k_rate_echoed, "param_sets_sent": self.counts["param_sets"],
+                "bytes_to_gimbal": self.counts["to_gimbal"], "bytes_to_vehicle": self.counts["to_vehicle"],
+                "events_s": {k: round(v, 3) for k, v in self.events.items()}}
+
+    # ---- the thread
+    def _mark(self, what: str) -> None:
+        self.events.setdefault(what, time.monotonic() - self._t0)
+
+    def _serve(self) -> None:
+        sel = selectors.DefaultSelector()
+        sel.register(self._gimbal_listen, selectors.EVENT_READ, "gimbal_listen")
+        sel.register(self._vehicle_listen, selectors.EVENT_READ, "vehicle_listen")
+        try:
+            while not self._stop.is_set():
+                for key, _ in sel.select(timeout=0.2):
+                    what = key.data
+                    if what.endswith("_listen"):
+                        side = what[:-len("_listen")]
+                        conn, _ = key.fileobj.accept()
+                        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                        if getattr(self, f"_{side}") is not None:  # one of each: a second gimbal is not ours to wire
+                            conn.close()
+                            continue
+                        setattr(self, f"_{side}", conn)
+                        self._mark(f"{side}_connected")
+                        sel.register(conn, selectors.EVENT_READ, side)
+                        if self._pending[side]:
+                            self._send(side, bytes(self._pending[side]))
+                            self._pending[side].clear()
+                        continue
+                    try:
+                        data = key.fileobj.recv(65536)
+                    except OSError:
+                        data = b""
+                    if not data:  # that side closed: SITL stopped
+                        sel.unregister(key.fileobj)
+                        self._mark(f"{what}_closed")
+                        continue
+                    if what == "vehicle":
+                        self._send("gimbal", data)
+                        self._watch_vehicle(data)
+                    else:
+                        self._send("vehicle", data)
+                        self._watch_gimbal(data)
+        finally:
+            sel.close()
+
+    def _send(self, side: str, data: bytes) -> None:
+        conn = getattr(self, f"_{side}")
+        if conn is None:
+            self._pending[side] += data[-65536:]
+            return
+        try:
+            conn.sendall(data)
+            self.counts["to_" + side] += len(data)
+        except OSError:
+            pass
+
+    def _watch_vehicle(self, data: bytes) -> None:
+        """The vehicle's stream to the gimbal, parsed only until the gimbal has echoed GMB_K_RATE: with each vehicle
+        HEARTBEAT, a PARAM_SET, written where the chunk ends on a frame's end (never inside one of the vehicle's)."""
+        if self.k_rate_echoed is not None or self._gimbal is None:
+            return
+        msgs = self._to_gimbal_parser.parse_buffer(data) or []
+        if any(m.get_type() == "HEARTBEAT" for m in msgs) and self._to_gimbal_parser.buf_len() == 0:
+            self._mark("vehicle_heartbeat")
+            frame = self._encoder.param_set_encode(1, GIMBAL_COMPONENT, b"GMB_K_RATE", self.k_rate,
+                                                   _mavlink().MAV_PARAM_TYPE_REAL32).pack(self._encoder, force_mavlink1=True)  # every generation's simulation parses MAVLink 1
+            self._send("gimbal", frame)
+            self.counts["param_sets"] += 1
+            self._mark("k_rate_sent")
+
+    def _watch_gimbal(self, data: bytes) -> None:
+        if self.k_rate_echoed is not None:
+            return
+        for m in self._to_vehicle_parser.parse_buffer(data) or []:
+            if m.get_type() == "PARAM_VALUE" and m.param_id == "GMB_K_RATE" and abs(m.param_value - self.k_rate) < 1e-6:
+                self.k_rate_echoed = float(m.param_value)
+                self._mark("k_rate_echoed")

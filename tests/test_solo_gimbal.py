@@ -1,0 +1,97 @@
+"""sitl/solo_gimbal.py's relay between SITL's simulated MAVLink gimbal and its vehicle, on real loopback sockets (a
+stand-in gimbal and vehicle speaking MAVLink with pymavlink), and ``--sitl-gimbal mavlink``'s refusals on the
+command line: one line, exit 2, before anything is planned."""
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl.slots import claim_port
+from sitl.solo_gimbal import GIMBAL_PORT, K_RATE, GimbalRelay, serial1_args
+
+CLI = [sys.executable, "-m", "mission.cli"]
+
+
+def _recv_all(sock, seconds=1.0) -> bytes:
+    sock.settimeout(0.1)
+    out, end = bytearray(), time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            chunk = sock.recv(65536)
+        except socket.timeout:
+            continue
+        if not chunk:
+            break
+        out += chunk
+    return bytes(out)
+
+
+def test_the_relay_passes_every_byte_and_sets_the_gimbal_s_k_rate_until_it_echoes(tmp_path):
+    """The vehicle's HEARTBEAT reaches the gimbal unchanged, followed by one PARAM_SET GMB_K_RATE 2.0 (the real
+    gimbal's value; the simulation's is 0, which leaves ArduPilot's SoloGimbal driver idle); the gimbal's bytes reach
+    the vehicle unchanged; once the gimbal's PARAM_VALUE of it has passed, later heartbeats bring no more PARAM_SET."""
+    vehicle_mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    gimbal_mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=154)
+    heartbeat = vehicle_mav.heartbeat_encode(2, 3, 0x51, 0, 0).pack(vehicle_mav)
+    with GimbalRelay(gimbal_port=0) as relay:  # port 0: the kernel's, not 5762, so the test needs no claim
+        gimbal = socket.create_connection(("127.0.0.1", relay.gimbal_port_bound))
+        vehicle = socket.create_connection(("127.0.0.1", relay.vehicle_port))
+        vehicle.sendall(heartbeat)
+        got = _recv_all(gimbal)
+        assert got.startswith(heartbeat)
+        sets = [m for m in mavlink.MAVLink(None).parse_buffer(got[len(heartbeat):]) or []]
+        assert [(m.get_type(), m.param_id, m.param_value, m.target_component) for m in sets] == \
+            [("PARAM_SET", "GMB_K_RATE", K_RATE, 154)]
+        report = gimbal_mav.gimbal_report_encode(1, 1, 0.01, 0, 0, 0, 0, 0, 0, 0.0, -0.5, 0.0).pack(gimbal_mav)
+        echo = gimbal_mav.param_value_encode(b"GMB_K_RATE", K_RATE, 9, 18, 12).pack(gimbal_mav)
+        gimbal.sendall(report + echo)
+        assert _recv_all(vehicle) == report + echo
+        vehicle.sendall(heartbeat)
+        assert _recv_all(gimbal) == heartbeat  # no PARAM_SET after the echo
+        assert relay.k_rate_echoed == K_RATE and relay.counts["param_sets"] == 1
+        gimbal.close()
+        vehicle.close()
+    assert relay.report()["k_rate_echoed"] == K_RATE
+
+
+def test_serial1_is_named_as_each_generation_s_sitl_takes_it():
+    assert serial1_args((4, 0, 7), 40000) == ["--uartC", "tcpclient:127.0.0.1:40000"]
+    assert serial1_args((3, 5, 4), 40000)[0] == "--uartC"
+    assert serial1_args((4, 7, 0), 40000) == ["--serial1", "tcpclient:127.0.0.1:40000"]  # 4.7 refuses --uartC
+
+
+def _fake_binary(tmp_path):
+    b = tmp_path / "arducopter"
+    b.write_text("#!/bin/sh\nexit 3\n")
+    b.chmod(0o755)
+    return b
+
+
+def test_sitl_gimbal_mavlink_without_sitl_is_refused_in_one_line(tmp_path):
+    p = subprocess.run([*CLI, "--plan-only", "--sitl-gimbal", "mavlink", "--out", str(tmp_path / "run")],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.strip().splitlines() == ["plan-and-fly: --sitl-gimbal mavlink: only with --sitl (it is SITL's simulated gimbal)"]
+    assert not (tmp_path / "run").exists()
+
+
+def test_sitl_gimbal_mavlink_with_5762_taken_is_refused_before_planning(tmp_path):
+    """Another run holds TCP 5762 (here: this test's claim): the flight is refused in one line, exit 2, nothing
+    planned, no SITL started."""
+    held = claim_port([GIMBAL_PORT])
+    if held is None:
+        pytest.skip(f"TCP {GIMBAL_PORT} is held by someone else right now")
+    try:
+        p = subprocess.run([*CLI, "--sitl", "--sitl-binary", str(_fake_binary(tmp_path)), "--sitl-gimbal", "mavlink",
+                            "--instance", "45", "--out", str(tmp_path / "run"), "--no-progress"],
+                           capture_output=True, text=True, timeout=120)
+    finally:
+        held.release()
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"plan-and-fly: --sitl-gimbal mavlink: TCP {GIMBAL_PORT}, where SITL's "
+                                                   "simulated gimbal connects whatever the instance, is taken"), lines
+    assert not (tmp_path / "run").exists()
