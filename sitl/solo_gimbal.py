@@ -16,6 +16,15 @@ gimbal (the simulation answers nothing before) the relay sends the gimbal one PA
 each vehicle HEARTBEAT until the gimbal's PARAM_VALUE of it passes back to the vehicle (which reads it as the real
 gimbal's: SoloGimbal_Parameters::handle_param_value, and logs it as a PARM record).
 
+Where the simulation has no parameter protocol at all (3.5.4 and 3.6.12's SIM_Gimbal.cpp handle HEARTBEAT and
+GIMBAL_CONTROL only: no PARAM_REQUEST_LIST, no PARAM_SET), ArduPilot's driver never finishes reading the gimbal's
+parameters and never gets past initialising (probed on 3.5.4 through this relay, 125 s of simulated time: 15,613
+PARAM_SET GMB_MAX_TORQUE from the vehicle, unanswered, no GMB1 in the log). There the relay answers for the
+gimbal (``serve_params``), as its firmware would: the 18 parameters the driver tracks (SoloGimbal_Parameters.h,
+the names and zeros of 4.0.7's simulated table, GMB_K_RATE 2.0), a PARAM_VALUE for each on PARAM_REQUEST_LIST,
+for one on PARAM_REQUEST_READ, the new value echoed on PARAM_SET, each from component 154 and written into the
+gimbal's stream to the vehicle where a chunk ends on a frame's end. The gimbal's motion stays the simulation's.
+
 The port: 5762 is SITL instance 0's SERIAL1 (5760 + 10 * I + 2), so the relay needs instance 0 unused, and only one
 such flight can run on a machine at a time; whoever starts one claims instance 0 (sitl/slots.py), wherever its own
 SITL runs (mission/cli/flight.py).
@@ -35,6 +44,16 @@ K_RATE = 2.0  # the Solo gimbal firmware's own GMB_K_RATE (its volatile default,
 GIMBAL_COMPONENT = 154  # MAV_COMP_ID_GIMBAL
 GCS_SYSTEM, GCS_COMPONENT = 255, 190
 assert BASE_PORT + 10 * GIMBAL_INSTANCE + 2 == GIMBAL_PORT
+# the parameters ArduPilot's SoloGimbal driver tracks (AP_Mount/SoloGimbal_Parameters.h, gmb_param_t, in order)
+GIMBAL_PARAMS = ("GMB_OFF_ACC_X", "GMB_OFF_ACC_Y", "GMB_OFF_ACC_Z", "GMB_GN_ACC_X", "GMB_GN_ACC_Y", "GMB_GN_ACC_Z",
+                 "GMB_OFF_GYRO_X", "GMB_OFF_GYRO_Y", "GMB_OFF_GYRO_Z", "GMB_OFF_JNT_X", "GMB_OFF_JNT_Y", "GMB_OFF_JNT_Z",
+                 "GMB_K_RATE", "GMB_POS_HOLD", "GMB_MAX_TORQUE", "GMB_SND_TORQUE", "GMB_SYSID", "GMB_FLASH")
+
+
+def serves_params(version: tuple | None) -> bool:
+    """Whether the relay must answer the gimbal's parameters: the simulation before 4.0 has no parameter protocol
+    (3.5.4 and 3.6.12 read; 4.0.7's and V4.7.0-dev's answer themselves)."""
+    return version is not None and tuple(version[:2]) < (4, 0)
 
 
 def serial1_args(version: tuple | None, port: int) -> list[str]:
@@ -55,15 +74,17 @@ class GimbalRelay:
     on a daemon thread until :meth:`stop`. :attr:`vehicle_port` is the port SITL's SERIAL1 connects to;
     :meth:`report` says what passed."""
 
-    def __init__(self, gimbal_port: int = GIMBAL_PORT, k_rate: float = K_RATE):
-        self.gimbal_port, self.k_rate = gimbal_port, float(k_rate)
+    def __init__(self, gimbal_port: int = GIMBAL_PORT, k_rate: float = K_RATE, serve_params: bool = False):
+        self.gimbal_port, self.k_rate, self.serve_params = gimbal_port, float(k_rate), bool(serve_params)
+        self.params = {name: (self.k_rate if name == "GMB_K_RATE" else 0.0) for name in GIMBAL_PARAMS}
+        self._to_vehicle_queue = bytearray()  # our PARAM_VALUEs, until the gimbal's stream is at a frame's end
         self._gimbal_listen = self._vehicle_listen = None
         self._gimbal = self._vehicle = None
         self._pending = {"gimbal": bytearray(), "vehicle": bytearray()}  # bytes for a side not yet connected
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._t0 = time.monotonic()
-        self.counts = {"to_gimbal": 0, "to_vehicle": 0, "param_sets": 0}
+        self.counts = {"to_gimbal": 0, "to_vehicle": 0, "param_sets": 0, "param_values_served": 0}
         self.events: dict[str, float] = {}
         self.k_rate_echoed: float | None = None
         m = _mavlink()
@@ -72,6 +93,7 @@ class GimbalRelay:
         for p in (self._to_gimbal_parser, self._to_vehicle_parser):
             p.robust_parsing = True  # bytes that are not a frame are skipped, never raised on
         self._encoder = m.MAVLink(None, srcSystem=GCS_SYSTEM, srcComponent=GCS_COMPONENT)
+        self._as_gimbal = m.MAVLink(None, srcSystem=1, srcComponent=GIMBAL_COMPONENT)
 
     vehicle_port: int | None = None  # set by start(), as gimbal_port_bound (gimbal_port, or the kernel's for 0)
     gimbal_port_bound: int | None = None
@@ -111,6 +133,7 @@ class GimbalRelay:
     def report(self) -> dict:
         return {"gimbal_port": self.gimbal_port, "vehicle_port": self.vehicle_port,
                 "k_rate_set": self.k_rate, "k_rate_echoed": self.k_rate_echoed, "param_sets_sent": self.counts["param_sets"],
+                "params_served": self.serve_params, "param_values_served": self.counts["param_values_served"],
                 "bytes_to_gimbal": self.counts["to_gimbal"], "bytes_to_vehicle": self.counts["to_vehicle"],
                 "events_s": {k: round(v, 3) for k, v in self.events.items()}}
 
@@ -170,7 +193,12 @@ class GimbalRelay:
 
     def _watch_vehicle(self, data: bytes) -> None:
         """The vehicle's stream to the gimbal, parsed only until the gimbal has echoed GMB_K_RATE: with each vehicle
-        HEARTBEAT, a PARAM_SET, written where the chunk ends on a frame's end (never inside one of the vehicle's)."""
+        HEARTBEAT, a PARAM_SET, written where the chunk ends on a frame's end (never inside one of the vehicle's).
+        With ``serve_params``, parsed throughout, and the vehicle's parameter messages to the gimbal answered."""
+        if self.serve_params:
+            for m in self._to_gimbal_parser.parse_buffer(data) or []:
+                self._answer(m)
+            return
         if self.k_rate_echoed is not None or self._gimbal is None:
             return
         msgs = self._to_gimbal_parser.parse_buffer(data) or []
@@ -182,7 +210,40 @@ class GimbalRelay:
             self.counts["param_sets"] += 1
             self._mark("k_rate_sent")
 
+    def _answer(self, m) -> None:
+        """A PARAM_VALUE (or all 18) for the vehicle's parameter message to the gimbal, as the gimbal's firmware sends."""
+        kind = m.get_type()
+        if kind not in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET") or \
+                getattr(m, "target_component", None) not in (0, GIMBAL_COMPONENT):
+            return
+        names = list(GIMBAL_PARAMS)
+        if kind == "PARAM_SET":
+            if m.param_id not in self.params:
+                return
+            if m.param_id != "GMB_K_RATE":  # ours: the value the driver needs to leave IDLE
+                self.params[m.param_id] = float(m.param_value)
+            names = [m.param_id]
+        elif kind == "PARAM_REQUEST_READ":
+            names = [m.param_id] if m.param_id in self.params else \
+                [GIMBAL_PARAMS[m.param_index]] if 0 <= m.param_index < len(GIMBAL_PARAMS) else []
+        mav = _mavlink()
+        for name in names:
+            self._to_vehicle_queue += self._as_gimbal.param_value_encode(
+                name.encode(), self.params[name], mav.MAV_PARAM_TYPE_REAL32, len(GIMBAL_PARAMS),
+                GIMBAL_PARAMS.index(name)).pack(self._as_gimbal, force_mavlink1=True)
+            self.counts["param_values_served"] += 1
+            if name == "GMB_K_RATE" and self.k_rate_echoed is None:
+                self.k_rate_echoed = self.params[name]
+                self._mark("k_rate_served")
+        self._mark("params_served")
+
     def _watch_gimbal(self, data: bytes) -> None:
+        if self.serve_params:
+            self._to_vehicle_parser.parse_buffer(data)
+            if self._to_vehicle_queue and self._to_vehicle_parser.buf_len() == 0:  # at a frame's end: ours go in
+                queued, self._to_vehicle_queue = bytes(self._to_vehicle_queue), bytearray()
+                self._send("vehicle", queued)
+            return
         if self.k_rate_echoed is not None:
             return
         for m in self._to_vehicle_parser.parse_buffer(data) or []:

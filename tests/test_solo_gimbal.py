@@ -95,3 +95,34 @@ def test_sitl_gimbal_mavlink_with_5762_taken_is_refused_before_planning(tmp_path
     assert len(lines) == 1 and lines[0].startswith(f"plan-and-fly: --sitl-gimbal mavlink: TCP {GIMBAL_PORT}, where SITL's "
                                                    "simulated gimbal connects whatever the instance, is taken"), lines
     assert not (tmp_path / "run").exists()
+
+
+def test_where_the_simulation_has_no_parameters_the_relay_answers_for_the_gimbal():
+    """3.5.4 and 3.6.12's simulated gimbal answers no parameter message, and ArduPilot's driver then never leaves
+    initialising. With serve_params the relay answers as the gimbal's firmware: all 18 tracked parameters on
+    PARAM_REQUEST_LIST (GMB_K_RATE 2.0, from component 154), the new value on PARAM_SET; the gimbal's own frames
+    still reach the vehicle unchanged, ours only between them."""
+    vehicle_mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    gimbal_mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)  # 3.5.4's simulation sends as the vehicle
+    report = gimbal_mav.gimbal_report_encode(1, 1, 0.01, 0, 0, 0, 0, 0, 0, 0.0, -0.5, 0.0).pack(gimbal_mav)
+    with GimbalRelay(gimbal_port=0, serve_params=True) as relay:
+        gimbal = socket.create_connection(("127.0.0.1", relay.gimbal_port_bound))
+        vehicle = socket.create_connection(("127.0.0.1", relay.vehicle_port))
+        asks = vehicle_mav.param_request_list_encode(0, 154).pack(vehicle_mav) + \
+            vehicle_mav.param_set_encode(0, 154, b"GMB_MAX_TORQUE", 5000.0, 9).pack(vehicle_mav)
+        vehicle.sendall(asks)
+        assert _recv_all(gimbal) == asks  # passed on unchanged (the simulation ignores them)
+        gimbal.sendall(report)
+        time.sleep(0.2)
+        gimbal.sendall(report)  # the answers go in after a whole frame of the gimbal's
+        got = _recv_all(vehicle)
+        assert got[:len(report)] == report and got[-len(report):] == report  # report, our 19 answers, report
+        msgs = mavlink.MAVLink(None).parse_buffer(got) or []
+        values = [m for m in msgs if m.get_type() == "PARAM_VALUE"]
+        assert [m.get_type() for m in msgs].count("GIMBAL_REPORT") == 2
+        assert len(values) == 19 and all(m.get_srcComponent() == 154 for m in values)
+        by_name = {m.param_id: m.param_value for m in values}
+        assert by_name["GMB_K_RATE"] == K_RATE and values[-1].param_id == "GMB_MAX_TORQUE" and values[-1].param_value == 5000.0
+        assert relay.report()["param_values_served"] == 19
+        gimbal.close()
+        vehicle.close()

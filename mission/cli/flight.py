@@ -364,10 +364,10 @@ async def _with_sitl(job: Job):
         params = [*params, path]
         setup["camera_gimbal"] = {"gimbal": kind, "params": str(path.relative_to(job.run_dir)), "mount_lines_from": source}
         if kind == "mavlink":  # the gimbal reaches its vehicle through our relay, which sets its GMB_K_RATE
-            from sitl.solo_gimbal import GimbalRelay, serial1_args
+            from sitl.solo_gimbal import GimbalRelay, serial1_args, serves_params
 
-            try:
-                relay = GimbalRelay().start()  # TCP 5762 was claimed before planning (_claim_gimbal_instance)
+            try:  # TCP 5762 was claimed before planning (_claim_gimbal_instance)
+                relay = GimbalRelay(serve_params=serves_params(binary_version(binary))).start()
             except OSError as exc:
                 return EXIT_FAILED, "failed", f"--sitl-gimbal mavlink: cannot listen on TCP 5762 for the gimbal: {exc.strerror or exc}"
             extra = [gimbal.MAVLINK_GIMBAL_ARG, *serial1_args(binary_version(binary), relay.vehicle_port)]
