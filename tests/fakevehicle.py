@@ -26,6 +26,10 @@ port to the GCS, as SoloLink's controller does, and answers whoever writes to th
 stand-in). ``firmware=(major, minor)`` drops what that ArduCopter generation lacks (see FIRMWARE_LACKS).
 ``quiet`` sends nothing but HEARTBEAT and STATUSTEXT until a rate is asked for, as old firmware with its
 own default parameters does.
+
+A camera, as ArduPilot's AP_Camera without a feedback pin (3.5.4, 4.0.7 and 4.7.0-dev alike): each mission
+DO_DIGICAM_CONTROL that shoots (param5 1) sends one CAMERA_FEEDBACK at once with the vehicle's position and
+attitude (``photos`` counts them); CONDITION_YAW sets the heading it reports there (it turns at once).
 """
 from __future__ import annotations
 
@@ -174,6 +178,8 @@ class FakeVehicle:
         self.lat, self.lon, self.rel_alt = home[0], home[1], 0.0
         self.vel = (0.0, 0.0, 0.0)  # north, east, down m/s
         self.speed = 5.0
+        self.yaw = 0.0  # degrees: the last CONDITION_YAW's heading (CAMERA_FEEDBACK's yaw)
+        self.photos = 0  # CAMERA_FEEDBACKs sent (DO_DIGICAM_CONTROL items that shot)
         self.current = 0
         self.running_mission = False
         self.upload: Transfer | None = None
@@ -769,6 +775,13 @@ class FakeVehicle:
         elif c == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self.mode = COPTER_MODES["RTL"]
             return
+        elif c == mavlink.MAV_CMD_CONDITION_YAW:
+            self.yaw = it.params[0] % 360.0
+            done = True
+        elif c == mavlink.MAV_CMD_DO_DIGICAM_CONTROL:
+            if it.x == 1:  # param5 (shooting command) 1: one photo
+                self._camera_feedback()
+            done = True
         else:
             done = True
         if done:
@@ -778,6 +791,14 @@ class FakeVehicle:
                 self.current += 1
             else:  # as ArduPilot: the mission is over, MISSION_CURRENT stays on its last item
                 self.running_mission = False
+
+    def _camera_feedback(self) -> None:
+        """As AP_Camera's log_picture without a feedback pin: CAMERA_FEEDBACK (img_idx and completed_captures
+        counting from 1) with where the vehicle is and its attitude (level, at its heading)."""
+        self.photos += 1
+        self.send(self.mav.camera_feedback_encode(
+            int(self._vt * 1e6), 0, 0, self.photos, int(round(self.lat * 1e7)), int(round(self.lon * 1e7)),
+            self.home[2] + self.rel_alt, self.rel_alt, 0.0, 0.0, self.yaw, 0.0, mavlink.CAMERA_FEEDBACK_PHOTO, self.photos))
 
     def _descend(self, dt: float) -> bool:
         self.rel_alt = max(0.0, self.rel_alt - 1.0 * dt)

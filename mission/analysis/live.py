@@ -8,6 +8,13 @@ clearance (``plots/...``), and the vehicle's mode, armed state, link state, miss
 texts as a log (``status``). Time is ``flight_time``, flown.csv's t (the vehicle's clock since the
 mission start); before the start everything is at 0 (the latest state shown there).
 
+An inspection's photos (mission.analysis.inspectionview, the recording's entities too): the planned photos and
+the structures' surface (static, first), then each photo the vehicle reports taking (CAMERA_FEEDBACK) as its
+frustum at the pose it reports, with the pitch the mission commanded for it, at the flight_time of the latest
+position, and the coverage painted again with it. A photo's painting (the judgement's surface.photo_view on the
+structures' samples: milliseconds to tens of them) is left for later while the queue is over half full, so
+that the positions go first; what is still left at the end is counted (``coverage_left``), never waited for.
+
 It never slows the flight: the flight's side only calls :meth:`LiveStream.offer`, a ``put_nowait``
 into a bounded queue that drops the message when the queue is full. A thread of its own does the
 rest (the arithmetic, rerun's logging, connecting or spawning the viewer), so a slow, closed or
@@ -16,6 +23,7 @@ after landing from flown.csv, stays the complete record.
 """
 from __future__ import annotations
 
+import collections
 import math
 import queue
 import threading
@@ -32,6 +40,8 @@ from .measure import Thresholds, measure, nearest_on_polyline
 
 QUEUE_SIZE = 256  # messages waiting for the stream's thread; more are dropped (about 5 s of a 20 Hz flight's traffic)
 BATCH = 128  # messages logged in one go (one send_columns per entity)
+PAINT_BELOW = QUEUE_SIZE // 2  # a photo's coverage is painted only while fewer messages than this wait
+PAINT_PER_BATCH = 4  # and at most this many photos' between two batches (the frustums are drawn at once)
 TRACK_EVERY_S = 1.0  # the whole track so far is sent again this often (wall seconds)
 CLOSE_WAIT_S = 3.0  # how long closing waits for the queue to drain and the viewer to take it
 SPAWN_PORT = 9876  # rerun's own default: a viewer already listening there is reused
@@ -57,9 +67,18 @@ class LiveStats:
     batches: int = 0
     error: str | None = None
     started_wall: float = field(default_factory=time.monotonic)
+    photos: int = 0  # CAMERA_FEEDBACKs drawn as a frustum
+    painted: int = 0  # of them, taken into the painted coverage
+    paint_s: float = 0.0  # the stream thread's time in painting (wall s)
+    inspection_error: str | None = None  # the plan's inspection could not be drawn (the rest of the stream goes on)
 
     def to_dict(self) -> dict:
-        return {"offered": self.offered, "dropped": self.dropped, "logged": self.logged, "error": self.error}
+        out = {"offered": self.offered, "dropped": self.dropped, "logged": self.logged, "error": self.error}
+        if self.photos:
+            out.update(photos=self.photos, coverage_left=self.photos - self.painted, paint_s=round(self.paint_s, 3))
+        if self.inspection_error:
+            out["inspection_error"] = self.inspection_error
+        return out
 
 
 # The streams' threads that close() left to finish (still inside rerun: an absent viewer makes it wait 5 s
@@ -88,6 +107,9 @@ class LiveStream:
         self._thread = threading.Thread(target=self._run, name="plan-and-fly live stream", daemon=True)
         self._state = _Track()
         self._limits: dict[str, float] = {}  # the plots' flat limit lines: entity -> value
+        self._photos = None  # inspectionview.LivePhotos, for an inspection's plan (made in the stream's thread)
+        self._unpainted: list[dict] = []  # photos drawn, their coverage not painted yet (the queue was busy)
+        self._late: collections.deque = collections.deque()  # photos offered while the queue was full (append: atomic)
 
     # ---------------------------------------------------------------- the flight's side: never blocks
 
@@ -103,6 +125,9 @@ class LiveStream:
             self.queue.put_nowait((name, fields))
             return True
         except queue.Full:
+            if name == "CAMERA_FEEDBACK":  # a photo is kept (a few a minute), drawn once the queue before it is
+                self._late.append((name, fields))
+                return True
             self.stats.dropped += 1
             return False
 
@@ -130,7 +155,12 @@ class LiveStream:
                 batch = self._next_batch()
                 if batch:
                     self._log(rec, batch)
+                self._late_photos(rec)
+                self._paint(rec)
                 self._send_tracks(rec)
+            deadline = time.monotonic() + CLOSE_WAIT_S / 3  # the queue is empty: the last photos' coverage, briefly
+            while self._unpainted and time.monotonic() < deadline:
+                self._paint(rec)
             self._send_tracks(rec, force=True)
         except Exception as exc:  # a logging failure ends the stream, not the flight
             self.stats.error = f"{type(exc).__name__}: {exc}"
@@ -182,6 +212,7 @@ class LiveStream:
         if self.scenario.obstacles:
             self._limits["plots/clearance/safety_margin"] = self.scenario.safety_margin
         rec_layout.log_planner(rec, self.doc)
+        self._open_inspection(rec)
         for root, archetype in (("world/vehicle", rr.Points3D), ("map/vehicle", rr.GeoPoints)):
             rec_layout.vehicle_style(rec, root, archetype)
         for key, (path, name, colour, width) in rec_layout.RUN_SERIES.items():
@@ -202,6 +233,11 @@ class LiveStream:
                 pos = self._truth(m)
                 if pos is not None:
                     truth.append(pos)
+            elif name == "CAMERA_FEEDBACK":
+                if rows:  # the positions before the photo first: its time is the latest of them
+                    self._send_positions(rec, rows)
+                    rows = []
+                self._photo(rec, m)
             else:
                 for level, text in self._status(name, m):
                     rec.set_time(rec_layout.TIMELINE, duration=st.t)
@@ -213,6 +249,60 @@ class LiveStream:
         self.stats.logged += len(batch)
         self.stats.batches += 1
 
+    # ---------------------------------------------------------------- an inspection's photos
+
+    def _open_inspection(self, rec) -> None:
+        from .inspectionview import LivePhotos, log_coverage, log_surface
+
+        insp = self.doc.get("inspection")
+        if not isinstance(insp, dict) or not insp.get("targets"):
+            return
+        try:
+            self._photos = LivePhotos(self.doc, self.scenario)
+        except Exception as exc:  # plan.json's inspection unreadable here: the flight's stream goes on without it
+            self.stats.inspection_error = f"{type(exc).__name__}: {exc}"
+            return
+        painter = self._photos.painter
+        log_surface(rec, painter.points, self._photos.planned)
+        log_coverage(rec, 0.0, painter.classes())
+
+    def _photo(self, rec, m: dict) -> None:
+        """One CAMERA_FEEDBACK: its frustum now (a few dozen rays), its coverage queued for :meth:`_paint`."""
+        from .inspectionview import log_photo
+
+        if self._photos is None:
+            return
+        p = self._photos.photo(m)
+        if p is None:
+            return
+        p["t"] = self._state.t
+        p["drawn"] = self._photos.painter.add(p["enu"], p["yaw"], p["pitch"], paint=False)
+        log_photo(rec, p["k"], p["t"], p["drawn"], p["label"])
+        self.stats.photos += 1
+        self._unpainted.append(p)
+
+    def _late_photos(self, rec) -> None:
+        """The photos that found the queue full, once what was queued before them is logged (their time the latest
+        position's then, as for the others)."""
+        while self._late and (self.queue.empty() or self._late[0][1].get("_rx", 0.0) <= self._state.last_rx):
+            self._photo(rec, self._late.popleft()[1])
+
+    def _paint(self, rec) -> None:
+        """The photos' coverage not painted yet, while the queue is short (PAINT_BELOW; PAINT_PER_BATCH at a time):
+        the coverage lags a busy stream rather than the positions; sent once for all the photos painted."""
+        from .inspectionview import log_coverage
+
+        if not self._unpainted or self.queue.qsize() >= PAINT_BELOW:
+            return
+        painter, t0 = self._photos.painter, time.monotonic()
+        done = self._unpainted[:PAINT_PER_BATCH]
+        del self._unpainted[:PAINT_PER_BATCH]
+        for p in done:
+            painter.paint(p["enu"], p["yaw"], p["pitch"])
+        log_coverage(rec, done[-1]["t"], painter.classes())
+        self.stats.painted += len(done)
+        self.stats.paint_s += time.monotonic() - t0
+
     # ---------------------------------------------------------------- from MAVLink to the stream's rows
 
     def _position(self, m: dict) -> dict | None:
@@ -221,6 +311,7 @@ class LiveStream:
         if st.last_ms is not None and ms <= st.last_ms:
             return None  # repeated or reordered, as the recorder drops it
         st.last_ms = ms
+        st.last_rx = m.get("_rx", st.last_rx)
         lat, lon, up = m["lat"] / 1e7, m["lon"] / 1e7, m["relative_alt"] / 1000.0
         e, n, _ = self.scenario.frame.to_enu(lat, lon, up)
         st.t = 0.0 if t0 is None or ms < t0 else (ms - t0) / 1000.0
@@ -313,6 +404,7 @@ class _Track:
 
     t: float = 0.0
     last_ms: int | None = None
+    last_rx: float = 0.0  # the latest position's arrival (monotonic s): what a late photo waits for
     seq: int = 0
     mode: tuple | None = None
     flown: list = field(default_factory=list)

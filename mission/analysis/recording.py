@@ -188,7 +188,7 @@ def _log_views(a: Analysis) -> list:
 
 
 def _log_entities(rec, a: Analysis) -> None:
-    from .inspectionreport import inspection_rerun
+    from .inspectionview import inspection_rerun
     from .logreport import log_rerun
 
     log_rerun(rec, a)

@@ -17,7 +17,8 @@ from ..analysis.viewer import has_display, viewer_executable
 from .common import UsageError, say
 
 SPAWN = "spawn"  # --live without a URL
-STREAMED = ("GLOBAL_POSITION_INT", "SIM_STATE", "HEARTBEAT", "MISSION_CURRENT", "STATUSTEXT")
+STREAMED = ("GLOBAL_POSITION_INT", "SIM_STATE", "HEARTBEAT", "MISSION_CURRENT", "STATUSTEXT",
+            "CAMERA_FEEDBACK")  # each photo the vehicle takes (every ArduCopter generation sends one per photo)
 LINK_CHECK_S = 0.5
 LINK_LOST_S = 5.0  # as the flight's own rule (mission.vehicle.fly.TELEMETRY_SILENCE_S)
 LINK_HEALTH_EVERY_S = 5.0  # the link's loss, round trip and silences into the viewer's status log
