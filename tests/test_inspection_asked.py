@@ -139,5 +139,76 @@ def test_a_pair_may_lose_what_one_photo_off_by_the_flight_allowance_costs_it(mon
     assert next(c for c in r["checks"] if c["name"] == "inspection_position")["passed"]
 
 
+def _wall_scan(monkeypatch, along: float):
+    """A 30 m wall, two layers of four photos 5 m from it (generic camera: footprints 6.86 x 5.06 m), 30 % of a
+    footprint apart along a layer (70 % front overlap) and 2 m between the layers (60 % side), flown along the first
+    layer and back along the second, with a fill photo (scan._fill_unseen's kind: nearer, turned, of the same face
+    and nearest layer) put into the flight between the first layer's second and third photos, 13 m along the wall
+    from them; the third photo taken ``along`` further along. (judgement, doc, scenario, planned spacing, width)."""
+    cam = PRESETS["generic"]
+    d = enu_dict(start=(0, 0, 5), goal=(40, -20, 5), obstacles=[], box=((-10, -30), (50, 20)), band=(1.0, 20.0), margin=1.0)
+    d["polygons"] = [{"name": "wall", "outline": [geo(e, n) for e, n in [(5, 5), (35, 5), (35, 6), (5, 6)]], "height": 10.0}]
+    sc = scenario_from_dict(d, "test")
+    d0 = 5.0
+    w, h = cam.footprint(d0)
+    s = 0.3 * w
+    insp = {"camera": cam.to_dict(), "standoff_m": d0, "gsd_cm_px": cam.gsd_cm(d0), "overlap_front_percent": 70.0,
+            "overlap_side_percent": 60.0, "footprint_m": {"width": w, "height": h},
+            "targets": [{"name": "wall", "kind": "prism", "height_m": 10.0, "roof": False,
+                         "obstacle": {"kind": "polygon", "index": 0}, "footprint_enu": [[5, 5], [35, 5], [35, 6], [5, 6]],
+                         "faces_asked_m": [0.0, 10.0]}]}
+    layer0 = [((9.0 + k * s, 5.0 - d0, 3.0), 0.0, 0.0, 0, d0) for k in range(4)]
+    layer1 = [((9.0 + k * s, 5.0 - d0, 5.0), 0.0, 0.0, 1, d0) for k in range(4)][::-1]
+    fill = ((27.0, 5.0 - 3.0, 4.0), 30.0, 0.0, 0, 3.0)
+    flight = [*layer0[:2], fill, *layer0[2:], *layer1]
+    insp["photos"] = [{"waypoint": k + 1, "enu": list(c), "gimbal_pitch_deg": pitch, "gimbal_yaw_deg": yaw, "target": "wall",
+                       "face": "face 0", "layer": layer, "distance_m": dist, "expected_gsd_cm_px": cam.gsd_cm(dist)}
+                      for k, (c, yaw, pitch, layer, dist) in enumerate(flight)]
+    doc = {"flight_allowance_m": ALLOWANCE, "inspection": insp}
+    taken = [((c[0] + (along if k == 3 else 0.0), c[1], c[2]), yaw, pitch) for k, (c, yaw, pitch, _, _) in enumerate(flight)]
+    return _judged(monkeypatch, doc, sc, taken), doc, sc, s, w
+
+
+@pytest.mark.parametrize("along, passes", [(0.0, True), (0.9, False)])
+def test_a_photo_put_into_a_layer_out_of_order_leaves_the_layer_s_own_pairs_judged(monkeypatch, along, passes):
+    """The neighbours come from where the photos' frames fall on the face (surface.neighbour_pairs), not from the
+    planned order: the layer's second and third photos (1 and 3, the fill photo 2 flown between them) are a front
+    pair, each photo's side pair is the one above it, and the fill photo, whose frame neighbours none of them, is in
+    no pair. Their third photo taken 0.9 m further along (within the 1 m position check) leaves 1 - (s + 0.9) / w =
+    57 % against the 62.7 % they need: the front check fails naming photos 1 and 3. On the code before, consecutive
+    planned photos were the pairs: 1/2 and 2/3 (planned 0 %, needing nothing) were judged, 1/3 never, and it passed
+    (three targets on V4.7.0-dev: the fill's pair 5.7 % against 0.5 %). The planner's measure (coverage.plan_overlaps)
+    takes the same pairs, and the pairs are the same whatever order the photos are planned in."""
+    from mstlbo.inspection.camera import camera_from
+    from mstlbo.inspection.coverage import plan_overlaps
+    from mstlbo.inspection.surface import neighbour_pairs
+
+    r, doc, sc, s, w = _wall_scan(monkeypatch, along)
+    front = r["overlap"]["front"]["list"]
+    assert sorted(tuple(p["planned"]) for p in front) == sorted([(0, 1), (1, 3), (3, 4), (8, 7), (7, 6), (6, 5)])
+    side = sorted(tuple(p["planned"]) for p in r["overlap"]["side"]["list"])
+    assert side == [(0, 8), (1, 7), (3, 6), (4, 5)]
+    assert all(2 not in p["planned"] for p in front + r["overlap"]["side"]["list"])
+    pair = next(p for p in front if p["planned"] == [1, 3])
+    assert pair["as_planned"] == pytest.approx(0.7, abs=0.015)
+    assert pair["share"] == pytest.approx(1 - (s + along) / w, abs=0.015)
+    c = next(c for c in r["checks"] if c["name"] == "inspection_front_overlap")
+    assert c["passed"] is passes
+    if not passes:
+        assert "photos 1 and 3" in c["what"]
+        assert next(c for c in r["checks"] if c["name"] == "inspection_position")["passed"]
+    # the planner's measure: the same pairs and the same planned overlap
+    mine = {(p["kind"], *p["planned"]): p["overlap"] for p in plan_overlaps(doc, sc)}
+    judged = {(kind, *p["planned"]): p["as_planned"] for kind in ("front", "side") for p in r["overlap"][kind]["list"]}
+    assert mine.keys() == judged.keys() and all(mine[k] == pytest.approx(judged[k], abs=1e-12) for k in mine)
+    # whatever order the mission takes them in
+    photos = doc["inspection"]["photos"]
+    cam = camera_from(doc["inspection"]["camera"], "plan.json", "camera")
+    order = list(np.random.default_rng(31).permutation(len(photos)))
+    shuffled = neighbour_pairs([photos[k] for k in order], doc["inspection"]["targets"], cam, 20.0)
+    assert sorted((kind, int(order[i]), int(order[k])) for kind, i, k in shuffled) == \
+        sorted(neighbour_pairs(photos, doc["inspection"]["targets"], cam, 20.0))
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))

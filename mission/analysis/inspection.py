@@ -422,9 +422,12 @@ def judge(plan_doc: dict, scenario, vlog: VehicleLog, log_path, match: bool = Tr
             "gsd": "the longer side of one pixel's footprint on the surface there (the pinhole's exact projection)",
             "overlap": "a neighbour pair's share of the face points the smaller of the two sees that both see, sampled on "
                        "the pair's own grid (the region of the face its photos see, at 1/64 of the planned pair's "
-                       "smaller footprint's shorter side, never coarser than the coverage grid); neighbours: "
-                       "consecutive planned photos of one target, face and layer (front), a photo and the nearest one "
-                       "of the next layer on the same face (side); roof lanes' side overlap is not judged; a pair needs "
+                       "smaller footprint's shorter side, never coarser than the coverage grid); neighbours, from "
+                       "where the planned photos' frames fall on their face, whatever order they are flown in: a "
+                       "photo's front neighbour is the nearest photo of the same face ahead of it along the face (round "
+                       "a pole, along a roof's lanes) more than across, sharing its row (overlapping across by half the "
+                       "smaller frame) and overlapping it; its side neighbour the nearest above it (across a roof's "
+                       "lanes), in its column, overlapping it; a pair needs "
                        f"the asked overlap, or the plan's own where less, less {100 * OVERLAP_SLACK:g} points or what "
                        f"one of its planned photos moved {FLIGHT_POSITION_M:g} m (the planner's flight allowance, along "
                        "any axis) would lose, where more",
@@ -648,7 +651,8 @@ def _one_moved(a, b, d: float) -> list[tuple]:
 
 
 def _overlaps(planned, plan_of, views, drawn, face_of, faces, planned_view, asked: dict, geometry) -> dict:
-    """Front and side overlap of the planned neighbours (surface.neighbour_pairs), from the photos taken for them
+    """Front and side overlap of the planned neighbours (surface.neighbour_pairs: by where their frames fall on the
+    face, not by the planned order), from the photos taken for them
     (either missing: not measured, and counted), beside the overlap the planned photos themselves give the pair,
     both measured on the pair's own grid (surface.pair_overlaps: the pair's footprints' region of its face, at a
     step from the smaller footprint), as the planner's coverage measures it (mstlbo.inspection.coverage.
@@ -669,7 +673,7 @@ def _overlaps(planned, plan_of, views, drawn, face_of, faces, planned_view, aske
         return np.asarray(q["enu"], float), q["gimbal_yaw_deg"], q["gimbal_pitch_deg"], 0.0
 
     out = {"front": [], "side": [], "not_measured": 0}
-    for kind, i, k in neighbour_pairs(planned):
+    for kind, i, k in neighbour_pairs(planned, list(by_name.values()), camera, z_top):
         if i not in taken or k not in taken:
             out["not_measured"] += 1
             continue

@@ -216,7 +216,8 @@ def plan_coverage(doc: dict, scenario: Scenario, planning: Scenario, step: float
 
 
 def plan_overlaps(doc: dict, scenario: Scenario, step: float | None = None) -> list[dict]:
-    """Each neighbour pair of plan.json's photos (surface.neighbour_pairs) with its planned overlap, measured on the
+    """Each neighbour pair of plan.json's photos (surface.neighbour_pairs: by where their frames fall on the face, the
+    judgement's pairs) with its planned overlap, measured on the
     pair's own grid (surface.pair_overlaps) as the judgement measures a pair's ``as_planned``: {kind, planned: [i,
     k], target, face, overlap, grid_m}. ``scenario`` as planned (its obstacles hide faces)."""
     insp = doc["inspection"]
@@ -242,7 +243,7 @@ def plan_overlaps(doc: dict, scenario: Scenario, step: float | None = None) -> l
         return np.asarray(q["enu"], float), q["gimbal_yaw_deg"], q["gimbal_pitch_deg"], 0.0
 
     out = []
-    for kind, i, k in neighbour_pairs(photos):
+    for kind, i, k in neighbour_pairs(photos, insp["targets"], camera, z_top):
         fi = index.get((photos[i]["target"], photos[i]["face"]), -1)
         if fi < 0:
             share, cell = [0.0], None

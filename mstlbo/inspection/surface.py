@@ -502,24 +502,148 @@ PAIR_CELLS = 64  # a neighbour pair's overlap is sampled at this many cells acro
 PAIR_MAX_SAMPLES = 20_000  # and at most this many points for one pair (the step grows past it)
 
 
-def neighbour_pairs(photos: list[dict]) -> list[tuple[str, int, int]]:
-    """The neighbour pairs of plan.json's photos, (kind, i, k): consecutive photos of one target, face and layer
-    (along a roof lane: the same yaw) for the front overlap; each photo and the nearest photo of the next layer on
-    the same face for the side overlap (roof lanes' side overlap is not judged)."""
-    pairs = []
-    for i in range(len(photos) - 1):
-        a, b = photos[i], photos[i + 1]
-        same_lane = a["face"] != "roof" or abs((a["gimbal_yaw_deg"] - b["gimbal_yaw_deg"] + 180) % 360 - 180) < 1e-6
-        if (a["target"], a["face"], a["layer"]) == (b["target"], b["face"], b["layer"]) and same_lane:
-            pairs.append(("front", i, i + 1))
-    for i, a in enumerate(photos):
-        if a["layer"] < 0:
+FRAME_STEPS = 32  # a photo's frame on its face (photo_extent) is found on a grid of its footprint's shorter side / this
+FRAME_MAX_SAMPLES = 200_000  # and at most this many points of one face for one photo (the step grows past it)
+ROW_SHARE = 0.5  # two footprints share a row (a column) where they overlap across (along) by this share of the smaller
+
+
+def _lane_axis(photos: list[dict], target: str) -> np.ndarray:
+    """A roof's lane direction (a unit ENU xy vector): the axial mean of its photos' yaws (lanes alternate their
+    direction; a nadir photo's image up is its yaw), so that "along a lane" is one direction for the whole roof."""
+    ys = [math.radians(2.0 * q["gimbal_yaw_deg"]) for q in photos if q["target"] == target and q["face"] == "roof"]
+    half = 0.5 * math.atan2(sum(math.sin(y) for y in ys), sum(math.cos(y) for y in ys))
+    return np.array([math.sin(half), math.cos(half)])
+
+
+def photo_extent(camera: Camera, t: dict, face: str, photo: dict, z_top: float, lane=None) -> tuple | None:
+    """Where a planned photo's frame falls on its own face, unoccluded: (along, across, circumference), along and
+    across each an interval (lo, hi) in m. Along and across are the face's own axes, the ones the asked overlaps are
+    about: along a wall (u from its vertex K) or round a pole's side (u, unwrapped about the camera's side of the
+    axis; ``circumference`` its length, else None) and up it (v); on a roof along the lanes (``lane``: _lane_axis)
+    and across them. The frame is the face's points (face_points, on a grid of the footprint's shorter side at the
+    photo's distance / FRAME_STEPS; a pole's side at least every half degree) inside the photo's frame, in front of
+    it, on the side facing it. None: none is."""
+    c = np.asarray(photo["enu"], float)
+    right, up, fwd = camera_frame(photo["gimbal_yaw_deg"], photo["gimbal_pitch_deg"])
+    tx, ty = (math.tan(a) for a in camera.half_fov)
+    h = float(t["height_m"]) if t.get("height_m") is not None else z_top
+    dist = float(photo.get("distance_m") or 0.0) or 1.0
+    step = max(1e-3, min(camera.footprint(dist)) / FRAME_STEPS)
+    circ = None
+    if face == "roof":
+        import shapely
+
+        shape = (shapely.Polygon(np.asarray(t["footprint_enu"], float)) if t["kind"] == "prism"
+                 else shapely.Point(*np.asarray(t["center_enu"], float)).buffer(float(t["radius_m"]), 64))
+        x0, y0, x1, y1 = shape.bounds
+        du, dv = x1 - x0, y1 - y0
+    elif t["kind"] == "prism":
+        xy = np.asarray(t["footprint_enu"], float)
+        k = int(face.split()[1])
+        du, dv = float(np.hypot(*(xy[(k + 1) % len(xy)] - xy[k]))), h
+    else:
+        circ = 2.0 * math.pi * float(t["radius_m"])
+        du, dv = circ, h
+    su = min(step, circ / 720.0) if circ is not None else step
+    sv = step
+    while (du / su) * (dv / sv) > FRAME_MAX_SAMPLES:
+        su, sv = su * 1.25, sv * 1.25
+    us = (np.arange(max(1, math.ceil(du / su))) + 0.5) * (du / max(1, math.ceil(du / su)))
+    vs = (np.arange(max(1, math.ceil(dv / sv))) + 0.5) * (dv / max(1, math.ceil(dv / sv)))
+    uu, vv = (m.ravel() for m in np.meshgrid(us, vs))
+    pts, nrm = face_points(t, face, uu, vv, z_top)
+    if face == "roof":  # face_points keeps the roof's points inside its footprint
+        inside = shapely.contains_xy(shape, x0 + uu, y0 + vv)
+        uu, vv = uu[inside], vv[inside]
+    rel = pts - c
+    z = rel @ fwd
+    seen = ((z > 1e-9) & (np.abs(rel @ right) <= tx * z + 1e-12) & (np.abs(rel @ up) <= ty * z + 1e-12)
+            & (np.einsum("ij,ij->i", rel, nrm) < 0))
+    if not seen.any():
+        return None
+    if face == "roof":
+        e = np.asarray(lane, float)
+        p = pts[seen, :2]
+        along, across = p @ e, p @ np.array([-e[1], e[0]])
+        half_a = half_c = 0.5 * su
+    elif circ is not None:
+        o = np.asarray(t["center_enu"], float)
+        ref = math.atan2(c[1] - o[1], c[0] - o[0]) * float(t["radius_m"])
+        along, across = ref + (uu[seen] - ref + 0.5 * circ) % circ - 0.5 * circ, vv[seen]
+        half_a, half_c = 0.5 * du / len(us), 0.5 * dv / len(vs)
+    else:
+        along, across = uu[seen], vv[seen]
+        half_a, half_c = 0.5 * du / len(us), 0.5 * dv / len(vs)
+    # the grid's cells round the points seen: the extent to half a cell either way
+    return ((float(along.min()) - half_a, float(along.max()) + half_a),
+            (float(across.min()) - half_c, float(across.max()) + half_c), circ)
+
+
+def neighbour_pairs(photos: list[dict], targets: list[dict], camera: Camera, z_top: float) -> list[tuple[str, int, int]]:
+    """The neighbour pairs of plan.json's photos, (kind, i, k), from where their frames fall on their face
+    (photo_extent), whatever order the mission takes them in: on one target's face, k is i's **front** neighbour
+    where k's frame lies ahead of i's along the face (round a pole's side, along a roof's lanes) more than across it
+    (by the offset of their middles over the pair's mean extents), the two share a row (they overlap across by at
+    least ROW_SHARE of the smaller's extent) and overlap along, and k is the nearest such (by that scaled offset);
+    its **side** neighbour likewise above it (across a roof's lanes), in a column (along by ROW_SHARE), overlapping
+    across. So each photo has at most one front and one side neighbour ahead of it, the pair the asked front (along a
+    layer or lane) and side (between layers or lanes) overlap are about, and a photo put elsewhere in the flight (the
+    fill of what the layers leave unseen, mstlbo.inspection.scan._fill_unseen) neither breaks a layer's pair nor
+    makes one with a photo it does not neighbour. The planner's measure (mstlbo.inspection.coverage.plan_overlaps)
+    and the judgement (mission.analysis.inspection) both take their pairs from here."""
+    by_name = {t["name"]: t for t in targets}
+    lanes = {}
+    ext = []
+    for q in photos:
+        t = by_name.get(q["target"])
+        if t is None:
+            ext.append(None)
             continue
-        nxt = [k for k, b in enumerate(photos) if (b["target"], b["face"], b["layer"]) == (a["target"], a["face"], a["layer"] + 1)]
-        if nxt:
-            k = min(nxt, key=lambda k: math.dist(a["enu"][:2], photos[k]["enu"][:2]))
-            pairs.append(("side", i, k))
-    return pairs
+        lane = None
+        if q["face"] == "roof":
+            lane = lanes.setdefault(q["target"], _lane_axis(photos, q["target"]))
+        ext.append(photo_extent(camera, t, q["face"], q, z_top, lane))
+    groups: dict = {}
+    for i, (q, e) in enumerate(zip(photos, ext)):
+        if e is not None:
+            groups.setdefault((q["target"], q["face"]), []).append(i)
+
+    def mid_len(iv):
+        return 0.5 * (iv[0] + iv[1]), iv[1] - iv[0]
+
+    def shared(a, b, shift=0.0):  # the length two intervals share (b shifted by ``shift``)
+        return min(a[1], b[1] + shift) - max(a[0], b[0] + shift)
+
+    pairs = []
+    for members in groups.values():
+        for i in members:
+            (ai, ci, circ) = ext[i]
+            (ma, la), (mc, lc) = mid_len(ai), mid_len(ci)
+            best = {"front": None, "side": None}
+            for k in members:
+                if k == i:
+                    continue
+                ak, ck, _ = ext[k]
+                (mak, lak), (mck, lck) = mid_len(ak), mid_len(ck)
+                da = mak - ma
+                shift = 0.0
+                if circ is not None:  # round a pole's side: the shorter way round
+                    shift = (da + 0.5 * circ) % circ - 0.5 * circ - da
+                    da += shift
+                dc = mck - mc
+                sa, sc = da / (0.5 * (la + lak)), dc / (0.5 * (lc + lck))
+                on_a, on_c = shared(ai, ak, shift), shared(ci, ck)
+                dist = math.hypot(sa, sc)
+                if sa > 1e-9 and abs(sa) > abs(sc) and on_a > 0 and on_c >= ROW_SHARE * min(lc, lck):
+                    kind = "front"
+                elif sc > 1e-9 and abs(sc) >= abs(sa) and on_c > 0 and on_a >= ROW_SHARE * min(la, lak):
+                    kind = "side"
+                else:
+                    continue
+                if best[kind] is None or dist < best[kind][0] - 1e-12:
+                    best[kind] = (dist, k)
+            pairs += [(kind, i, best[kind][1]) for kind in ("front", "side") if best[kind] is not None]
+    return sorted(pairs, key=lambda p: (p[0] != "front", p[1], p[2]))
 
 
 def overlap_share(va: np.ndarray, vb: np.ndarray) -> float:
