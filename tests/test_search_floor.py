@@ -69,3 +69,41 @@ def test_each_bearing_falls_in_the_bins_of_its_sector():
             assert 0.0 <= p < 4.0
             j = min(int(p * (visibility.SECTORS / 4.0)), visibility.SECTORS - 1)
             assert k in {b % visibility.BINS for b in range(sectors[j, 0], sectors[j, 1] + 1)}, (x, y)
+
+
+def test_the_horizon_passes_over_only_the_cells_that_close_nothing_and_is_the_same_bin_for_bin():
+    """_horizon passes over a cell whose occluders can close no bin nearer than it is (_occluder_bounds): round circles
+    all over a street-grid town (seed 4438, used nowhere else), at both shrinks an expansion uses, the horizon is the
+    one taken over every cell, bin for bin; and the bounds hold every occluder listed in its cell."""
+    from mstlbo.planning.plan import with_allowance
+    from mstlbo.world.generate import street_grid_dict
+
+    sc = with_allowance(scenario_from_dict(street_grid_dict(150, 4438), "town-4438"), 0.5)
+    graph, _ = _graph(sc, math.inf)
+    ccx, ccy, ccr, _ = graph._circles
+    (dx, dy, dr, _, _, _, _, _, _, margin, _, _, _, _, grid, tri, tri_in, tri_rho, ostart, oitems, obound) = graph._head[:21]
+    g0x, g0y, cs, ny = grid[0], grid[1], grid[2], grid[4]
+    for cell in range(len(ostart) - 1):
+        centre = np.array([g0x + (cell // ny + 0.5) * cs, g0y + (cell % ny + 0.5) * cs])
+        for k in oitems[ostart[cell]:ostart[cell + 1]]:
+            if k < len(dr):
+                points, centre_k = np.array([[dx[k], dy[k]]]), np.array([dx[k], dy[k]])
+                reach = np.hypot(*(centre_k - centre)) + dr[k]
+            else:
+                points, centre_k = tri[k - len(dr)], tri_in[k - len(dr)]
+                reach = np.hypot(*(points - centre).T).max()
+            assert np.hypot(*(centre_k - centre)) <= obound[cell, 0] + 1e-9
+            assert reach <= obound[cell, 1] + 1e-9
+    never = np.column_stack([obound[:, 0], np.full(len(obound), np.inf)])  # no cone: every cell taken
+    points = np.zeros_like(obound)  # wrong: as if each cell's occluders were a point at its centre
+    far, every, wrong = (np.empty(visibility.BINS) for _ in range(3))
+    rng = np.random.default_rng(4438)
+    differs = 0
+    for c in rng.choice(len(ccr) - 2, 12, replace=False):
+        for shrink in (max(ccr[c], margin), max(ccr[c], ccr.max())):
+            for out, bounds in ((far, obound), (every, never), (wrong, points)):
+                visibility._horizon(ccx[c], ccy[c], shrink + visibility.TOLERANCE, dx, dy, dr, tri, tri_in, tri_rho, margin,
+                                    out, grid, ostart, oitems, bounds, visibility.HORIZON_REACH)
+            assert np.array_equal(far, every), (c, shrink)
+            differs += not np.array_equal(wrong, every)
+    assert differs > 0  # cells are passed over: with bounds too small, bins that should close stay open

@@ -456,7 +456,7 @@ def _occlude_triangle(far, ox, oy, tri, tri_in, tri_rho, t, depth):
 
 
 @_jit
-def _horizon(ox, oy, shrink, dx, dy, dr, tri, tri_in, tri_rho, margin, far, grid, ostart, oitems, reach):
+def _horizon(ox, oy, shrink, dx, dy, dr, tri, tri_in, tri_rho, margin, far, grid, ostart, oitems, obound, reach):
     """The culling horizon round centre o: far[k] is a distance beyond which the segment from o to any
     point whose bearing lies in bin k passes through the interior of a pole's safe disc shrunk by
     ``shrink``, or a footprint point deeper than ``shrink - margin`` (inside a triangle of the
@@ -464,7 +464,12 @@ def _horizon(ox, oy, shrink, dx, dy, dr, tri, tri_in, tri_rho, margin, far, grid
     every tangent segment between them is then blocked (the module docstring, 'Culled'). The
     occluders (listed by the cell of their centre) are taken ring by ring of cells round o, up to
     ``reach`` metres, and no further once every bin is closed nearer than the next ring (an occluder
-    farther than that cannot close a bin nearer: its farthest point is farther than its centre)."""
+    farther than that cannot close a bin nearer: its farthest point is farther than its centre).
+    A cell is passed over where its occluders can close no bin nearer than it is already closed
+    (``obound``, _occluder_bounds): each sets the bins it closes to at least its centre's distance from o,
+    which is at least the cell centre's less obound[cell, 0], and closes only bins inside the cone from o
+    of the disc of radius obound[cell, 1] round the cell's centre. The horizon is the same, bin for bin;
+    a town's far cells lie mostly behind the buildings nearer (issue 33: a quarter of the horizons' time)."""
     far[:] = np.inf
     g0x, g0y, cs, nx, ny, start, items, pstart, pitems = grid
     n_disk = len(dr)
@@ -472,6 +477,7 @@ def _horizon(ox, oy, shrink, dx, dy, dr, tri, tri_in, tri_rho, margin, far, grid
     ci, _ = _cell_range(ox, ox, g0x, cs, nx)
     cj, _ = _cell_range(oy, oy, g0y, cs, ny)
     rings = int(reach / cs) + 1
+    w = TWO_PI / BINS
     for ring in range(rings + 1):
         for ix in range(ci - ring, ci + ring + 1):
             if ix < 0 or ix >= nx:
@@ -481,6 +487,21 @@ def _horizon(ox, oy, shrink, dx, dy, dr, tri, tri_in, tri_rho, margin, far, grid
                 if iy < 0 or iy >= ny:
                     continue
                 cell = ix * ny + iy
+                if ostart[cell] == ostart[cell + 1]:
+                    continue
+                vx, vy = g0x + (ix + 0.5) * cs - ox, g0y + (iy + 0.5) * cs - oy
+                dc = math.hypot(vx, vy)
+                near = dc - obound[cell, 0]
+                if obound[cell, 1] < dc and near > 0.0:
+                    half = math.asin(obound[cell, 1] / dc)
+                    mid = math.atan2(vy, vx)
+                    closed = True
+                    for k in range(int(math.floor((mid - half) / w)) - 1, int(math.floor((mid + half) / w)) + 2):
+                        if far[k % BINS] > near:  # (a bin to spare either side, over the rounding)
+                            closed = False
+                            break
+                    if closed:
+                        continue
                 for q in range(ostart[cell], ostart[cell + 1]):
                     k = oitems[q]
                     if k < n_disk:
@@ -602,7 +623,7 @@ def _own_blocked(px, py, e_prev, e_next, ex0, ey0, ex1, ey1, eceil, margin, cap)
 
 @_jit
 def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid,
-            tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, bound, sdist, gdist, own_prev, own_next, blocks, far_small,
+            tri, tri_in, tri_rho, ostart, oitems, obound, top_cap, stamp, bound, sdist, gdist, own_prev, own_next, blocks, far_small,
             far_big, floor, coarse, sectors):
     """Every edge of circle c, for every level: its tangents to each circle not expanded yet (the
     others made theirs with c) and the arcs between angularly consecutive tangent points of c, each
@@ -637,9 +658,9 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
     # Tangents from c to every circle not expanded yet, but for those hidden behind an obstacle that
     # cannot be overflown, for every tangent (two horizons: circles as small as the margin's, and the rest).
     _horizon(ccx[c], ccy[c], max(ccr[c], small) + TOLERANCE, dx, dy, dr, tri, tri_in, tri_rho, margin, far_small, grid,
-             ostart, oitems, HORIZON_REACH)
+             ostart, oitems, obound, HORIZON_REACH)
     _horizon(ccx[c], ccy[c], max(ccr[c], r_max) + TOLERANCE, dx, dy, dr, tri, tri_in, tri_rho, margin, far_big, grid,
-             ostart, oitems, HORIZON_REACH)
+             ostart, oitems, obound, HORIZON_REACH)
     for j in range(SECTORS):
         m_small, m_big = 0.0, 0.0
         for k in range(sectors[j, 0], sectors[j, 1] + 1):
@@ -791,7 +812,7 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
 
 @_jit
 def _search(t, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid,
-            tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, bound, sdist, gdist, own_prev, own_next, blocks, weight, most,
+            tri, tri_in, tri_rho, ostart, oitems, obound, top_cap, stamp, bound, sdist, gdist, own_prev, own_next, blocks, weight, most,
             at_top):
     """A* at level t (the blockers with a ceiling above t kept: the edges of level <= t among the
     circles whose ceiling is above t) over the lazily built graph ``state``, which it extends and
@@ -864,7 +885,7 @@ def _search(t, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
                 f = dist[u] + math.hypot(px[u] - gx, py[u] - gy)
                 floor = f - (1e-9 * abs(f) + 1e-6)  # over the rounding of the distances summed
             state = _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil,
-                            box, grid, tri, tri_in, tri_rho, ostart, oitems, top_cap, stamp, bound, sdist, gdist, own_prev,
+                            box, grid, tri, tri_in, tri_rho, ostart, oitems, obound, top_cap, stamp, bound, sdist, gdist, own_prev,
                             own_next, blocks, far_small, far_big, floor, coarse, sectors)
             if len(state[0]) > len(dist):
                 m = len(dist)
@@ -936,6 +957,32 @@ def _triangles(rings):
 
 
 
+
+def _occluder_bounds(ostart, oitems, dx, dy, dr, tri, tri_in, grid) -> np.ndarray:
+    """(cells, 2) per cell of the grid, of the occluders _horizon lists there (``ostart``, ``oitems``): the farthest
+    of their centres (a pole's, a triangle's incentre) from the cell's centre, and the farthest of their points
+    (a centre's distance plus the pole's radius, or the triangle's farthest vertex from its incentre); 0 where
+    none. (A point may be listed in a cell of the grid's edge that does not hold it, hence distances.)"""
+    g0x, g0y, cs, nx, ny = grid[0], grid[1], grid[2], grid[3], grid[4]
+    out = np.zeros((nx * ny, 2))
+    if not len(oitems):
+        return out
+    n_disk = len(dr)
+    cell = np.repeat(np.arange(nx * ny), np.diff(ostart))
+    pole = oitems < n_disk
+    t = np.where(pole, 0, oitems - n_disk)
+    k = np.where(pole, oitems, 0)
+    if len(tri):
+        reach = np.hypot(*(tri - tri_in[:, None, :]).transpose(2, 0, 1)).max(axis=1)
+        px = np.where(pole, dx[k] if n_disk else 0.0, tri_in[t, 0])
+        py = np.where(pole, dy[k] if n_disk else 0.0, tri_in[t, 1])
+        ext = np.where(pole, dr[k] if n_disk else 0.0, reach[t])
+    else:
+        px, py, ext = dx[k], dy[k], dr[k]
+    d = np.hypot(px - (g0x + (cell // ny + 0.5) * cs), py - (g0y + (cell % ny + 0.5) * cs))
+    np.maximum.at(out[:, 0], cell, d)
+    np.maximum.at(out[:, 1], cell, d + ext)
+    return out
 
 
 def _ring_neighbours(pe0, pe1):
@@ -1028,7 +1075,9 @@ class Levels:
         self._circles = (ccx, ccy, ccr, cact)
         sdist, gdist = np.hypot(ccx - self.start[0], ccy - self.start[1]), np.hypot(ccx - self.goal[0], ccy - self.goal[1])
         own_prev, own_next = _corner_edges(centers[pole_count:], xy0, around, len(ccx), pole_count)
-        self._head = args + (tri, tri_in, tri_rho, ostart, oitems.astype(np.int64), float(np.nextafter(top, np.inf)),
+        oitems = oitems.astype(np.int64)
+        obound = _occluder_bounds(ostart, oitems, dx, dy, dr, tri, tri_in, grid)
+        self._head = args + (tri, tri_in, tri_rho, ostart, oitems, obound, float(np.nextafter(top, np.inf)),
                              np.zeros(len(dr) + len(ex0), np.int64))
         self._tail = (sdist, gdist, own_prev, own_next, _blocks(ccx, ccy, ccr, sdist, gdist))
         self.bound = float(bound)
