@@ -20,6 +20,7 @@ scripts/scale_benchmark.py) beside ours of the same geometry. Not a timed test: 
 printed with every round. Run:
 
     python scripts/town_benchmark.py --compare-random-runs 400 [--compare-seed 3340] [--compare-towns 6]
+    python scripts/town_benchmark.py --compare-second-polish 400 [--compare-seed 3360] [--compare-towns 6]
     python scripts/town_benchmark.py [--sizes 1000 10000 50000] [--seed 3301] [--repeats 3] [--long-up-to 10000]
         [--short-blocks 4 3] [--peer-python /tmp/ext-venv/bin/python] [--peer-up-to 10000] [--peer-timeout 600]
         [--peer-most 800] [--out DIR]
@@ -37,6 +38,8 @@ import sys
 import time
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -144,16 +147,27 @@ def peer(python: str, scenario_file: Path, timeout: float, most: int) -> dict | 
             **({} if theirs is None else {"peer_m": theirs["length"], "peer_s": theirs["total_s"]})}
 
 
-def compare_random_runs(size: int, first_seed: int, towns: int) -> None:
-    """The corridor's default plan with and without runs from random paths (mstlbo.search.corridor.random_runs), on
-    ``towns`` unseen towns of ``size`` obstacles, a corner-to-corner flight and a short one each: the plan's length,
+# What --compare-* sets apart: (its title, the two plans' names, each plan's options to optimise()).
+COMPARISONS = {
+    "random-runs": ("runs from random paths on a map's corridor", ("with runs from random paths", "without"),
+                    ({"random_runs": True}, {"random_runs": False})),
+    "second-polish": ("the second-best run polished too, on a map's corridor", ("with the second polish", "without"),
+                      ({"random_runs": False, "polish_top": 2}, {"random_runs": False})),
+}
+
+
+def compare_random_runs(size: int, first_seed: int, towns: int, what: str = "random-runs") -> None:
+    """The corridor's default plan two ways (COMPARISONS[what]: with and without runs from random paths,
+    mstlbo.search.corridor.random_runs; or with and without the second-best run's polish, mstlbo.planning.plan._polish_top),
+    on ``towns`` unseen towns of ``size`` obstacles, a corner-to-corner flight and a short one each: the plan's length,
     the evaluations and the seconds (in this process, two workers)."""
     from mstlbo.search import corridor
     from mstlbo.planning import plan as planning
     from mstlbo.planning.plan import optimise, resolve_waypoints, with_allowance
     from mstlbo.world.scenario import scenario_from_dict
 
-    print(f"runs from random paths on a map's corridor, {towns} towns of {size} obstacles from seed {first_seed} ({load()})")
+    title, names, variants = COMPARISONS[what]
+    print(f"{title}, {towns} towns of {size} obstacles from seed {first_seed} ({load()})")
     same = 0
     for seed in range(first_seed, first_seed + towns):
         d0 = street_grid_dict(size, seed)
@@ -164,16 +178,16 @@ def compare_random_runs(size: int, first_seed: int, towns: int) -> None:
             grown = with_allowance(sc, planning.DEFAULT_FLIGHT_ALLOWANCE)
             lane = corridor.corridor(grown)
             out = []
-            for rr in (True, False):
+            for options in variants:
                 t = time.perf_counter()
                 _, r = optimise(corridor.with_waypoints(lane.planning, grown.n_waypoints), seed=1, restarts=planning.DEFAULT_RESTARTS,
-                                workers=2, seeds=lambda p: corridor.seeds(lane, p), stall=planning.MAP_STALL, random_runs=rr)
-                out.append((float(r.terms["length"]), r.fes, time.perf_counter() - t))
-            same += out[0][0] == out[1][0]
-            print(f"  seed {seed} {a}->{b}: best known {lane.known.length:.3f} m; with runs from random paths "
-                  f"{out[0][0]:.3f} m, {out[0][1]} evaluations, {out[0][2]:.2f} s; without {out[1][0]:.3f} m, {out[1][1]}, "
+                                workers=2, seeds=lambda p: corridor.seeds(lane, p), stall=planning.MAP_STALL, **options)
+                out.append((float(r.terms["length"]), r.fes, time.perf_counter() - t, r.path))
+            same += out[0][0] == out[1][0] and bool(np.array_equal(out[0][3], out[1][3]))
+            print(f"  seed {seed} {a}->{b}: best known {lane.known.length:.3f} m; {names[0]} "
+                  f"{out[0][0]:.3f} m, {out[0][1]} evaluations, {out[0][2]:.2f} s; {names[1]} {out[1][0]:.3f} m, {out[1][1]}, "
                   f"{out[1][2]:.2f} s", flush=True)
-    print(f"  the same plan with and without them: {same} of {2 * towns}")
+    print(f"  the same plan (length and path) {names[0]} and {names[1]}: {same} of {2 * towns}")
 
 
 def main() -> int:
@@ -191,11 +205,16 @@ def main() -> int:
     p.add_argument("--out", type=Path, default=Path("runs/towns"))
     p.add_argument("--compare-random-runs", type=int, metavar="SIZE",
                    help="instead: the corridor's plan with and without runs from random paths on towns of SIZE obstacles")
+    p.add_argument("--compare-second-polish", type=int, metavar="SIZE",
+                   help="instead: the corridor's plan with and without the second-best run's polish on towns of SIZE obstacles")
     p.add_argument("--compare-seed", type=int, default=3340)
     p.add_argument("--compare-towns", type=int, default=6)
     args = p.parse_args()
     if args.compare_random_runs:
         compare_random_runs(args.compare_random_runs, args.compare_seed, args.compare_towns)
+        return 0
+    if args.compare_second_polish:
+        compare_random_runs(args.compare_second_polish, args.compare_seed, args.compare_towns, "second-polish")
         return 0
     if args.repeats < 1 or any(n < 1 for n in args.sizes):
         p.error("--repeats and --sizes must be positive")

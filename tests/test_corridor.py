@@ -171,6 +171,30 @@ def test_without_random_runs_only_the_routes_explore():
         explore_then_polish(ALGORITHMS["mstlbo"], problem, 2000, seed=1, runs=4, polish=0.3, random_runs=False)
 
 
+def test_on_a_map_from_the_known_path_only_the_best_run_is_polished(monkeypatch):
+    """Where a map's runs start only from the best feasible path known (no runs from random paths), the second-best
+    run, on another way round that the reference's exact search has tried, is not polished (planning._polish_top):
+    its polish, feasibility first where its least cost collided, kept lowering its penalties and never stalled
+    (issue 33: 22,500 of 25,710 evaluations across a 10,000-obstacle town). The built-in scenario's runs, from routes
+    and random paths, still polish the best two; an explicit polish_top is kept."""
+    from mstlbo.planning import plan as planning
+    from mstlbo.world.scenario import load_scenario
+
+    asked = []
+    real = planning.explore_then_polish
+    monkeypatch.setattr(planning, "explore_then_polish", lambda *a, **k: asked.append(k["polish_top"]) or real(*a, **k))
+    doc = planning.plan_scenario(town(200, 33, (0, 0), (3, 2)), planning.PlanOptions(seed=1, allowance=0.5)).document
+    assert asked == [1] and not doc["known_path"]["random_runs"] and doc["known_path"]["seeded"]
+    assert doc["feasible"] and doc["known_path"]["plan_vs_known_percent"] <= 0.1
+    planning.plan_scenario(load_scenario(None), planning.PlanOptions(seed=1, max_fes=6000))
+    assert asked[1:] == [planning.DEFAULT_POLISH_TOP]
+    sc = with_allowance(town(200, 33, (0, 0), (3, 2)), 0.5)
+    lane = corridor.corridor(sc)
+    planning.optimise(corridor.with_waypoints(lane.planning, sc.n_waypoints), seed=1, max_fes=6000, restarts=4,
+                      seeds=lambda p: corridor.seeds(lane, p), stall=planning.MAP_STALL, random_runs=False, polish_top=2)
+    assert asked[2:] == [2]
+
+
 def test_a_scenario_may_carry_up_to_250_waypoints_and_no_more():
     d = street_grid_dict(100, 33)
     assert scenario_from_dict({**d, "waypoints": 250}, "t").n_waypoints == 250

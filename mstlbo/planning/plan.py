@@ -64,7 +64,7 @@ def polish_share(restarts: int, max_fes: int, polish: float | None = None) -> fl
 def run_strategy(problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, seed=None, algorithm: str = "mstlbo",
                  restarts: int = DEFAULT_RESTARTS, polish: float | None = None, progress=None,
                  routes: bool | None = None, workers: int = 1, alongside=None, seeds=None, stall: int | None = None,
-                 random_runs: bool = True) -> OptimizeResult:
+                 random_runs: bool = True, polish_top: int | None = None) -> OptimizeResult:
     """R runs of ``algorithm`` then a polish of the best (polish_share), all within ``max_fes``;
     ``workers`` runs at once (mstlbo.optimise.restarts: the same result); ``alongside``: a restarts.Alongside
     for a worker beside the polish.
@@ -73,7 +73,8 @@ def run_strategy(problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, seed=None
     (mstlbo.search.routes); default: with restarts, not for the paper's single run. seeds: the routes' decision
     vectors where the caller has them (a map's corridor: the best feasible path known first), else found here.
     stall: every run stops after that many iterations without a better cost (budget.Evaluator); random_runs
-    False: only the runs from routes explore (restarts.explore_then_polish)."""
+    False: only the runs from routes explore (restarts.explore_then_polish). polish_top: how many of the best runs
+    are polished; None: DEFAULT_POLISH_TOP where runs start from routes and from random paths, else 1 (_polish_top)."""
     share = polish_share(restarts, max_fes, polish)
     options = RESTART_OPTIONS.get(algorithm, {}) if restarts > 1 else {}
     if stall is not None:
@@ -88,17 +89,31 @@ def run_strategy(problem: PathProblem, max_fes: int = DEFAULT_MAX_FES, seed=None
 
         seeds = route_seeds(problem, wanted)
     return explore_then_polish(ALGORITHMS[algorithm], problem, max_fes, seed, restarts, share, progress=progress,
-                               routes=seeds, polish_top=DEFAULT_POLISH_TOP if seeds else 1, workers=workers, alongside=alongside,
+                               routes=seeds, polish_top=_polish_top(polish_top, seeds, random_runs), workers=workers, alongside=alongside,
                                random_runs=random_runs or not seeds, **options)
+
+
+def _polish_top(asked: int | None, seeds, random_runs: bool) -> int:
+    """How many of the best short runs are polished (explore_then_polish's polish_top): ``asked`` where given; else
+    DEFAULT_POLISH_TOP where the runs start from routes and from random paths, and 1 where they start only from
+    routes (a map's corridor, from the best feasible path known: mstlbo.search.corridor.random_runs) or from none.
+    There the second run is on another way round, which the reference's exact search has tried, like the runs from
+    random paths that are not started; its polish, feasibility first where its least cost collided, kept lowering
+    its penalties and never stalled: 22,500 of the 25,710 evaluations and some 2 s of a corner-to-corner flight
+    across 10,000 obstacles, ending at a cost of 6,424 against the best run's 3,952 (issue 33; the comparison on
+    unseen towns: docs/benchmarks.md)."""
+    if asked is not None:
+        return asked
+    return DEFAULT_POLISH_TOP if seeds and random_runs else 1
 
 
 def optimise(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_fes: int = DEFAULT_MAX_FES,
              collision: str = "segment", weights: Weights | None = None, progress: bool = False,
              restarts: int = 1, polish: float | None = None, routes: bool | None = None,
              workers: int = 1, alongside=None, seeds=None, stall: int | None = None,
-             random_runs: bool = True) -> tuple[PathProblem, OptimizeResult]:
+             random_runs: bool = True, polish_top: int | None = None) -> tuple[PathProblem, OptimizeResult]:
     """``seeds``: a callable problem -> the routes' decision vectors (run_strategy), or None; stall,
-    random_runs: run_strategy's."""
+    random_runs, polish_top: run_strategy's."""
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algorithm!r}; choose from {', '.join(ALGORITHMS)}")
     problem = PathProblem(scenario, collision=collision, weights=weights or Weights())
@@ -106,7 +121,7 @@ def optimise(scenario: Scenario, algorithm: str = "mstlbo", seed: int = 1, max_f
     try:
         result = run_strategy(problem, max_fes, seed, algorithm, restarts, polish, progress=bar, routes=routes, workers=workers,
                               alongside=alongside, seeds=None if seeds is None else seeds(problem), stall=stall,
-                              random_runs=random_runs)
+                              random_runs=random_runs, polish_top=polish_top)
     finally:
         bar.close()
     return problem, result
