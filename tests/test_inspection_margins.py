@@ -227,3 +227,56 @@ def test_a_face_whose_only_clear_line_is_just_outside_its_safe_range_is_photogra
     assert max(p["enu"][1] for p in planned.document["inspection"]["photos"]) <= 4.2 - FAST.allowance + 1e-9
     faces = {f.face: f for f in plan_coverage(planned.document, planned.scenario, planning)}
     assert faces["face 2"].asked_share >= 0.97, faces["face 2"].to_dict()
+
+
+def test_a_mission_size_budget_keeps_the_fill_s_best_photos_that_fit_and_says_what_the_rest_cost():
+    """The hugged hall's fill adds photos where the tree leaves its west face unseen. With a mission-item budget
+    below what the whole fill needs, the fill's photos are kept best first (the order its greedy chose them: each
+    adds the most of what the ones before leave), as many as fit: the mission is within the budget, every layer and
+    roof photo is still there, the fill's photos kept are its first ones, and one line says how many were left out,
+    the items with and without them, and the asked coverage as planned without and with them (the planned coverage's
+    own figures). A budget the whole plan fits leaves the plan as it is. On the code before, the fill did not weigh
+    the mission's size (three targets, seed 31101: 713 items, above the 650 a 16 KB 4.x board keeps)."""
+    from mission.items import build_mission, scan_ranges
+    from mstlbo.inspection.coverage import asked_share
+    from mstlbo.inspection.scan import scan_target
+    from mstlbo.inspection.tour import ItemBudget
+
+    def items(doc):
+        return len(build_mission(doc["waypoints"], 5.0, "land", photos=doc["inspection"]["photos"],
+                                 scans=scan_ranges(doc["inspection"])))
+
+    full, planning = _hugged()
+    sc = full.scenario
+    _, insp = inspection_for(sc, {"targets": [{"polygon": "hall", "roof": True}], "camera": "generic", "gsd_cm": 0.15})
+    scan = scan_target(insp.targets[0], insp.spacing, planning, inset=FAST.allowance)
+    fills = [ph for ph, _ in scan.fills]
+    gains = [g for _, g in scan.fills]
+    assert len(fills) >= 3 and all(g > 0 for g in gains)
+    n_full = items(full.document)
+    limit = n_full - 4 * (len(fills) // 2)  # about half the fill's items (a photo is at least its yaw, hold, shutter)
+    budgeted = plan_inspection(sc, insp, FAST, items=ItemBudget(limit, items))
+    doc = budgeted.document
+    assert doc["feasible"] and items(doc) <= limit < n_full
+    key = lambda p: (tuple(round(v, 6) for v in p["enu"]), round(p["gimbal_yaw_deg"], 6), p["gimbal_pitch_deg"])
+    before, after = [key(p) for p in full.document["inspection"]["photos"]], [key(p) for p in doc["inspection"]["photos"]]
+    fill_keys = [(tuple(round(v, 6) for v in ph.position), round(ph.yaw_deg % 360.0, 6), ph.pitch_deg) for ph in fills]
+    left = [k for k in before if k not in after]
+    assert left and set(after) <= set(before) and set(left) <= set(fill_keys)  # only fill photos left out
+    kept = len(fills) - len(left)
+    assert 0 < kept < len(fills)  # the budget binds part of the way
+    assert [k for k in fill_keys if k in after] == fill_keys[:kept]  # the best first, as the fill chose them
+    lines = [n for n in budgeted.notes if n.startswith("mission size: ")]
+    assert len(lines) == 1 and lines == [n for n in doc["inspection"]["notes"] if n.startswith("mission size: ")]
+    without = asked_share(plan_coverage(doc, sc, planning))
+    with_all = asked_share(plan_coverage(full.document, sc, planning))
+    assert without <= with_all  # what the least of them add, with the flight's margin, the plan may cover without it
+    assert (f"{len(left)} of the fill's {len(fills)} photo(s) left out (hall {len(left)})" in lines[0]
+            and f"within {limit} items ({n_full} with them, {items(doc)} now)" in lines[0]
+            and f"as planned {100 * without:.2f} % ({100 * with_all:.2f} % with them)" in lines[0]), lines
+    assert f"they add {sum(gains[kept:]):.1f} m2" in lines[0]
+    assert any(n.startswith(f"hall: {kept} of the fill's {len(fills)} photo(s) added") for n in budgeted.notes)
+    # a budget the whole plan fits: the same plan
+    same = plan_inspection(sc, insp, FAST, items=ItemBudget(n_full, items)).document
+    assert same["inspection"]["photos"] == full.document["inspection"]["photos"]
+    assert same["path_enu"] == full.document["path_enu"] and same["inspection"]["notes"] == full.document["inspection"]["notes"]

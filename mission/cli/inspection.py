@@ -89,10 +89,10 @@ def section_from_args(args) -> dict:
 def inspect_only(args) -> int:
     """Plan the inspection and write its files; print what it made. Every input is checked before anything is
     written (a refusal is one line, exit 2)."""
-    from mission.items import build_mission, mission_size_refusal, mission_size_warning, scan_ranges
+    from mission.items import MISSION_ITEMS_WARN, build_mission, mission_size_refusal, mission_size_warning, scan_ranges
     from mstlbo.inspection.files import add_photos_to_geo_files, inspection_figure, summary_lines
     from mstlbo.inspection.targets import inspection_for
-    from mstlbo.inspection.tour import plan_inspection
+    from mstlbo.inspection.tour import ItemBudget, plan_inspection
     from mstlbo.planning.plan import PlanOptionError
     from mstlbo.world.export import write_plan
     from mstlbo.world.geofiles import write_geo_files
@@ -105,8 +105,14 @@ def inspect_only(args) -> int:
     loaded = load_scenario(args.scenario)
     scenario, inspection = inspection_for(loaded, section, loaded.source, base_dir=base, files=args.inspect or ())
     options = plan_options(args)
+
+    def mission_items(doc) -> int:  # the mission as --plan-only writes it (and warns of) from this plan
+        return len(build_mission(doc["waypoints"], args.speed, args.end, photos=doc["inspection"]["photos"],
+                                 scans=scan_ranges(doc["inspection"])))
+
     try:
-        planned = plan_inspection(scenario, inspection, options)
+        # the fill of what the layers leave unseen kept within what a 16 KB 4.x board keeps (its best photos first)
+        planned = plan_inspection(scenario, inspection, options, items=ItemBudget(MISSION_ITEMS_WARN, mission_items))
     except PlanOptionError as exc:
         raise UsageError(f"{PLAN_FLAGS.get(exc.option, exc.option)}: {exc.why}") from None
     except ScenarioError as exc:

@@ -82,6 +82,13 @@ class Scan:
     layers: list = field(default_factory=list)
     notes: list = field(default_factory=list)
     asked: tuple | None = None  # (bottom, top) of the faces asked (asked_faces), None where not worked out
+    # The fill of what the layers leave unseen (_fill_unseen), so that a mission-size budget can keep only its best
+    # photos (mstlbo.inspection.tour): the points before it, each fill photo in the order the fill chose it with
+    # the asked area (m2) it adds, where its note is among the notes, and the scenario its legs were checked in.
+    unfilled: list | None = None
+    fills: list = field(default_factory=list)
+    fill_note: int | None = None
+    fill_planning: Scenario | None = None
 
     @property
     def photos(self) -> list[Photo]:
@@ -485,6 +492,34 @@ BOUND_SLACK = 1.0  # the cheap bound's slack over the judgement's GSD limit (_un
 GIMBAL_UP_DEG = 20.0  # the simulated gimbal's MNT_ANGMAX_TIL (sitl/gimbal.py): the most a photo may pitch up
 
 
+def _fill_note(scan: Scan, kept: int) -> str:
+    """The plan's line for the fill's photos (``kept`` of the scan's ``fills``)."""
+    target = scan.target
+    how = ("its side unseen at the asked GSD (round, nearer, above or below the trees' safe ranges in the way)"
+           if target.kind == "pole" else "its faces unseen at the asked GSD (nearer, above or below, or turned past "
+           "the safe ranges and the area's edge in the way)")
+    n = len(scan.fills)
+    count = f"{kept}" if kept == n else f"{kept} of the fill's {n}"
+    return (f"{target.name}: {count} photo(s) added where the layers' photos leave parts of {how}"
+            + ("" if kept == n else f" ({n - kept} left out for the mission's size)"))
+
+
+def with_fills(scan: Scan, keep: int) -> Scan:
+    """``scan`` with only the first ``keep`` of its fill's photos (in the order the fill chose them: each adds the
+    most of what the ones before leave unseen), each put into the flight as the fill put it (_insert_photo on the
+    points before the fill, in the same order: the same points as had the fill stopped there). Its note says how
+    many of how many; the lines on what stays unseen are the whole fill's."""
+    if scan.unfilled is None or keep >= len(scan.fills):
+        return scan
+    out = replace(scan, points=list(scan.unfilled), notes=list(scan.notes))
+    for photo, _ in scan.fills[:keep]:
+        if not _insert_photo(out, scan.fill_planning, photo):  # it was put once: the same points, the same legs
+            raise AssertionError(f"{scan.target.name}: a fill photo that was put could not be put again")
+    if scan.fill_note is not None:
+        out.notes[scan.fill_note] = _fill_note(scan, keep)
+    return out
+
+
 def _margin_camera(camera):
     """``camera`` with its frame shrunk by FLIGHT_POINTING_DEG on every side, its pixels kept: what a photo taken that
     far off still sees of what it is planned to."""
@@ -611,6 +646,8 @@ def _greedy_unseen(scan: Scan, spacing: Spacing, planning: Scenario, cands: list
             est[k] = False
             value[k] = 0
             continue
+        # what it adds, in m2 of the asked faces (each face's own cell): what a mission-size budget weighs it by
+        scan.fills.append((photo, float(sum(faces[int(f)].cell_m2 for f in which[newly]))))
         todo &= ~newly
         value -= est[:, newly].sum(axis=1)
         added += 1
@@ -1194,12 +1231,11 @@ def scan_target(target: Target, spacing: Spacing, planning: Scenario, entry_hint
     if near:
         scan.notes.append(f"{target.name}: {len(near)} of its photo(s) nearer than the standoff (down to {min(near):.2f} m: a "
                           "finer GSD), where the line at the standoff lies outside the area")
+    scan.unfilled, scan.fill_planning = list(scan.points), planning
     unseen, said = _fill_unseen(scan, spacing, planning)
     if unseen:
-        how = ("its side unseen at the asked GSD (round, nearer, above or below the trees' safe ranges in the way)"
-               if target.kind == "pole" else "its faces unseen at the asked GSD (nearer, above or below, or turned past "
-               "the safe ranges and the area's edge in the way)")
-        scan.notes.append(f"{target.name}: {unseen} photo(s) added where the layers' photos leave parts of {how}")
+        scan.fill_note = len(scan.notes)
+        scan.notes.append(_fill_note(scan, unseen))
     for face, share in said:
         scan.notes.append(f"{target.name}: {face}: {100.0 * share:.1f} % of its asked part is seen at the asked GSD from no "
                           "clear position inside the area the planner tries: left unphotographed")

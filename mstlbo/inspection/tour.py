@@ -11,6 +11,7 @@ led to is dropped, and a dropped photo is said. The whole path is judged at the 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,7 +22,7 @@ from ..world.errors import ScenarioError
 from ..world.export import PLAN_FORMAT, path_to_geodetic
 from ..world.scenario import Scenario
 from .order import best_order, between, distance_matrix, tour_length
-from .scan import asked_faces, check_standoff, horizontally_clear, scan_target, with_band_inset
+from .scan import asked_faces, check_standoff, horizontally_clear, scan_target, with_band_inset, with_fills
 from .targets import Inspection
 
 
@@ -64,13 +65,26 @@ def _detour(plan_between, planning: Scenario, points: list, first: int, p: np.nd
     return None
 
 
+@dataclass(frozen=True)
+class ItemBudget:
+    """The most mission items the flight may take (``limit``, seq 0 included) and how many a plan.json document's
+    mission is (``count``: mission.items.build_mission's, which this package may not import): the fill of what the
+    layers leave unseen keeps its best photos within it (plan_inspection)."""
+
+    limit: int
+    count: Callable[[dict], int]
+
+
 def plan_inspection(scenario: Scenario, inspection: Inspection, options: PlanOptions = PlanOptions(), scans=None,
-                    order=None) -> InspectionPlan:
+                    order=None, items: ItemBudget | None = None) -> InspectionPlan:
     """The inspection flight of ``scenario`` (with its targets among its obstacles: targets.inspection_for) planned
     with ``options`` (the planning door's; PlanOptionError for one it refuses). Raises ScenarioError, one line, for
     a standoff inside the margin, a target with no position to photograph it from, or no way between the parts.
     ``scans`` and ``order``: scans made elsewhere and the order to fly them in, assembled and repaired the same way
-    (scripts/inspection_benchmark.py's Structure-Scan-like baseline); then no distances are computed."""
+    (scripts/inspection_benchmark.py's Structure-Scan-like baseline); then no distances are computed. ``items``:
+    where the whole mission would pass its limit, the fill's photos (scan._fill_unseen: what the layers leave
+    unseen) are kept best first, as many as fit (_within_budget), and one note says what was left and what it
+    costs; a plan within it is the same as without a budget."""
     options.check()
     planning = with_allowance(scenario, options.allowance)
     space = inspection.spacing
@@ -87,6 +101,84 @@ def plan_inspection(scenario: Scenario, inspection: Inspection, options: PlanOpt
     if method != "given" and not math.isfinite(tour_length(d, order)):
         raise ScenarioError(inspection.source, "inspect.targets", "no collision-free way links the start, every scan and "
                             "the goal (the exact search finds none)")
+    planned: dict = {}  # each transit or detour planned once, by its ends: an assembly again plans nothing again
+
+    def assemble(scans):
+        return _assemble(scenario, planning, inspection, options, scans, order, method, d, planned)
+
+    plan = assemble(scans)
+    if items is not None:
+        plan = _within_budget(plan, scans, items, assemble, scenario, planning)
+    return plan
+
+
+def _within_budget(plan: InspectionPlan, scans: list, items: ItemBudget, assemble, scenario: Scenario,
+                   planning: Scenario) -> InspectionPlan:
+    """``plan`` where its mission is within ``items``' limit or has no fill photo to leave out; else the same scans
+    with the most of their fill's photos that fit, taken best first across all targets (each target's in the order
+    its fill chose them, so the photos kept are the ones each fill would have stopped at; between targets, the one
+    that adds the more asked area first), found by bisection on how many (the mission grows with each photo: at
+    least its yaw, hold and shutter), with one note: how many were left out and where, the mission's items with and
+    without them, the asked area they add (the fill's own measure, with the flight's margin) and the asked coverage
+    as planned (mstlbo.inspection.coverage, the judgement's measure) with and without them."""
+    full = items.count(plan.document)
+    if full <= items.limit or not any(s.fills for s in scans):
+        return plan
+    heads = [0] * len(scans)
+    ranked = []  # (scan, its fill's index), best first, each scan's own order kept
+    while True:
+        best = max((k for k in range(len(scans)) if heads[k] < len(scans[k].fills)),
+                   key=lambda k: scans[k].fills[heads[k]][1], default=None)
+        if best is None:
+            break
+        ranked.append((best, heads[best]))
+        heads[best] += 1
+
+    def kept(n):
+        counts = [0] * len(scans)
+        for k, _ in ranked[:n]:
+            counts[k] += 1
+        return counts
+
+    def planned_with(n):
+        return assemble([with_fills(s, c) for s, c in zip(scans, kept(n))])
+
+    lo, hi = 0, len(ranked)  # the count at hi is above the limit; find the most that fit
+    fits = {}
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        got = planned_with(mid)
+        fits[mid] = got
+        if items.count(got.document) <= items.limit:
+            lo = mid
+        else:
+            hi = mid - 1
+    best = fits.get(lo) or planned_with(lo)
+    now = items.count(best.document)
+    counts = kept(lo)
+    left = [(scans[k].target.name, len(scans[k].fills) - counts[k]) for k in range(len(scans)) if len(scans[k].fills) > counts[k]]
+    area = sum(scans[k].fills[j][1] for k, j in ranked[lo:])
+    from .coverage import asked_share, plan_coverage
+
+    with_all = asked_share(plan_coverage(plan.document, scenario, planning))
+    without = asked_share(plan_coverage(best.document, scenario, planning))
+    where = ", ".join(f"{name} {n}" for name, n in left)
+    which = (f"all {len(ranked)} of the fill's photo(s) left out ({where})" if lo == 0 else
+             f"{len(ranked) - lo} of the fill's {len(ranked)} photo(s) left out ({where}), those that add the least,")
+    note = (f"mission size: {which} to keep the mission within {items.limit} items ({full} with them, {now} now"
+            + ("" if now <= items.limit else ": still above it without any") + f"): they add {area:.1f} m2 of the asked "
+            f"faces at the asked GSD (the fill's measure, with the flight's margin); the asked coverage as planned "
+            f"{100 * without:.2f} % ({100 * with_all:.2f} % with them)")
+    doc = best.document
+    doc["inspection"]["notes"].append(note)
+    return InspectionPlan(best.scenario, doc, best.path, (*best.notes, note))
+
+
+def _assemble(scenario: Scenario, planning: Scenario, inspection: Inspection, options: PlanOptions, scans: list, order,
+              method: str, d: np.ndarray, planned: dict) -> InspectionPlan:
+    """The flight of ``scans`` in ``order`` (their transits planned, their legs repaired) as plan.json's document.
+    ``planned``: the plans made so far, by their ends (filled here)."""
+    space = inspection.spacing
     notes = [n for s in scans for n in s.notes]
     points = [np.asarray(scenario.start, float)]
     photos, legs = [], []
@@ -96,12 +188,15 @@ def plan_inspection(scenario: Scenario, inspection: Inspection, options: PlanOpt
 
     def plan_between(a, b):
         nonlocal fes, iterations, wall, collides
-        planned = plan_scenario(between(scenario, a, b), options)
-        fes += planned.document["fes_used"]
-        iterations += planned.document["iterations"]
-        wall += planned.document["wall_time_s"]
-        collides = collides or planned.document["least_cost_collides"]
-        return planned
+        key = (np.asarray(a, float).tobytes(), np.asarray(b, float).tobytes())
+        if key not in planned:
+            planned[key] = plan_scenario(between(scenario, a, b), options)
+        planned_ab = planned[key]
+        fes += planned_ab.document["fes_used"]
+        iterations += planned_ab.document["iterations"]
+        wall += planned_ab.document["wall_time_s"]
+        collides = collides or planned_ab.document["least_cost_collides"]
+        return planned_ab
 
     def transit(b, label_from, label_to):
         a = points[-1]
