@@ -210,5 +210,40 @@ def test_a_photo_put_into_a_layer_out_of_order_leaves_the_layer_s_own_pairs_judg
         sorted(neighbour_pairs(photos, doc["inspection"]["targets"], cam, 20.0))
 
 
+def test_a_tall_thin_face_s_along_labels_in_inspection_png_stay_apart(monkeypatch):
+    """inspection.png draws each face unrolled; a mast's side drawn to scale (the forest mast's 53.2 m, 4.5 m round,
+    flown on V4.7.0-dev: its inspection.png) was a panel 15 px wide whose along-axis tick labels ran into one
+    another ('0.20.5'). It is drawn at most MAX_FACE_RATIO times as high as wide, its along axis stretched and
+    its label saying so: every tick label drawn apart from the next."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from mission.analysis.inspectionreport import MAX_FACE_RATIO, inspection_judged_figure
+
+    sc = scene(obstacles=[(20.0, 0.0, 0.721, 53.2)], goal=(45, 0, 5), box=((-10, -25), (50, 25)), band=(2.0, 40.0))
+    sc, insp = inspection_for(sc, {"targets": [{"obstacle": 0}], "camera": "gopro-hero4", "gsd_cm": 0.5})
+    planning = with_allowance(sc, ALLOWANCE)
+    scan = scan_target(insp.targets[0], insp.spacing, planning, inset=ALLOWANCE)
+    doc = {"flight_allowance_m": ALLOWANCE, "inspection": {**insp.to_dict(),
+                                                          "photos": [_photo_dict(p, k) for k, p in enumerate(scan.photos)]}}
+    taken = [(p.position, p.yaw_deg, p.pitch_deg) for p in scan.photos]
+    photos = [LogPhoto(k, "CAM", float(k), k + 1, np.asarray(c, float), np.asarray(c, float), (0.0, 0.0, yaw), yaw, pitch,
+                       0.0, "MNT YawE", "MNT Pitch", None) for k, (c, yaw, pitch) in enumerate(taken)]
+    monkeypatch.setattr(judgement, "read_log_photos", lambda *a, **k: (photos, {"message": "CAM", "counts": {"CAM": len(photos)},
+                                                                               "mount": "MNT"}))
+    j = judge(doc, sc, None, "flight.BIN")
+    canvas = FigureCanvasAgg(inspection_judged_figure(j))
+    canvas.draw()
+    renderer, fig = canvas.get_renderer(), canvas.figure
+    (ax,) = [a for a in fig.axes if a.get_ylabel() == "up (m)"]
+    labels = [t for t in ax.get_xticklabels() if t.get_visible() and t.get_text()
+              and ax.get_xlim()[0] - 1e-9 <= t.get_position()[0] <= ax.get_xlim()[1] + 1e-9]
+    boxes = sorted((t.get_window_extent(renderer) for t in labels), key=lambda b: b.x0)
+    assert len(boxes) >= 2
+    assert all(a.x1 < b.x0 for a, b in zip(boxes, boxes[1:])), [(t.get_text(), b.x0, b.x1) for t, b in zip(labels, boxes)]
+    box = ax.get_window_extent(renderer)
+    assert box.height <= MAX_FACE_RATIO * box.width * 1.01
+    assert "drawn x" in ax.get_xlabel() and "wide" in ax.get_xlabel()
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))

@@ -15,6 +15,10 @@ COVERED = "#2e7d32"
 COARSE = "#f9a825"  # seen, but only at a GSD coarser than asked x the tolerance
 UNSEEN = "#c62828"
 PHOTO = "#1565c0"
+# A face drawn at most this many times as high as wide (inspection_png): a mast 53 m high and 4.5 m round, drawn to
+# scale, was a panel 15 px wide whose along-axis labels ran into one another ("0.20.5"); its along axis is
+# stretched instead, and said.
+MAX_FACE_RATIO = 4.0
 
 
 def _f(v, digits=2, unit="") -> str:
@@ -163,13 +167,22 @@ def inspection_figures(analysis) -> dict[str, bytes]:
 
 
 def inspection_png(j, dpi: int = 100) -> bytes:
-    """Each asked face unrolled (along it, up it; a roof from above): green covered, amber seen only coarser than
-    asked x the tolerance, red unseen; below, each matched photo's position and pointing error with its limit."""
+    """inspection_judged_figure as a PNG."""
+    buf = io.BytesIO()
+    inspection_judged_figure(j, dpi).savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()
+
+
+def inspection_judged_figure(j, dpi: int = 100):
+    """Each asked face unrolled (along it, up it; a roof from above; one more than MAX_FACE_RATIO times as high as
+    wide drawn wider, and said): green covered, amber seen only coarser than asked x the tolerance, red unseen;
+    below, each matched photo's position and pointing error with its limit. A matplotlib Figure (Agg)."""
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib.colors import ListedColormap
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     from mstlbo.inspection.surface import covered
 
@@ -196,8 +209,11 @@ def inspection_png(j, dpi: int = 100) -> bytes:
         img[f.row, f.col] = state
         du = f.u.max() + (f.u.min() if len(f.u) else 0)
         dv = f.v.max() + (f.v.min() if len(f.v) else 0)
-        ax.imshow(img, origin="lower", cmap=cmap, vmin=0, vmax=2, extent=(0, du, 0, dv), aspect="equal",
-                  interpolation="nearest")
+        stretch = (dv / du) / MAX_FACE_RATIO if du > 0 and dv / du > MAX_FACE_RATIO else 1.0
+        ax.imshow(img, origin="lower", cmap=cmap, vmin=0, vmax=2, extent=(0, du, 0, dv),
+                  aspect="equal" if stretch == 1.0 else 1.0 / stretch, interpolation="nearest")
+        if stretch > 1.0:  # few ticks along the narrow axis, so that its labels stay apart
+            ax.xaxis.set_major_locator(MaxNLocator(nbins=3, steps=[1, 2, 2.5, 5, 10]))
         whole = float((state == 2).mean()) if len(state) else 0.0
         if asked.all():
             share, title = whole, f"{f.target} {f.face}: {100 * whole:.0f} %"
@@ -211,7 +227,8 @@ def inspection_png(j, dpi: int = 100) -> bytes:
             title = (f"{f.target} {f.face}: {'not asked' if share is None else f'{100 * share:.0f} % asked'}, "
                      f"whole {100 * whole:.0f} %")
         ax.set_title(title, fontsize=9, color="black" if share is None or share >= 0.95 else UNSEEN)
-        ax.set_xlabel("along (m)" if f.kind != "roof" else "east (m)", fontsize=7)
+        ax.set_xlabel(("along (m)" if f.kind != "roof" else "east (m)")
+                      + (f", drawn x{stretch:.1f} wide" if stretch > 1.0 else ""), fontsize=7)
         ax.set_ylabel("up (m)" if f.kind != "roof" else "north (m)", fontsize=7)
         ax.tick_params(labelsize=7)
     r = j.report
@@ -249,9 +266,7 @@ def inspection_png(j, dpi: int = 100) -> bytes:
                  f"{ph['planned']} matched, {ph['taken']} taken\ngreen: covered; amber: seen only coarser; red: unseen{whole}."
                  f"  {verdict}",
                  fontsize=10, color="black" if r["passed"] else UNSEEN)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    return buf.getvalue()
+    return fig
 
 
 # ---------------------------------------------------------------- rerun
