@@ -417,7 +417,12 @@ def sampled_visibility_shortest(sc):
     """A brute force apart from the tangent graph: Dijkstra over the visibility graph of points
     sampled on every safe range's boundary (shapely buffers circumscribing the circles, QUAD segments
     a quarter circle, pushed 1 mm out), every edge checked with shapely against their union.
-    Feasible, so an upper bound, and within centimetres of the optimum."""
+    Feasible, so an upper bound, and within centimetres of the optimum.
+
+    Only the edges Dijkstra would take are checked (those that shorten the way to a point not yet settled),
+    when it would take them: the same edges in the same order as checking all of them first, the same length.
+    An edge through a pole's safe circle itself (more than a micrometre inside: the buffer circumscribes it)
+    crosses its buffer, so shapely is asked only about the others."""
     import shapely
 
     # Circumscribed (the chords touch the true circles): blocked covers every open safe range.
@@ -432,15 +437,10 @@ def sampled_visibility_shortest(sc):
         ring = np.asarray(g.buffer(1e-3, quad_segs=QUAD).exterior.coords)[:-1]
         pts += [p for p in ring if box.contains(shapely.Point(p)) and not blocked.contains(shapely.Point(p))]
     pts = np.array(pts)
-    i, j = np.triu_indices(len(pts), 1)
-    lines = shapely.linestrings(np.stack([pts[i], pts[j]], axis=1))
-    free = ~shapely.intersects(lines, blocked) & shapely.within(lines, box)
-    w = np.hypot(*(pts[i] - pts[j]).T)
-    adj = [[] for _ in pts]
-    for a, b, d in zip(i[free], j[free], w[free]):
-        adj[a].append((b, d))
-        adj[b].append((a, d))
-    dist = np.full(len(pts), np.inf)
+    centers, inside = np.asarray(sc.centers, float)[:, :2], np.asarray(sc.safe_radii, float) - 1e-6
+    n = len(pts)
+    settled = np.zeros(n, bool)
+    dist = np.full(n, np.inf)
     dist[0] = 0.0
     heap = [(0.0, 0)]
     while heap:
@@ -449,10 +449,24 @@ def sampled_visibility_shortest(sc):
             return d
         if d > dist[u]:
             continue
-        for v, x in adj[u]:
-            if d + x < dist[v]:
-                dist[v] = d + x
-                heapq.heappush(heap, (d + x, v))
+        settled[u] = True
+        others = np.r_[0:u, u + 1:n]  # every other point, in index order (each edge drawn from its lower end)
+        lo, hi = np.minimum(others, u), np.maximum(others, u)
+        w = np.hypot(*(pts[lo] - pts[hi]).T)
+        take = ~settled[others] & (d + w < dist[others])  # the edges that would shorten a way: only those are checked
+        lo, hi, v, w = lo[take], hi[take], others[take], w[take]
+        a, b = pts[lo], pts[hi]
+        ab = b - a
+        # each edge's point nearest each pole's centre: an edge nearer than the safe radius crosses the buffer
+        s = np.einsum("ekj,ej->ek", centers[None] - a[:, None], ab) / np.maximum(np.einsum("ej,ej->e", ab, ab), 1e-300)[:, None]
+        near = a[:, None] + np.clip(s, 0.0, 1.0)[..., None] * ab[:, None] - centers[None]
+        maybe = ~(np.einsum("ekj,ekj->ek", near, near) < inside[None] ** 2).any(axis=1)
+        lines = shapely.linestrings(np.stack([a[maybe], b[maybe]], axis=1))
+        free = np.flatnonzero(maybe)[~shapely.intersects(lines, blocked) & shapely.within(lines, box)]
+        for t, x in zip(v[free], w[free]):
+            if d + x < dist[t]:
+                dist[t] = d + x
+                heapq.heappush(heap, (d + x, t))
     return None
 
 
