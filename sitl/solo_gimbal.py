@@ -33,8 +33,10 @@ from __future__ import annotations
 
 import selectors
 import socket
+import sys
 import threading
 import time
+from pathlib import Path
 
 from .process import BASE_PORT
 
@@ -250,3 +252,108 @@ class GimbalRelay:
             if m.get_type() == "PARAM_VALUE" and m.param_id == "GMB_K_RATE" and abs(m.param_value - self.k_rate) < 1e-6:
                 self.k_rate_echoed = float(m.param_value)
                 self._mark("k_rate_echoed")
+
+
+class RelayProcess:
+    """The relay in a process of its own (``python -m sitl.solo_gimbal``), so that nothing the flight's own process
+    does can hold it up: ArduPilot's driver takes the gimbal for gone after 3 s of the vehicle's time without a
+    GIMBAL_REPORT (``SoloGimbal::present``) and starts it again from scratch, its estimator unaligned and no control
+    sent meanwhile; at --speedup 5 that is 0.6 s of wall time. As a thread of the flight's process the relay once
+    fell silent 3.77 s of vehicle time (4.0.7, the forest mast): the gimbal was reset and held a 19.7-degree azimuth
+    error through the next photo. The child dies with its parent (PR_SET_PDEATHSIG), binds both ports before it says
+    the vehicle's, and writes its :meth:`GimbalRelay.report` to ``report_path`` when stopped."""
+
+    def __init__(self, report_path, serve_params: bool = False, gimbal_port: int = GIMBAL_PORT):
+        self.report_path, self.serve_params, self.gimbal_port = Path(report_path), serve_params, gimbal_port
+        self.vehicle_port: int | None = None
+        self._proc = None
+
+    def start(self, timeout: float = 20.0) -> "RelayProcess":
+        """Start it and wait for its vehicle port; raises OSError with its reason where it could not bind."""
+        import os
+        import subprocess
+        import sys
+
+        from .process import _die_with_parent
+
+        self.report_path.parent.mkdir(parents=True, exist_ok=True)
+        self.report_path.unlink(missing_ok=True)
+        cmd = [sys.executable, "-m", "sitl.solo_gimbal", "--gimbal-port", str(self.gimbal_port),
+               "--report", str(self.report_path), *(["--serve-params"] if self.serve_params else [])]
+        root = str(Path(__file__).resolve().parents[1])
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
+        self._proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True, env=env, close_fds=True, start_new_session=True,
+                                      preexec_fn=_die_with_parent(os.getpid()))
+        line = self._readline(timeout)
+        if not line.startswith("vehicle_port "):
+            try:
+                self._proc.wait(5.0)  # it said nothing, or exits saying why on stderr
+                err = self._proc.stderr.read()
+            except subprocess.TimeoutExpired:
+                err = ""
+            self.stop()
+            raise OSError((err.strip().splitlines() or [line.strip() or "the relay said nothing"])[-1])
+        self.vehicle_port = int(line.split()[1])
+        return self
+
+    def _readline(self, timeout: float) -> str:
+        import select
+
+        ready, _, _ = select.select([self._proc.stdout], [], [], timeout)
+        return self._proc.stdout.readline() if ready else ""
+
+    def stop(self) -> None:
+        import signal
+        import subprocess
+
+        if self._proc is None or self._proc.poll() is not None:
+            return
+        self._proc.send_signal(signal.SIGTERM)
+        try:
+            self._proc.wait(5.0)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait(5.0)
+
+    def report(self) -> dict:
+        import json
+
+        try:
+            return json.loads(self.report_path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return {"gimbal_port": self.gimbal_port, "vehicle_port": self.vehicle_port, "report": "none written"}
+
+
+def main(argv=None) -> int:
+    """``python -m sitl.solo_gimbal --gimbal-port 5762 --report FILE [--serve-params]``: the relay until SIGTERM;
+    prints ``vehicle_port N`` once both ports are bound."""
+    import argparse
+    import json
+    import signal
+
+    p = argparse.ArgumentParser(prog="python -m sitl.solo_gimbal", description=__doc__.splitlines()[0])
+    p.add_argument("--gimbal-port", type=int, default=GIMBAL_PORT)
+    p.add_argument("--report", required=True)
+    p.add_argument("--serve-params", action="store_true")
+    args = p.parse_args(argv)
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        relay = GimbalRelay(gimbal_port=args.gimbal_port, serve_params=args.serve_params).start()
+    except OSError as exc:
+        print(f"cannot listen on TCP {args.gimbal_port} for the gimbal: {exc.strerror or exc}", file=sys.stderr, flush=True)
+        return 1
+    print(f"vehicle_port {relay.vehicle_port}", flush=True)
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        relay.stop()
+        Path(args.report).write_text(json.dumps(relay.report(), indent=1), encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

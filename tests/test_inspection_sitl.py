@@ -102,13 +102,13 @@ def test_every_planned_photo_is_taken_where_and_as_planned(flown, sitl_binary):
 @pytest.fixture(scope="module")
 def flown_mavlink_gimbal(sitl_binary, tmp_path_factory):
     """The same mast flown with the Solo's MAVLink gimbal simulation (``--sitl-gimbal mavlink``: SITL's --gimbal
-    through sitl/solo_gimbal.py's relay on TCP 5762, which the command claims itself). Only where it can point the
-    camera (docs/inspection.md, "SITL's gimbal and camera"): 4.0.x; 3.5 and 3.6's simulation answers no parameter
-    message, V4.7.0-dev's holds the gimbal to the vehicle's body."""
+    through sitl/solo_gimbal.py's relay on TCP 5762, which the command claims itself). Only where the simulation
+    points the camera (docs/inspection.md, "The Solo's MAVLink gimbal"): 3.5, 3.6 (the relay serving its parameters)
+    and 4.0; V4.7.0-dev's simulated gimbal is held to the vehicle's body (SIM_Gimbal.cpp's init_done is never set)."""
     version = binary_version(sitl_binary)
-    if version is None or tuple(version[:2]) != (4, 0):
-        pytest.skip(f"SITL's simulated MAVLink gimbal points no camera on {version}: only 4.0.x's does "
-                    "(docs/inspection.md, SITL's gimbal and camera)")
+    if version is None or tuple(version[:2]) not in {(3, 5), (3, 6), (4, 0)}:
+        pytest.skip(f"SITL's simulated MAVLink gimbal points no camera on {version}: flown where it does, 3.5, 3.6 "
+                    "and 4.0 (docs/inspection.md, The Solo's MAVLink gimbal)")
     from sitl.slots import claim_port
     from sitl.solo_gimbal import GIMBAL_PORT
 
@@ -137,6 +137,7 @@ def test_the_solo_mavlink_gimbal_points_every_photo_and_the_judgement_reads_its_
     cg = run["sitl"]["camera_gimbal"]
     assert cg["gimbal"] == "mavlink" and cg["relay"]["k_rate_echoed"] == 2.0, cg
     assert "--gimbal" in run["sitl"]["command"]
+    assert json.loads((out / "plan.json").read_text())["inspection"]["gimbal_up_deg"] == 0.0  # planned for it
     log = DFReader.DFReader_binary(str(out / run["sitl"]["files"]["dataflash_log"]))
     elevations = []
     while (m := log.recv_match(type=["GMB1"])) is not None:

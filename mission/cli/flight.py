@@ -90,6 +90,13 @@ def _fly_command(args, plan_first) -> int:
         check_plan(job.scenario, job.path_enu)  # before any connection: an infeasible plan never leaves here
     except SafetyError as exc:
         return _end(job, "refused", EXIT_FAILED, str(exc))
+    up = [k for k, p in enumerate(job.photos) if float(p["gimbal_pitch_deg"]) > 0.0]
+    if up and job.sitl and getattr(args, "sitl_gimbal", None) == "mavlink":  # a plan.json made for another gimbal
+        k = up[0]
+        return _end(job, "refused", EXIT_USAGE,
+                    f"{args.plan}: inspection.photos[{k}]: gimbal_pitch_deg {float(job.photos[k]['gimbal_pitch_deg']):+g} "
+                    f"(and {len(up) - 1} more above level): the Solo's gimbal stops at level (ArduPilot holds its pitch "
+                    "in [-90, 0]); plan it again with --gimbal-up 0, or fly --sitl-gimbal servo")
     try:
         return asyncio.run(_run(job))
     except KeyboardInterrupt:  # a Ctrl-C outside the flight's own handling
@@ -364,12 +371,13 @@ async def _with_sitl(job: Job):
         params = [*params, path]
         setup["camera_gimbal"] = {"gimbal": kind, "params": str(path.relative_to(job.run_dir)), "mount_lines_from": source}
         if kind == "mavlink":  # the gimbal reaches its vehicle through our relay, which sets its GMB_K_RATE
-            from sitl.solo_gimbal import GimbalRelay, serial1_args, serves_params
+            from sitl.solo_gimbal import RelayProcess, serial1_args, serves_params
 
             try:  # TCP 5762 was claimed before planning (_claim_gimbal_instance)
-                relay = GimbalRelay(serve_params=serves_params(binary_version(binary))).start()
+                relay = RelayProcess(job.run_dir / "sitl" / "gimbal-relay.json",
+                                     serve_params=serves_params(binary_version(binary))).start()
             except OSError as exc:
-                return EXIT_FAILED, "failed", f"--sitl-gimbal mavlink: cannot listen on TCP 5762 for the gimbal: {exc.strerror or exc}"
+                return EXIT_FAILED, "failed", f"--sitl-gimbal mavlink: the gimbal's relay did not start: {exc}"
             extra = [gimbal.MAVLINK_GIMBAL_ARG, *serial1_args(binary_version(binary), relay.vehicle_port)]
     sitl = SitlProcess(binary, home=(lat, lon, 0.0, 0.0), instance=job.args.instance, speedup=job.args.speedup,
                        workdir=job.run_dir / "sitl", model=model, params=params, extra_args=extra)
@@ -529,14 +537,17 @@ def _fly_at(job: Job, speed: float) -> None:
 
 async def _failsafe_params(link: Link) -> dict:
     """The parameters that decide the vehicle's own returns, and WPNAV_ACCEL (how wide it rounds corners);
-    a missing one is left out (unknown)."""
-    out = {}
-    for name in ("RTL_ALT", "FENCE_MARGIN", "FENCE_ACTION", "BATT_FS_LOW_ACT", "FS_THR_ENABLE", "FS_GCS_ENABLE", "WPNAV_ACCEL"):
+    a missing one is left out (unknown). Read all at once (each read matches its own PARAM_VALUE by name and
+    is resent on its own): a parameter the vehicle lacks, or a vehicle that hears nothing we send, costs one
+    3 s wait, not one per parameter (before: 21 s to refuse a vehicle that hears nothing)."""
+    async def read(name: str):
         try:
-            out[name] = await link.get_param(name, timeout=3.0)
+            return name, await link.get_param(name, timeout=3.0)
         except LinkError:
-            pass
-    return out
+            return name, None
+
+    names = ("RTL_ALT", "FENCE_MARGIN", "FENCE_ACTION", "BATT_FS_LOW_ACT", "FS_THR_ENABLE", "FS_GCS_ENABLE", "WPNAV_ACCEL")
+    return {name: value for name, value in await asyncio.gather(*(read(n) for n in names)) if value is not None}
 
 
 async def _flight(job: Job, link: Link):

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .common import EXIT_FAILED, EXIT_OK, UsageError, plan_options, run_dir_for, write_mission_files
 
-FLAGS = ("inspect", "camera", "gsd", "standoff", "overlap", "roof")
+FLAGS = ("inspect", "camera", "gsd", "standoff", "overlap", "roof", "gimbal_up")
 
 
 def add_options(group) -> None:
@@ -27,6 +27,12 @@ def add_options(group) -> None:
     group.add_argument("--overlap", metavar="FRONT,SIDE", help="front (along a layer) and side (between layers) overlap, "
                                                                 "percent (default: 70,60)")
     group.add_argument("--roof", action="store_true", help="photograph the targets' roofs too, looking down")
+    from mstlbo.inspection.camera import GIMBAL_UP_MAX_DEG
+
+    group.add_argument("--gimbal-up", type=float, metavar="DEG",
+                       help=f"the most the gimbal may pitch a photo up, whole degrees 0-{GIMBAL_UP_MAX_DEG:g} (default: "
+                            f"{GIMBAL_UP_MAX_DEG:g}, the SITL servo gimbal's; 0 with --sitl-gimbal mavlink: the Solo's "
+                            "gimbal stops at level)")
     from sitl.gimbal import GIMBALS
 
     group.add_argument("--sitl-gimbal", choices=GIMBALS, default=None,
@@ -83,6 +89,21 @@ def section_from_args(args) -> dict:
         section["overlap"] = {"front": front, "side": side}
     if args.roof:
         section["roof"] = True
+    if args.gimbal_up is not None:
+        from mstlbo.inspection.camera import GIMBAL_UP_MAX_DEG
+
+        if not (math.isfinite(args.gimbal_up) and 0 <= args.gimbal_up <= GIMBAL_UP_MAX_DEG and args.gimbal_up.is_integer()):
+            raise UsageError(f"--gimbal-up: a whole number of degrees in [0, {GIMBAL_UP_MAX_DEG:g}], got {args.gimbal_up:g}")
+        section["gimbal_up_deg"] = args.gimbal_up
+    if getattr(args, "sitl_gimbal", None) == "mavlink":
+        # ArduPilot's SoloGimbal::update_target holds the Solo gimbal's pitch in [-90, 0] (every generation read)
+        up = section.get("gimbal_up_deg")
+        if up is None:
+            section["gimbal_up_deg"] = 0.0
+        elif isinstance(up, (int, float)) and not isinstance(up, bool) and up > 0:
+            where = "--gimbal-up" if args.gimbal_up is not None else f"{args.scenario}: inspect.gimbal_up_deg"
+            raise UsageError(f"{where}: {up:g} with --sitl-gimbal mavlink: the Solo's gimbal stops at level "
+                             "(ArduPilot holds its pitch in [-90, 0]); give 0")
     return section
 
 

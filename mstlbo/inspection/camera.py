@@ -100,13 +100,18 @@ def camera_from(value, source: str, field: str) -> Camera:
     return Camera(name, **numbers)
 
 
+# The most a photo may pitch up (degrees): the SITL servo gimbal's MNT_ANGMAX_TIL (sitl/gimbal.py). The Solo's own
+# gimbal stops at level (ArduPilot's SoloGimbal::update_target holds its target pitch in [-90, 0]): plan it with 0.
+GIMBAL_UP_MAX_DEG = 20.0
+
+
 @dataclass(frozen=True)
 class Spacing:
     """What the camera and the asked GSD (or standoff) and overlaps make of a scan over flat faces.
 
     standoff: the distance from the surface (m); gsd_cm: the GSD there; footprint: one photo's width and height
     on the surface (m); along: the most a layer's photos may be apart (m, on the surface); layer: the most
-    two layers may be apart (m)."""
+    two layers may be apart (m); up_deg: the most the gimbal may pitch a photo up (whole degrees)."""
     camera: Camera
     standoff: float
     gsd_cm: float
@@ -115,18 +120,20 @@ class Spacing:
     footprint: tuple[float, float]
     along: float
     layer: float
+    up_deg: float = GIMBAL_UP_MAX_DEG
 
     def to_dict(self) -> dict:
         return {"camera": self.camera.to_dict(), "standoff_m": self.standoff, "gsd_cm_px": self.gsd_cm,
                 "overlap_front_percent": 100.0 * self.front, "overlap_side_percent": 100.0 * self.side,
                 "footprint_m": {"width": self.footprint[0], "height": self.footprint[1]},
-                "photo_spacing_m": self.along, "layer_spacing_m": self.layer}
+                "photo_spacing_m": self.along, "layer_spacing_m": self.layer, "gimbal_up_deg": self.up_deg}
 
 
 def spacing(camera: Camera, gsd_cm: float | None = None, standoff: float | None = None, front: float = 0.7,
-            side: float = 0.6, source: str = "<inspect>") -> Spacing:
-    """The scan's spacing from the GSD (cm/px) or the standoff (m), exactly one given, and the overlaps (0..1,
-    below 1). Raises ScenarioError naming the field."""
+            side: float = 0.6, source: str = "<inspect>", up_deg: float = GIMBAL_UP_MAX_DEG) -> Spacing:
+    """The scan's spacing from the GSD (cm/px) or the standoff (m), exactly one given, the overlaps (0..1,
+    below 1) and the most the gimbal pitches up (whole degrees, 0..GIMBAL_UP_MAX_DEG). Raises ScenarioError
+    naming the field."""
     if (gsd_cm is None) == (standoff is None):
         raise ScenarioError(source, "inspect.gsd_cm", "give the ground sample distance or the standoff, one of the two")
     for key, v in (("gsd_cm", gsd_cm), ("standoff_m", standoff)):
@@ -135,9 +142,12 @@ def spacing(camera: Camera, gsd_cm: float | None = None, standoff: float | None 
     for key, v in (("front", front), ("side", side)):
         if not (math.isfinite(v) and 0.0 <= v < 1.0):
             raise ScenarioError(source, f"inspect.overlap.{key}", f"must be a percentage in [0, 100), got {100 * v:g}")
+    if not (math.isfinite(up_deg) and 0.0 <= up_deg <= GIMBAL_UP_MAX_DEG and float(up_deg).is_integer()):
+        raise ScenarioError(source, "inspect.gimbal_up_deg",
+                            f"must be a whole number of degrees in [0, {GIMBAL_UP_MAX_DEG:g}], got {up_deg:g}")
     d = camera.distance_for_gsd(gsd_cm) if standoff is None else float(standoff)
     w, h = camera.footprint(d)
-    return Spacing(camera, d, camera.gsd_cm(d), front, side, (w, h), w * (1.0 - front), h * (1.0 - side))
+    return Spacing(camera, d, camera.gsd_cm(d), front, side, (w, h), w * (1.0 - front), h * (1.0 - side), float(up_deg))
 
 
 def even_centres(length: float, footprint: float, step: float) -> list[float]:

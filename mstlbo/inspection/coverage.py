@@ -155,7 +155,8 @@ def asked_parts(doc: dict, scenario: Scenario) -> tuple[dict[str, tuple[float, f
         if space is None:
             camera = camera_from(insp["camera"], "plan.json", "inspection.camera")
             space = make_spacing(camera, standoff=float(insp["standoff_m"]), front=float(insp["overlap_front_percent"]) / 100.0,
-                                 side=float(insp["overlap_side_percent"]) / 100.0)
+                                 side=float(insp["overlap_side_percent"]) / 100.0,
+                                 **({"up_deg": float(insp["gimbal_up_deg"])} if "gimbal_up_deg" in insp else {}))
             band = with_band_inset(scenario, float(doc.get("flight_allowance_m") or 0.0))
         h = float(t["height_m"]) if t.get("height_m") is not None else float("inf")
         out[t["name"]] = asked_faces(h, space, band.z_min, band.z_max)

@@ -172,6 +172,7 @@ def layer_plan(height: float, spacing: Spacing, z_min: float, z_max: float) -> t
     z1 = clamp(b_want - 0.5 * h)
     t1 = (whole(edge_tilt_deg(cam, d, b_want - z1, top - z1, ratio), top - z1)
           if math.isfinite(height) and z1 + 0.5 * h < b_want and top > z1 else 0.0)
+    t1 = min(t1, float(math.floor(spacing.up_deg)))  # no higher than the gimbal pitches up (the Solo's: level)
     low0, up0 = frame_reach(cam, d, t0)  # the lowest layer's reach down (towards its edge) and up
     down0 = -t0 if t0 else 0.0  # the lowest layer's pitch (not -0.0)
     up1, low1 = frame_reach(cam, d, t1)
@@ -671,9 +672,10 @@ def _unseen_rows(planning: Scenario, rows_z: np.ndarray):
         yield float(z), float(rows[np.argmin(np.abs(rows - z))])
 
 
-def _aim(aim: float, z: float, dist: float) -> float:
-    """The pitch (whole degrees, at most GIMBAL_UP_DEG up) towards a row at ``aim`` from ``z``, ``dist`` away."""
-    return float(round(min(GIMBAL_UP_DEG, max(-90.0, math.degrees(math.atan2(aim - z, dist))))))
+def _aim(aim: float, z: float, dist: float, up: float = GIMBAL_UP_DEG) -> float:
+    """The pitch (whole degrees, at most ``up`` up: the spacing's up_deg) towards a row at ``aim`` from ``z``,
+    ``dist`` away."""
+    return float(round(min(math.floor(up), max(-90.0, math.degrees(math.atan2(aim - z, dist))))))
 
 
 def _unseen_pole_candidates(target: Target, spacing: Spacing, planning: Scenario, rows_z: np.ndarray) -> list:
@@ -690,7 +692,7 @@ def _unseen_pole_candidates(target: Target, spacing: Spacing, planning: Scenario
     for z, aim in _unseen_rows(planning, rows_z):
         for rr in radii:
             xy = np.column_stack([cx + rr * np.cos(ang), cy + rr * np.sin(ang)])
-            pitch = _aim(aim, z, rr - target.radius)
+            pitch = _aim(aim, z, rr - target.radius, spacing.up_deg)
             for (x, y) in xy[clear_points(planning, xy, z)]:
                 cands.append((np.array([x, y, z]), bearing(cx - x, cy - y), pitch, rr - target.radius))
     return cands
@@ -727,7 +729,7 @@ def _unseen_prism_candidates(target: Target, spacing: Spacing, planning: Scenari
             line = a + ss[:, None] * t + dist * normal
             for aim in np.arange(rows.min(), rows.max() + step, step):
                 z = float(np.clip(aim, planning.z_min, planning.z_max))
-                pitch = _aim(float(aim), z, dist)
+                pitch = _aim(float(aim), z, dist, spacing.up_deg)
                 for (x, y) in line[clear_points(planning, line, z)]:
                     for turn in (0.0, -UNSEEN_YAW_DEG, UNSEEN_YAW_DEG):
                         cands.append((np.array([x, y, z]), (square + turn) % 360.0, pitch, dist))

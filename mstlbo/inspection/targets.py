@@ -125,7 +125,9 @@ def inspection_for(scenario: Scenario, section: dict | None, source: str | None 
     if gsd is not None and standoff is not None:
         raise ScenarioError(source, "inspect.standoff_m", "give gsd_cm or standoff_m, not both")
     front, side = _overlap(section, source)
-    space = spacing(camera, gsd, standoff, front / 100.0, side / 100.0, source)
+    up = _number(section, "gimbal_up_deg", source)
+    space = spacing(camera, gsd, standoff, front / 100.0, side / 100.0, source,
+                    **({} if up is None else {"up_deg": up}))
     roof_default = section.get("roof", False)
     if not isinstance(roof_default, bool):
         raise ScenarioError(source, "inspect.roof", f"must be true or false, got {json.dumps(roof_default)}")
