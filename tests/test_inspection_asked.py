@@ -213,37 +213,46 @@ def test_a_photo_put_into_a_layer_out_of_order_leaves_the_layer_s_own_pairs_judg
 def test_a_tall_thin_face_s_along_labels_in_inspection_png_stay_apart(monkeypatch):
     """inspection.png draws each face unrolled; a mast's side drawn to scale (the forest mast's 53.2 m, 4.5 m round,
     flown on V4.7.0-dev: its inspection.png) was a panel 15 px wide whose along-axis tick labels ran into one
-    another ('0.20.5'). It is drawn at most MAX_FACE_RATIO times as high as wide, its along axis stretched and
-    its label saying so: every tick label drawn apart from the next."""
+    another ('0.20.5'), and so did a narrow wall's (the three-target tank's 1.4 x 9.9 m faces: '0.00.51.0'). A face is
+    drawn at most MAX_FACE_RATIO times as high as wide, its along axis stretched and its label saying so, and a
+    narrow one gets its ends as its only along ticks: every face's tick labels drawn apart from the next."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     from mission.analysis.inspectionreport import MAX_FACE_RATIO, inspection_judged_figure
+    from test_inspection import polygon
 
-    sc = scene(obstacles=[(20.0, 0.0, 0.721, 53.2)], goal=(45, 0, 5), box=((-10, -25), (50, 25)), band=(2.0, 40.0))
-    sc, insp = inspection_for(sc, {"targets": [{"obstacle": 0}], "camera": "gopro-hero4", "gsd_cm": 0.5})
+    chimney = polygon("chimney", [(30.0, -0.7), (31.4, -0.7), (31.4, 0.7), (30.0, 0.7)], 9.9)
+    sc = scene([chimney], obstacles=[(20.0, 0.0, 0.721, 53.2)], goal=(45, 0, 5), box=((-10, -25), (50, 25)),
+               band=(2.0, 40.0))
+    sc, insp = inspection_for(sc, {"targets": [{"obstacle": 0}, {"polygon": "chimney"}], "camera": "gopro-hero4",
+                                   "gsd_cm": 0.5})
     planning = with_allowance(sc, ALLOWANCE)
-    scan = scan_target(insp.targets[0], insp.spacing, planning, inset=ALLOWANCE)
+    scans = [scan_target(t, insp.spacing, planning, inset=ALLOWANCE) for t in insp.targets]
+    shots = [p for scan in scans for p in scan.photos]
     doc = {"flight_allowance_m": ALLOWANCE, "inspection": {**insp.to_dict(),
-                                                          "photos": [_photo_dict(p, k) for k, p in enumerate(scan.photos)]}}
-    taken = [(p.position, p.yaw_deg, p.pitch_deg) for p in scan.photos]
-    photos = [LogPhoto(k, "CAM", float(k), k + 1, np.asarray(c, float), np.asarray(c, float), (0.0, 0.0, yaw), yaw, pitch,
-                       0.0, "MNT YawE", "MNT Pitch", None) for k, (c, yaw, pitch) in enumerate(taken)]
+                                                          "photos": [_photo_dict(p, k) for k, p in enumerate(shots)]}}
+    photos = [LogPhoto(k, "CAM", float(k), k + 1, np.asarray(p.position, float), np.asarray(p.position, float),
+                       (0.0, 0.0, p.yaw_deg), p.yaw_deg, p.pitch_deg, 0.0, "MNT YawE", "MNT Pitch", None)
+              for k, p in enumerate(shots)]
     monkeypatch.setattr(judgement, "read_log_photos", lambda *a, **k: (photos, {"message": "CAM", "counts": {"CAM": len(photos)},
                                                                                "mount": "MNT"}))
-    j = judge(doc, sc, None, "flight.BIN")
-    canvas = FigureCanvasAgg(inspection_judged_figure(j))
+    canvas = FigureCanvasAgg(inspection_judged_figure(judge(doc, sc, None, "flight.BIN")))
     canvas.draw()
     renderer, fig = canvas.get_renderer(), canvas.figure
-    (ax,) = [a for a in fig.axes if a.get_ylabel() == "up (m)"]
-    labels = [t for t in ax.get_xticklabels() if t.get_visible() and t.get_text()
-              and ax.get_xlim()[0] - 1e-9 <= t.get_position()[0] <= ax.get_xlim()[1] + 1e-9]
-    boxes = sorted((t.get_window_extent(renderer) for t in labels), key=lambda b: b.x0)
-    assert len(boxes) >= 2
-    assert all(a.x1 < b.x0 for a, b in zip(boxes, boxes[1:])), [(t.get_text(), b.x0, b.x1) for t, b in zip(labels, boxes)]
-    box = ax.get_window_extent(renderer)
-    assert box.height <= MAX_FACE_RATIO * box.width * 1.01
-    assert "drawn x" in ax.get_xlabel() and "wide" in ax.get_xlabel()
-
+    panels = [a for a in fig.axes if a.get_ylabel() == "up (m)"]
+    assert len(panels) == 5  # the mast's side and the chimney's four walls
+    for ax in panels:
+        labels = [t for t in ax.get_xticklabels() if t.get_visible() and t.get_text()
+                  and ax.get_xlim()[0] - 1e-9 <= t.get_position()[0] <= ax.get_xlim()[1] + 1e-9]
+        boxes = sorted((t.get_window_extent(renderer) for t in labels), key=lambda b: b.x0)
+        assert len(boxes) >= 2, ax.get_title()
+        # a space's width at least (2 px at 100 dpi, 7 pt) between one label and the next
+        assert all(a.x1 + 2 <= b.x0 for a, b in zip(boxes, boxes[1:])), (ax.get_title(), [(t.get_text(), b.x0, b.x1)
+                                                                                          for t, b in zip(labels, boxes)])
+        box = ax.get_window_extent(renderer)
+        assert box.height <= MAX_FACE_RATIO * box.width * 1.01, ax.get_title()
+    (mast,) = [a for a in panels if " side: " in a.get_title()]
+    assert "drawn x" in mast.get_xlabel() and "wide" in mast.get_xlabel()
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))

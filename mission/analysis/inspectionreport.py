@@ -19,6 +19,9 @@ PHOTO = "#1565c0"
 # scale, was a panel 15 px wide whose along-axis labels ran into one another ("0.20.5"); its along axis is
 # stretched instead, and said.
 MAX_FACE_RATIO = 4.0
+# A face drawn more than this many times as high as wide gets two along ticks, its ends: the three-target scene's tank
+# faces (1.4 x 9.9 m, drawn at 4:1, about 27 px wide) ran "0.0", "0.5" and "1.0" together.
+NARROW_RATIO = 2.0
 
 
 def _f(v, digits=2, unit="") -> str:
@@ -175,14 +178,14 @@ def inspection_png(j, dpi: int = 100) -> bytes:
 
 def inspection_judged_figure(j, dpi: int = 100):
     """Each asked face unrolled (along it, up it; a roof from above; one more than MAX_FACE_RATIO times as high as
-    wide drawn wider, and said): green covered, amber seen only coarser than asked x the tolerance, red unseen;
+    wide drawn wider, and said; one more than NARROW_RATIO times with its ends as its only along ticks): green
+    covered, amber seen only coarser than asked x the tolerance, red unseen;
     below, each matched photo's position and pointing error with its limit. A matplotlib Figure (Agg)."""
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib.colors import ListedColormap
     from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator
 
     from mstlbo.inspection.surface import covered
 
@@ -212,8 +215,8 @@ def inspection_judged_figure(j, dpi: int = 100):
         stretch = (dv / du) / MAX_FACE_RATIO if du > 0 and dv / du > MAX_FACE_RATIO else 1.0
         ax.imshow(img, origin="lower", cmap=cmap, vmin=0, vmax=2, extent=(0, du, 0, dv),
                   aspect="equal" if stretch == 1.0 else 1.0 / stretch, interpolation="nearest")
-        if stretch > 1.0:  # few ticks along the narrow axis, so that its labels stay apart
-            ax.xaxis.set_major_locator(MaxNLocator(nbins=3, steps=[1, 2, 2.5, 5, 10]))
+        if du > 0 and dv / du > NARROW_RATIO:  # a narrow panel: its ends alone, so that their labels stay apart
+            ax.set_xticks([0.0, du], ["0", f"{du:.3g}"])
         whole = float((state == 2).mean()) if len(state) else 0.0
         if asked.all():
             share, title = whole, f"{f.target} {f.face}: {100 * whole:.0f} %"
