@@ -537,14 +537,17 @@ def _fly_at(job: Job, speed: float) -> None:
 
 async def _failsafe_params(link: Link) -> dict:
     """The parameters that decide the vehicle's own returns, and WPNAV_ACCEL (how wide it rounds corners);
-    a missing one is left out (unknown)."""
-    out = {}
-    for name in ("RTL_ALT", "FENCE_MARGIN", "FENCE_ACTION", "BATT_FS_LOW_ACT", "FS_THR_ENABLE", "FS_GCS_ENABLE", "WPNAV_ACCEL"):
+    a missing one is left out (unknown). Read all at once (each read matches its own PARAM_VALUE by name and
+    is resent on its own): a parameter the vehicle lacks, or a vehicle that hears nothing we send, costs one
+    3 s wait, not one per parameter (before: 21 s to refuse a vehicle that hears nothing)."""
+    async def read(name: str):
         try:
-            out[name] = await link.get_param(name, timeout=3.0)
+            return name, await link.get_param(name, timeout=3.0)
         except LinkError:
-            pass
-    return out
+            return name, None
+
+    names = ("RTL_ALT", "FENCE_MARGIN", "FENCE_ACTION", "BATT_FS_LOW_ACT", "FS_THR_ENABLE", "FS_GCS_ENABLE", "WPNAV_ACCEL")
+    return {name: value for name, value in await asyncio.gather(*(read(n) for n in names)) if value is not None}
 
 
 async def _flight(job: Job, link: Link):
