@@ -273,7 +273,11 @@ def test_a_mission_size_budget_keeps_the_fill_s_best_photos_that_fit_and_says_wh
     assert without <= with_all  # what the least of them add, with the flight's margin, the plan may cover without it
     assert (f"{len(left)} of the fill's {len(fills)} photo(s) left out (hall {len(left)})" in lines[0]
             and f"within {limit} items ({n_full} with them, {items(doc)} now)" in lines[0]
-            and f"as planned {100 * without:.2f} % ({100 * with_all:.2f} % with them)" in lines[0]), lines
+            and f"as planned {100 * without:.2f} % ({100 * with_all:.2f} % with them" in lines[0]), lines
+    # and each face that loses, by the planned coverage's own figures
+    for a, b in zip(plan_coverage(full.document, sc, planning), plan_coverage(doc, sc, planning)):
+        if a.asked and a.asked_share - b.asked_share >= 0.0005:
+            assert f"{a.target} {a.face} {100 * a.asked_share:.1f} -> {100 * b.asked_share:.1f} %" in lines[0], lines
     assert f"they add {sum(gains[kept:]):.1f} m2" in lines[0]
     assert any(n.startswith(f"hall: {kept} of the fill's {len(fills)} photo(s) added") for n in budgeted.notes)
     # a budget the whole plan fits: the same plan

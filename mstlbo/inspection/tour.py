@@ -120,7 +120,7 @@ def _within_budget(plan: InspectionPlan, scans: list, items: ItemBudget, assembl
     that adds the more asked area first), found by bisection on how many (the mission grows with each photo: at
     least its yaw, hold and shutter), with one note: how many were left out and where, the mission's items with and
     without them, the asked area they add (the fill's own measure, with the flight's margin) and the asked coverage
-    as planned (mstlbo.inspection.coverage, the judgement's measure) with and without them."""
+    as planned (mstlbo.inspection.coverage, the judgement's measure) with and without them, and per face that loses."""
     full = items.count(plan.document)
     if full <= items.limit or not any(s.fills for s in scans):
         return plan
@@ -160,15 +160,20 @@ def _within_budget(plan: InspectionPlan, scans: list, items: ItemBudget, assembl
     area = sum(scans[k].fills[j][1] for k, j in ranked[lo:])
     from .coverage import asked_share, plan_coverage
 
-    with_all = asked_share(plan_coverage(plan.document, scenario, planning))
-    without = asked_share(plan_coverage(best.document, scenario, planning))
+    faces_all = plan_coverage(plan.document, scenario, planning)
+    faces_now = plan_coverage(best.document, scenario, planning)
+    with_all, without = asked_share(faces_all), asked_share(faces_now)
+    # the faces that lose, most first: where the photos left out were needed
+    lost = sorted(((a.asked_share - b.asked_share, a, b) for a, b in zip(faces_all, faces_now)
+                   if a.asked and a.asked_share - b.asked_share >= 0.0005), key=lambda x: -x[0])
+    costs = ", ".join(f"{a.target} {a.face} {100 * a.asked_share:.1f} -> {100 * b.asked_share:.1f} %" for _, a, b in lost)
     where = ", ".join(f"{name} {n}" for name, n in left)
     which = (f"all {len(ranked)} of the fill's photo(s) left out ({where})" if lo == 0 else
              f"{len(ranked) - lo} of the fill's {len(ranked)} photo(s) left out ({where}), those that add the least,")
     note = (f"mission size: {which} to keep the mission within {items.limit} items ({full} with them, {now} now"
             + ("" if now <= items.limit else ": still above it without any") + f"): they add {area:.1f} m2 of the asked "
             f"faces at the asked GSD (the fill's measure, with the flight's margin); the asked coverage as planned "
-            f"{100 * without:.2f} % ({100 * with_all:.2f} % with them)")
+            f"{100 * without:.2f} % ({100 * with_all:.2f} % with them" + (f"; {costs}" if costs else "") + ")")
     doc = best.document
     doc["inspection"]["notes"].append(note)
     return InspectionPlan(best.scenario, doc, best.path, (*best.notes, note))
