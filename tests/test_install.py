@@ -23,9 +23,9 @@ SKIP = shutil.ignore_patterns(".git", ".venv", "runs", "site", "__pycache__", "*
 def test_an_editable_install_builds_the_kernels_and_the_first_plan_does_not_compile(tmp_path):
     checkout = tmp_path / "checkout"
     shutil.copytree(ROOT, checkout, ignore=SKIP)
-    venv.create(tmp_path / "venv", with_pip=True)
+    venv.create(tmp_path / "venv")  # without its own pip (ensurepip: 3-9 s): this environment's pip installs into it
     bin_dir = tmp_path / "venv" / "bin"
-    # The new environment borrows this one's packages (numba, setuptools, ...) instead of downloading them:
+    # The new environment borrows this one's packages (pip, numba, setuptools, ...) instead of downloading them:
     # pip then runs the project's own build backend, as the README's install does, without an index.
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PLAN_AND_FLY_AOT", "NUMBA_CACHE_DIR"))}
     env["PYTHONPATH"] = sysconfig.get_paths()["purelib"]
