@@ -236,14 +236,20 @@ def test_overflyable_prism_gives_a_lower_bound():
 # ---------------------------------------------------------------- mixed scenes end to end
 
 def independent_check(sc, path):
-    """shapely, not mstlbo: every segment below each obstacle's height + margin keeps the margin."""
+    """shapely, not mstlbo: every segment below each obstacle's height + margin keeps the margin. (A shape
+    whose bounding box is at least the margin from the segment's cannot be nearer than that: not sampled.)"""
     m = sc.safety_margin
     path = np.asarray(path, float)
+    shapes = [(o_.shape, o_.height) for o_ in sc.polygons] + [
+        (shapely.Point(o.east, o.north).buffer(o.radius, quad_segs=256), o.height) for o in sc.obstacles]
     for p, q in zip(path[:-1], path[1:]):
-        for shape, height in [(o_.shape, o_.height) for o_ in sc.polygons] + [
-                (shapely.Point(o.east, o.north).buffer(o.radius, quad_segs=256), o.height) for o in sc.obstacles]:
+        lo, hi = np.minimum(p[:2], q[:2]), np.maximum(p[:2], q[:2])
+        for shape, height in shapes:
             ceil = height + m
             if min(p[2], q[2]) > ceil:
+                continue
+            x0, y0, x1, y1 = shape.bounds
+            if math.hypot(max(x0 - hi[0], lo[0] - x1, 0.0), max(y0 - hi[1], lo[1] - y1, 0.0)) >= m:
                 continue
             t = np.linspace(0, 1, 2001)
             pts = p + t[:, None] * (q - p)
