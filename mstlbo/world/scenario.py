@@ -257,7 +257,7 @@ def scenario_from_dict(data, source: str = "<scenario>", base_dir: str | Path | 
     raw_obstacles = list(_get(data, "obstacles", "obstacles", source, list, required=False, default=[]))
     raw_polygons = list(_get(data, "polygons", "polygons", source, list, required=False, default=[]))
     obstacles = [_pole(item, f"obstacles[{i}]", source) for i, item in enumerate(raw_obstacles)]
-    polygons = [_prism(item, f"polygons[{i}]", source, frame) for i, item in enumerate(raw_polygons)]
+    polygons = _prisms([(item, f"polygons[{i}]", source) for i, item in enumerate(raw_polygons)], frame)
     # Where each came from, for refusals: (file, feature) for imported ones, None for inline ones.
     pole_origin: list = [None] * len(obstacles)
     prism_origin: list = [None] * len(polygons)
@@ -270,7 +270,7 @@ def scenario_from_dict(data, source: str = "<scenario>", base_dir: str | Path | 
                 obstacles.append(_pole(item, where, file))
                 pole_origin.append((file, where))
             else:
-                polygons.append(_prism(item, where, file, frame))
+                polygons.extend(_prisms([(item, where, file)], frame))
                 prism_origin.append((file, where))
     obstacles = _placed(obstacles, frame)
     s = np.array(frame.to_enu(*start), float)
@@ -368,12 +368,9 @@ def _pole(item, where: str, source: str) -> Obstacle:
     return Obstacle(lat, lon, math.nan, math.nan, radius, height)  # east, north: _placed, all at once
 
 
-def _prism(item, where: str, source: str, frame: LocalFrame) -> Prism:
-    """A polygon obstacle: {name?, outline: [{lat, lon}, ...], height?}; the outline must be a
-    simple polygon (no self-intersection) of non-zero area; a closing repeat of the first vertex is
-    allowed. Stored counter-clockwise."""
-    import shapely
-
+def _prism_fields(item, where: str, source: str):
+    """A polygon obstacle's fields as read: (name, lat, lon, height or the ScenarioError its height gives); raises
+    ScenarioError for the fields before its geometry (name, outline, vertices)."""
     if not isinstance(item, dict):
         raise ScenarioError(source, where, "must be a JSON object")
     name = item.get("name", where)
@@ -394,20 +391,54 @@ def _prism(item, where: str, source: str, frame: LocalFrame) -> Prism:
     dedup = [p for k, p in enumerate(pts) if k == 0 or p != pts[k - 1]]
     if len(dedup) < 3:
         raise ScenarioError(source, f"{where}.outline", f"needs at least 3 distinct vertices, got {len(dedup)}")
-    lat = np.array([p[0] for p in dedup])
-    lon = np.array([p[1] for p in dedup])
-    e, n, _ = frame.to_enu(lat, lon, np.zeros(len(lat)))
-    poly = shapely.Polygon(np.column_stack([e, n]))
-    if not poly.is_valid:
-        raise ScenarioError(source, f"{where}.outline", f"is not a simple polygon ({shapely.is_valid_reason(poly)})")
-    if poly.area < 1e-4:
-        raise ScenarioError(source, f"{where}.outline", f"encloses no area ({poly.area:.2g} m^2)")
-    height = _get(item, "height", f"{where}.height", source, required=False, default=math.inf)
-    if height <= 0:
-        raise ScenarioError(source, f"{where}.height", f"must be > 0, got {height}")
-    if not poly.exterior.is_ccw:
-        lat, lon, e, n = lat[::-1], lon[::-1], e[::-1], n[::-1]
-    return Prism(name, tuple(zip(lat.tolist(), lon.tolist())), tuple(zip(e.tolist(), n.tolist())), height)
+    try:
+        height = _get(item, "height", f"{where}.height", source, required=False, default=math.inf)
+        if height <= 0:
+            raise ScenarioError(source, f"{where}.height", f"must be > 0, got {height}")
+    except ScenarioError as exc:  # said after the outline's own faults, as one by one
+        height = exc
+    return name, np.array([p[0] for p in dedup]), np.array([p[1] for p in dedup]), height
+
+
+def _prisms(items: list, frame: LocalFrame) -> list[Prism]:
+    """Polygon obstacles, ``items`` of (item, where, source) each {name?, outline: [{lat, lon}, ...], height?}: every
+    outline must be a simple polygon (no self-intersection) of non-zero area; a closing repeat of the first vertex is
+    allowed. Stored counter-clockwise. Their vertices converted in one call and their footprints tested all at once
+    (one by one, a town's 2,700 were most of its loading; PROJ converts each point alone, so the values are the same);
+    the first fault in the items' order is the one said, as one by one."""
+    import shapely
+
+    fields, fault = [], None
+    for item, where, source in items:
+        try:
+            fields.append(_prism_fields(item, where, source))
+        except ScenarioError as exc:
+            fault = exc  # the items after it are never read: this is said, unless one before it has a fault of its own
+            break
+    out = []
+    if fields:
+        sizes = np.array([len(f[1]) for f in fields])
+        e, n, _ = frame.to_enu(np.concatenate([f[1] for f in fields]), np.concatenate([f[2] for f in fields]),
+                               np.zeros(int(sizes.sum())))
+        xy = np.column_stack([e, n])
+        polys = shapely.polygons(shapely.linearrings(xy, indices=np.repeat(np.arange(len(fields)), sizes)))
+        valid, area = shapely.is_valid(polys), shapely.area(polys)
+        ccw = shapely.is_ccw(shapely.get_exterior_ring(polys))
+        bounds = np.concatenate([[0], np.cumsum(sizes)])
+        for k, ((name, lat, lon, height), (item, where, source)) in enumerate(zip(fields, items)):
+            if not valid[k]:
+                raise ScenarioError(source, f"{where}.outline", f"is not a simple polygon ({shapely.is_valid_reason(polys[k])})")
+            if area[k] < 1e-4:
+                raise ScenarioError(source, f"{where}.outline", f"encloses no area ({area[k]:.2g} m^2)")
+            if isinstance(height, ScenarioError):
+                raise height
+            ek, nk = e[bounds[k]:bounds[k + 1]], n[bounds[k]:bounds[k + 1]]
+            if not ccw[k]:
+                lat, lon, ek, nk = lat[::-1], lon[::-1], ek[::-1], nk[::-1]
+            out.append(Prism(name, tuple(zip(lat.tolist(), lon.tolist())), tuple(zip(ek.tolist(), nk.tolist())), height))
+    if fault is not None:
+        raise fault
+    return out
 
 
 def _footprint_distances(polygons, p) -> list[float]:
