@@ -209,3 +209,55 @@ def test_the_recording_paints_the_coverage_photo_by_photo_and_ends_with_the_judg
     assert sorted(drawn) == list(range(len(j.photos)))
     for k, d in enumerate(j.photos):
         assert np.allclose(drawn[k], d["position"], atol=1e-4)
+
+
+def feedback(sc, enu, yaw, n, flags=0):
+    """A CAMERA_FEEDBACK as the link hands it on (pymavlink's and MAVSDK's field names)."""
+    lat, lon, _ = sc.frame.to_geodetic(enu[0], enu[1], enu[2])
+    return {"time_usec": 1000 * n, "img_idx": n, "completed_captures": n, "lat": int(round(float(lat) * 1e7)),
+            "lng": int(round(float(lon) * 1e7)), "alt_rel": float(enu[2]), "yaw": yaw, "flags": flags}
+
+
+def test_each_reported_photo_is_matched_to_its_planned_one_for_the_pitch(hut):
+    """A waypoint's photos (one point, several headings) are told apart by the heading CAMERA_FEEDBACK reports, in
+    the plan's order, past a photo whose feedback was lost; the same feedback twice is one photo; one far from every
+    planned photo is an extra, drawn level; a video frame (flags 1) is no photo."""
+    from mission.analysis.inspectionview import LivePhotos
+
+    sc, plan = hut
+    doc = json.loads(plan.read_text())
+    a = [14.0, 0.0, 3.0]
+    doc["inspection"]["photos"] = [
+        {**doc["inspection"]["photos"][0], "enu": a, "gimbal_yaw_deg": 0.0, "gimbal_pitch_deg": -10.0},
+        {**doc["inspection"]["photos"][0], "enu": a, "gimbal_yaw_deg": 90.0, "gimbal_pitch_deg": -30.0},
+        {**doc["inspection"]["photos"][0], "enu": [14.0, 0.0, 3.4], "gimbal_yaw_deg": 0.0, "gimbal_pitch_deg": -20.0}]
+    live = LivePhotos(doc, sc)
+    got = live.photo(feedback(sc, a, 91.5, 1))  # photo 0's feedback lost: this is photo 1 (its heading)
+    assert (got["k"], got["planned"], got["pitch"]) == (0, 1, -30.0), got
+    got = live.photo(feedback(sc, [14.0, 0.0, 3.4], 359.0, 2))  # the next in order, not photo 0 at the same heading
+    assert (got["k"], got["planned"], got["pitch"]) == (1, 2, -20.0), got
+    assert live.photo(feedback(sc, [14.0, 0.0, 3.4], 359.0, 2)) is None  # the same feedback again
+    got = live.photo(feedback(sc, a, 2.0, 3))  # out of order: the one left near it
+    assert got["planned"] == 0 and got["pitch"] == -10.0
+    far = live.photo(feedback(sc, [14.0, 0.0, 15.0], 0.0, 4))
+    assert far["planned"] is None and far["pitch"] == 0.0 and "extra" in far["label"] and live.extra == 1
+    assert live.photo(feedback(sc, a, 0.0, 5, flags=1)) is None
+    assert live.count == 4
+
+
+def test_a_photo_that_finds_the_queue_full_is_kept_and_drawn_after_what_came_before(hut):
+    """The flight's side: offer() into a full queue drops a position but keeps a photo (never waiting); the stream's
+    thread draws it once the positions queued before it are logged."""
+    from mission.analysis.live import FlightClock, LiveStream
+
+    sc, plan = hut
+    doc = json.loads(plan.read_text())
+    stream = LiveStream(doc, sc, doc["path_enu"], FlightClock(lambda: None, lambda: None, str, 1, 5), url(9885),
+                        queue_size=2)
+    pos = {"time_boot_ms": 1, "lat": 0, "lon": 0, "relative_alt": 0, "vx": 0, "vy": 0, "vz": 0, "_rx": 1.0}
+    assert stream.offer("GLOBAL_POSITION_INT", pos) and stream.offer("GLOBAL_POSITION_INT", {**pos, "_rx": 2.0})
+    q = doc["inspection"]["photos"][0]
+    photo = {**feedback(sc, q["enu"], q["gimbal_yaw_deg"], 1), "_rx": 3.0}
+    assert not stream.offer("GLOBAL_POSITION_INT", {**pos, "_rx": 2.5})  # full: a position is dropped
+    assert stream.offer("CAMERA_FEEDBACK", photo)  # a photo is not
+    assert stream.stats.dropped == 1 and len(stream._late) == 1

@@ -1,8 +1,8 @@
 """The inspection's report parts (:mod:`mission.analysis.inspection`): its summary lines, its report.md section,
 inspection.png (each structure's faces unrolled with what was covered, and each photo's position and pointing
-error against its limit) and its rerun entities (each photo's camera frustum and footprint, the structures'
-surfaces painted by coverage). :mod:`mission.analysis.report` and :mod:`mission.analysis.recording` call in here
-through small hooks; an analysis without an inspection gets nothing."""
+error against its limit). :mod:`mission.analysis.report` calls in here through small hooks; an analysis without an
+inspection gets nothing. Its rerun entities (the photos' frustums, the coverage painted photo by photo) are
+:mod:`mission.analysis.inspectionview`'s, the live stream's too."""
 from __future__ import annotations
 
 import io
@@ -270,37 +270,3 @@ def inspection_judged_figure(j, dpi: int = 100):
                  f"  {verdict}",
                  fontsize=10, color="black" if r["passed"] else UNSEEN)
     return fig
-
-
-# ---------------------------------------------------------------- rerun
-
-def inspection_rerun(rec, a) -> None:
-    """/world/inspection/coverage: every surface sample point coloured as in inspection.png; /world/inspection/
-    photos/N: each photo's frustum (camera to its footprint's corners) and footprint outline, shown from its time
-    on flight_time (the log's clock shifted onto the run's); /world/inspection/planned: the planned photos."""
-    j = getattr(a, "inspection", None)
-    if j is None or not j.faces:
-        return
-    import rerun as rr
-
-    from mstlbo.inspection.surface import covered
-
-    pts = np.vstack([f.points for f in j.faces])
-    g = j.best_gsd
-    rgb = {2: (46, 125, 50), 1: (249, 168, 37), 0: (198, 40, 40)}
-    state = np.where(np.isfinite(g), np.where(covered(g, j.asked_gsd), 2, 1), 0)
-    rec.log("world/inspection/coverage", rr.Points3D(pts, colors=np.array([rgb[int(s)] for s in state], np.uint8),
-                                                     radii=[0.06]), static=True)
-    if j.planned:
-        rec.log("world/inspection/planned", rr.Points3D(np.array([q["enu"] for q in j.planned], float),
-                                                        colors=[(242, 194, 0)], radii=[0.12],
-                                                        labels=[f"{k}: {q['target']} {q['face']}" for k, q in enumerate(j.planned)]),
-                static=True)
-    rows = j.report["photos"]["list"]
-    for k, d in enumerate(j.photos):
-        c = np.asarray(d["position"], float)
-        lines = [np.array([c, q]) for q in d["corners"]] + [np.vstack([d["outline"], d["outline"][:1]])]
-        path = f"world/inspection/photos/{k}"
-        rec.set_time("flight_time", duration=float(rows[k]["t_s"] + j.time_shift_s))
-        rec.log(path, rr.LineStrips3D(lines, colors=[(21, 101, 192)], radii=[0.02],
-                                      labels=[f"photo {k}" + (f" (planned {d['planned']})" if d["planned"] is not None else " (extra)")]))

@@ -96,16 +96,19 @@ def classes_of(best, asked_gsd: float) -> np.ndarray:
 
 # ---------------------------------------------------------------- into a recording stream
 
-def log_surface(rec, points, planned=()) -> None:
-    """The coverage's points (static) with their classes' colours and names, and the planned photos (static)."""
+def log_surface(rec, faces, planned=()) -> None:
+    """The coverage's points (static), each as wide as its grid cell so that the faces show as painted surfaces, not
+    dots, with their classes' colours and names; the planned photos (static)."""
     import rerun as rr
 
     rec.log(COVERAGE, rr.AnnotationContext([rr.AnnotationInfo(id=k, label=name, color=rgb) for k, name, rgb in CLASSES]),
             static=True)
-    rec.log(COVERAGE, rr.Points3D(np.asarray(points, float), radii=[0.06]), static=True)
+    points = np.vstack([f.points for f in faces])
+    radii = np.concatenate([np.full(len(f.points), 0.5 * np.sqrt(f.cell_m2)) for f in faces]).astype(np.float32)
+    rec.log(COVERAGE, rr.Points3D(points, radii=radii), static=True)
     if len(planned):
         rec.log(PLANNED, rr.Points3D(np.array([q["enu"] for q in planned], float), colors=[PLANNED_RGB], radii=[0.12],
-                                     labels=[f"{k}: {q['target']} {q['face']}" for k, q in enumerate(planned)]),
+                                     labels=[f"{k}: {q['target']} {q['face']}" for k, q in enumerate(planned)], show_labels=False),
                 static=True)
 
 
@@ -117,15 +120,25 @@ def log_coverage(rec, t: float, classes) -> None:
     rec.log(COVERAGE, rr.Points3D.from_fields(class_ids=np.asarray(classes, np.uint16)))
 
 
-def log_photo(rec, k: int, t: float, drawn: dict, label: str) -> None:
-    """Photo ``k``'s frustum (its camera to the footprint's corners) and footprint outline, from flight_time ``t`` on."""
+def log_photo(rec, k: int, t: float, drawn: dict, label: str, reach_m: float | None = None) -> None:
+    """Photo ``k``'s frustum (its camera to the footprint's corners) and footprint outline, from flight_time ``t`` on;
+    a border ray that meets a surface farther than ``reach_m`` (past the structure, the ground 100 m off) drawn that
+    long, so that a photo is a frustum round what it shows, not a star of lines across the map."""
     import rerun as rr
 
     c = np.asarray(drawn["position"], float)
-    outline = np.asarray(drawn["outline"], float)
-    lines = [np.array([c, q]) for q in drawn["corners"]] + [np.vstack([outline, outline[:1]])]
+
+    def near(q):
+        q = np.asarray(q, float)
+        d = np.linalg.norm(q - c, axis=-1, keepdims=True)
+        return q if reach_m is None else np.where(d > reach_m, c + (q - c) * (reach_m / np.maximum(d, 1e-9)), q)
+
+    outline = near(drawn["outline"])
+    lines = [np.array([c, q]) for q in near(drawn["corners"])] + [np.vstack([outline, outline[:1]])]
     rec.set_time(TIMELINE, duration=float(t))
-    rec.log(f"{PHOTOS}/{k}", rr.LineStrips3D(lines, colors=[PHOTO_RGB], radii=[0.02], labels=[label]))
+    # lines a pixel and a half wide at any distance; the label on hover only (dozens of photos' labels pile up)
+    rec.log(f"{PHOTOS}/{k}", rr.LineStrips3D(lines, colors=[PHOTO_RGB], radii=[rr.Radius.ui_points(1.5)], labels=[label],
+                                             show_labels=False))
 
 
 # ---------------------------------------------------------------- after the flight
@@ -139,13 +152,14 @@ def inspection_rerun(rec, a) -> None:
     j = getattr(a, "inspection", None)
     if j is None or not j.faces:
         return
-    log_surface(rec, np.vstack([f.points for f in j.faces]), j.planned)
+    log_surface(rec, j.faces, j.planned)
     rows = j.report["photos"]["list"]
     painter = Painter.for_plan(a.plan_doc, a.scenario, faces=j.faces, cameras=[d["position"] for d in j.photos])
     log_coverage(rec, 0.0, painter.classes())
     for k, d in enumerate(j.photos):
         t = float(rows[k]["t_s"] + j.time_shift_s)
-        log_photo(rec, k, t, d, f"photo {k}" + (f" (planned {d['planned']})" if d["planned"] is not None else " (extra)"))
+        log_photo(rec, k, t, d, f"photo {k}" + (f" (planned {d['planned']})" if d["planned"] is not None else " (extra)"),
+                  painter.far_m)
         painter.paint(d["position"], d["yaw"], d["pitch"], d["roll"])
         # the last photo's: the judgement's own coverage (the same points and views: what report.json says)
         log_coverage(rec, t, painter.classes() if k < len(j.photos) - 1 else classes_of(j.best_gsd, j.asked_gsd))

@@ -41,7 +41,7 @@ from .measure import Thresholds, measure, nearest_on_polyline
 QUEUE_SIZE = 256  # messages waiting for the stream's thread; more are dropped (about 5 s of a 20 Hz flight's traffic)
 BATCH = 128  # messages logged in one go (one send_columns per entity)
 PAINT_BELOW = QUEUE_SIZE // 2  # a photo's coverage is painted only while fewer messages than this wait
-PAINT_PER_BATCH = 4  # and at most this many photos' between two batches (the frustums are drawn at once)
+PAINT_PER_BATCH = 1  # and one photo between two batches (a painting took 0.36 s under load 12; the frustums are drawn at once)
 TRACK_EVERY_S = 1.0  # the whole track so far is sent again this often (wall seconds)
 CLOSE_WAIT_S = 3.0  # how long closing waits for the queue to drain and the viewer to take it
 SPAWN_PORT = 9876  # rerun's own default: a viewer already listening there is reused
@@ -263,7 +263,7 @@ class LiveStream:
             self.stats.inspection_error = f"{type(exc).__name__}: {exc}"
             return
         painter = self._photos.painter
-        log_surface(rec, painter.points, self._photos.planned)
+        log_surface(rec, painter.faces, self._photos.planned)
         log_coverage(rec, 0.0, painter.classes())
 
     def _photo(self, rec, m: dict) -> None:
@@ -277,7 +277,7 @@ class LiveStream:
             return
         p["t"] = self._state.t
         p["drawn"] = self._photos.painter.add(p["enu"], p["yaw"], p["pitch"], paint=False)
-        log_photo(rec, p["k"], p["t"], p["drawn"], p["label"])
+        log_photo(rec, p["k"], p["t"], p["drawn"], p["label"], self._photos.painter.far_m)
         self.stats.photos += 1
         self._unpainted.append(p)
 
