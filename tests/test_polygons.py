@@ -134,6 +134,26 @@ def test_bad_polygons_are_refused_naming_the_field(field, change):
     assert err.value.field == field and "\n" not in str(err.value) and str(err.value).startswith("f.json: ")
 
 
+def test_of_several_bad_polygons_the_first_fault_in_their_order_is_said():
+    """The footprints are read first and tested all at once (scenario._prisms): the fault said is still the first one
+    met one by one, an outline's own before its height's, an earlier polygon's shape before a later one's fields."""
+    crossed = [geo(*p) for p in [(10, 5), (15, 10), (15, 5), (10, 10)]]
+    cases = [
+        ([{"outline": crossed, "height": 0}], "polygons[0].outline"),  # its shape before its height
+        ([{"outline": crossed}, {"outline": "x"}], "polygons[0].outline"),  # an earlier shape before a later read
+        ([{"height": 0}, {"outline": crossed}], "polygons[0].height"),  # an earlier height before a later shape
+        ([{}, {"outline": [geo(0, 5), geo(5, 5)]}, {"outline": crossed}], "polygons[1].outline"),
+    ]
+    for changes, field in cases:
+        d = enu_dict(obstacles=[])
+        d["polygons"] = [prism([(8, -3), (12, -3), (12, 3), (8, 3)], 10.0) for _ in changes]
+        for q, change in zip(d["polygons"], changes):
+            q.update(change)
+        with pytest.raises(ScenarioError) as err:
+            scenario_from_dict(d, "f.json")
+        assert err.value.field == field, (changes, str(err.value))
+
+
 # ---------------------------------------------------------------- the exact optimum
 
 def test_square_on_the_line_closed_form():
