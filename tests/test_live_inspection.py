@@ -96,13 +96,19 @@ def chunks(path: Path, upto: int | None = None) -> list:
             return []
 
 
-def photos_drawn(chs) -> dict[int, np.ndarray]:
-    """Photo N -> its frustum's camera position (the first point of its first line), from the temporal chunks."""
+def photos_drawn(chs, cleared: dict | None = None) -> dict[int, np.ndarray]:
+    """Photo N -> its frustum's camera position (the first point of its first line), from the temporal chunks;
+    ``cleared``: filled with photo N -> the flight_time its frustum was cleared at."""
     out = {}
     for ch in chs:
-        if ch.entity_path.startswith("/world/inspection/photos/") and not ch.is_static:
-            strips = ch.to_record_batch().column("LineStrips3D:strips")[0].as_py()
-            out[int(ch.entity_path.rsplit("/", 1)[1])] = np.asarray(strips[0][0], float)
+        if not ch.entity_path.startswith("/world/inspection/photos/") or ch.is_static:
+            continue
+        k, b = int(ch.entity_path.rsplit("/", 1)[1]), ch.to_record_batch()
+        for i in range(b.num_rows):
+            if "LineStrips3D:strips" in b.schema.names and b.column("LineStrips3D:strips")[i].is_valid:
+                out[k] = np.asarray(b.column("LineStrips3D:strips")[i].as_py()[0][0], float)
+            elif cleared is not None:
+                cleared[k] = b.column("flight_time").cast("int64").to_numpy()[i] / 1e9
     return out
 
 
@@ -205,8 +211,11 @@ def test_the_recording_paints_the_coverage_photo_by_photo_and_ends_with_the_judg
     for d in j.photos[:-1]:
         painter.paint(d["position"], d["yaw"], d["pitch"], d["roll"])
     assert np.array_equal(cov[-2][1], painter.classes())
-    drawn = photos_drawn(chs)
+    cleared = {}
+    drawn = photos_drawn(chs, cleared)
     assert sorted(drawn) == list(range(len(j.photos)))
+    # each frustum shows until the next photo's time (then only the painting keeps what it saw)
+    assert cleared and np.allclose([cleared[k] for k in range(len(j.photos) - 1)], times[2:], atol=1e-6), cleared
     for k, d in enumerate(j.photos):
         assert np.allclose(drawn[k], d["position"], atol=1e-4)
 

@@ -121,8 +121,9 @@ def log_coverage(rec, t: float, classes) -> None:
 
 
 def log_photo(rec, k: int, t: float, drawn: dict, label: str, reach_m: float | None = None) -> None:
-    """Photo ``k``'s frustum (its camera to the footprint's corners) and footprint outline, from flight_time ``t`` on;
-    a border ray that meets a surface farther than ``reach_m`` (past the structure, the ground 100 m off) drawn that
+    """Photo ``k``'s frustum (its camera to the footprint's corners) and footprint outline, from flight_time ``t`` until
+    the next photo's (photo ``k - 1``'s cleared here: sixty photos' frustums round a mast were a cage that hid the
+    painted coverage; each shows at its time, what they saw stays painted); a border ray that meets a surface farther than ``reach_m`` (past the structure, the ground 100 m off) drawn that
     long, so that a photo is a frustum round what it shows, not a star of lines across the map."""
     import rerun as rr
 
@@ -136,6 +137,8 @@ def log_photo(rec, k: int, t: float, drawn: dict, label: str, reach_m: float | N
     outline = near(drawn["outline"])
     lines = [np.array([c, q]) for q in near(drawn["corners"])] + [np.vstack([outline, outline[:1]])]
     rec.set_time(TIMELINE, duration=float(t))
+    if k:
+        rec.log(f"{PHOTOS}/{k - 1}", rr.Clear(recursive=False))
     # lines a pixel and a half wide at any distance; the label on hover only (dozens of photos' labels pile up)
     rec.log(f"{PHOTOS}/{k}", rr.LineStrips3D(lines, colors=[PHOTO_RGB], radii=[rr.Radius.ui_points(1.5)], labels=[label],
                                              show_labels=False))
