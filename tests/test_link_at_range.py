@@ -15,6 +15,9 @@ from sitl.linkloss import Channel, LossyRelay
 from sitl_support import free_udp_port
 
 SPEEDUP = 10.0
+# The test vehicle is ArduCopter 4.7: no FENCE_POINT, so it never answers the FENCE_TOTAL probe and every flight is
+# fenced with the altitude and a circle; the probe waits 1 s for the answer that never comes, not the default 5.
+PROBE = ("--fence-probe-wait", "1")
 
 
 def lossy(loss: float, delay: float = 0.1, seed: int = 0) -> tuple[Channel, Channel]:
@@ -37,7 +40,8 @@ def fly_at_range(tmp_path, down, up, *extra, vehicle_cls=FakeVehicle, faults: di
         for name, value in (faults or {}).items():
             setattr(vehicle, name, value)
         with vehicle:
-            code = main(["--udp", f"127.0.0.1:{gcs_port}", "--plan", str(plan), "--out", str(out), "--no-progress", *extra])
+            code = main(["--udp", f"127.0.0.1:{gcs_port}", "--plan", str(plan), "--out", str(out), "--no-progress", *PROBE,
+                         *extra])
         stats = relay.stats()
     return code, out, json.loads((out / "run.json").read_text()), vehicle, stats
 
@@ -147,7 +151,7 @@ def test_the_log_download_pauses_at_its_budget_and_fetch_log_goes_on(tmp_path, c
         with LogVehicle(home=HOME, time_scale=SPEEDUP, udp_to=("127.0.0.1", relay.vehicle_port), mavlink1=True, logs=served,
                         log_rate=150.0) as vehicle:
             code = main(["--udp", f"127.0.0.1:{gcs_port}", "--plan", str(plan), "--out", str(out), "--no-progress", "--yes",
-                         "--log-budget", "1"])
+                         "--log-budget", "1", *PROBE])
             run = json.loads((out / "run.json").read_text())
             text = capsys.readouterr().out
             assert code == 0, run.get("error")

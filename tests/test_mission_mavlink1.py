@@ -19,6 +19,9 @@ from sitl_support import free_udp_port
 from mission_plans import AROUND, HOME, write_plan
 
 MAV_CMD_DO_SET_MODE, MAV_CMD_ARM, MAV_CMD_GET_HOME = 176, 400, 410
+# ArduCopter 4.7 over MAVLink 1: no FENCE_POINT, so the FENCE_TOTAL probe is never answered (the fence is the altitude
+# and a circle); it waits 1 s for that, not the default 5. Older generations answer it and keep the default.
+NO_FENCE_POINT = ("--fence-probe-wait", "1")
 
 
 def fly_udp(tmp_path, port, *extra, where="127.0.0.1"):
@@ -60,7 +63,7 @@ def test_a_mavlink1_vehicle_is_flown_in_mavlink1(tmp_path, capsys):
     dropped. Chosen from its heartbeats, without --mavlink, the whole flight works."""
     port = free_udp_port()
     with FakeVehicle(home=HOME, time_scale=10.0, udp_to=("127.0.0.1", port), mavlink1=True, gimbal=True) as vehicle:
-        code, out, run = fly_udp(tmp_path, port, "--yes")
+        code, out, run = fly_udp(tmp_path, port, "--yes", *NO_FENCE_POINT)
     assert code == 0, run.get("error")
     assert vehicle.dropped_mavlink2 == 0  # nothing we sent was MAVLink 2
     assert run["vehicle_lock"]["mavlink"] == 1 and run["vehicle_lock"]["backend"] == "pymavlink"
@@ -170,7 +173,7 @@ def test_mavlink1_forced_over_tcp(tmp_path):
         plan = write_plan(tmp_path / "in", AROUND)
         out = tmp_path / "run"
         code = main(["--connect", vehicle.url, "--mavlink", "1", "--plan", str(plan), "--out", str(out), "--no-progress",
-                     "--yes"])
+                     "--yes", *NO_FENCE_POINT])
         run = json.loads((out / "run.json").read_text())
     assert code == 0, run.get("error")
     assert run["vehicle_lock"]["backend"] == "pymavlink" and run["vehicle_lock"]["mavlink"] == 1
@@ -199,7 +202,7 @@ def test_each_generation_gets_exactly_its_fallbacks(tmp_path, firmware, set_mode
     """Over MAVLink 1, as a Solo's link: the old ways only where the firmware lacks the new ones."""
     port = free_udp_port()
     with FakeVehicle(home=HOME, time_scale=10.0, udp_to=("127.0.0.1", port), mavlink1=True, firmware=firmware) as vehicle:
-        code, out, run = fly_udp(tmp_path, port, "--yes")
+        code, out, run = fly_udp(tmp_path, port, "--yes", *(NO_FENCE_POINT if firmware >= (4, 5) else ()))
     assert code == 0, run.get("error")
     assert bool(vehicle.got("SET_MODE")) == set_mode_msg
     assert bool(vehicle.commands(MAV_CMD_DO_SET_MODE)) == (firmware >= (3, 6))  # tried first only where it exists

@@ -107,7 +107,8 @@ def _check_args(args) -> None:
     for name, ok in (("speed", args.speed is None or 0 < args.speed <= 20), ("speedup", 0 < args.speedup <= 100),
                      ("max_home_distance", args.max_home_distance > 0), ("instance", 0 <= args.instance <= 100),
                      ("link_loss_wait", 0 < args.link_loss_wait <= 3600),
-                     ("connect_timeout", 0 < args.connect_timeout <= 3600)):
+                     ("connect_timeout", 0 < args.connect_timeout <= 3600),
+                     ("fence_probe_wait", 0 < args.fence_probe_wait <= 3600)):
         if not ok:
             raise UsageError(f"--{name.replace('_', '-')}: {getattr(args, name)} is out of range")
     from .live import live_target
@@ -489,7 +490,7 @@ async def _mission(job: Job, link: Link):
     rec["fence"] = {}
     try:  # from here on, whatever happens, the fence parameters go back once the vehicle is disarmed
         with rec.phase("fence"):
-            await install_fence(link, scenario, say=say, record=rec["fence"])
+            await install_fence(link, scenario, say=say, record=rec["fence"], probe_s=args.fence_probe_wait)
         with rec.phase("upload_verify"):
             try:
                 rec["verify"] = await upload_verified(link, job.items, say=say)

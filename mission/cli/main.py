@@ -116,6 +116,10 @@ def main_parser() -> argparse.ArgumentParser:
     fly.add_argument("--link-loss-wait", type=float, default=120.0, metavar="S",
                      help="while the vehicle may be flying, keep listening this long after its telemetry stops before "
                           "leaving it unwatched (default: 120)")
+    fly.add_argument("--fence-probe-wait", type=float, default=5.0, metavar="S",
+                     help="over MAVLink 1 (or before 4.0), wait this long for FENCE_TOTAL, which tells whether the vehicle "
+                          "takes a FENCE_POINT polygon; a firmware without FENCE_POINT (ArduCopter 4.5 on) never answers, "
+                          "and the fence is then the altitude and a circle (default: 5)")
     from .disturb import add_options
 
     add_options(p.add_argument_group("SITL vehicle and disturbances"))

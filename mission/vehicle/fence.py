@@ -27,7 +27,7 @@ from .upload import UploadError, upload_verified
 FENCE_TYPE_ALT_MAX, FENCE_TYPE_CIRCLE, FENCE_TYPE_POLYGON = 1, 2, 4
 CIRCLE_MARGIN_M = 10.0  # the circle fallback: the farthest corner from the start, plus the home distance allowed
 FENCE_ACTION_LAND = 2
-FENCE_TOTAL_PROBE_S = 5.0
+FENCE_TOTAL_PROBE_S = 5.0  # the default of --fence-probe-wait: a firmware without FENCE_POINT never answers it
 POINT_ROUNDS = 3  # FENCE_POINT sends (and read-backs) of a point before its fence counts as not verified
 POINT_TOLERANCE_DEG = 1e-5  # FENCE_POINT carries float32 degrees
 
@@ -49,9 +49,11 @@ def uses_points(link: Link) -> bool:
     return link.wire == 1 or link.lacks("fence_mission")
 
 
-async def install_fence(link: Link, scenario, say=print, record: dict | None = None) -> dict:
+async def install_fence(link: Link, scenario, say=print, record: dict | None = None,
+                        probe_s: float = FENCE_TOTAL_PROBE_S) -> dict:
     """Save the vehicle's fence, upload and verify the polygon, then set FENCE_ALT_MAX, FENCE_TYPE,
-    FENCE_ACTION (if 0) and FENCE_ENABLE.
+    FENCE_ACTION (if 0) and FENCE_ENABLE. ``probe_s``: how long the FENCE_TOTAL read that tells whether a vehicle
+    on FENCE_POINTs has them waits (--fence-probe-wait).
 
     ``record`` (the caller's, filled as it goes, so that an interruption half way still leaves the
     previous values to restore) is returned."""
@@ -61,7 +63,7 @@ async def install_fence(link: Link, scenario, say=print, record: dict | None = N
                   method="FENCE_POINT" if uses_points(link) else "mission_type FENCE")
     polygon = True
     try:
-        record["vehicle_fence"] = await save_vehicle_fence(link)
+        record["vehicle_fence"] = await save_vehicle_fence(link, probe_s)
     except (LinkError, TransferError, TimeoutError, UploadError) as exc:
         polygon = False
         record["polygon_error"] = f"the vehicle's own fence could not be read, so it is not overwritten ({exc})"
@@ -117,10 +119,10 @@ def _circle_radius(scenario, corners) -> float:
     return float(math.ceil(far + CIRCLE_MARGIN_M))
 
 
-async def save_vehicle_fence(link: Link) -> dict:
+async def save_vehicle_fence(link: Link, probe_s: float = FENCE_TOTAL_PROBE_S) -> dict:
     """The vehicle's fence as it is now: {'method', 'items' (count), 'saved'} for the restore."""
     if uses_points(link):
-        points = await download_points(link)
+        points = await download_points(link, probe_s)
         return {"method": "FENCE_POINT", "items": len(points), "saved": points}
     items = await link.download(fence=True, timeout=20.0)
     return {"method": "mission_type FENCE", "items": len(items), "saved": [i.to_dict() for i in items]}
@@ -178,10 +180,10 @@ async def clear_fence(link: Link) -> None:
 
 # ---------------------------------------------------------------- FENCE_POINT (before 4.0, MAVLink 1)
 
-async def download_points(link: Link) -> list[list[float]]:
+async def download_points(link: Link, probe_s: float = FENCE_TOTAL_PROBE_S) -> list[list[float]]:
     # Also the probe for FENCE_POINT support: a firmware without it has no FENCE_TOTAL and never answers, so
     # this read is given less time than a parameter that must exist (a miss falls back to altitude and circle).
-    total = int(await link.get_param("FENCE_TOTAL", timeout=FENCE_TOTAL_PROBE_S))
+    total = int(await link.get_param("FENCE_TOTAL", timeout=probe_s))
     return [await _fetch_point(link, idx) for idx in range(total)]
 
 
