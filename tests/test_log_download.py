@@ -73,7 +73,8 @@ def test_the_flight_log_is_downloaded_over_mavlink1(tmp_path):
     port = free_udp_port()
     with LogVehicle(home=HOME, time_scale=10.0, udp_to=("127.0.0.1", port), mavlink1=True, logs=served, log_drop=0.05,
                     log_rate=300.0) as v:
-        code, out, run = fly(tmp_path, ["--udp", f"127.0.0.1:{port}"])
+        # 4.7 over MAVLink 1: its FENCE_TOTAL probe is never answered (altitude and circle); 1 s for that, not 5
+        code, out, run = fly(tmp_path, ["--udp", f"127.0.0.1:{port}"], "--fence-probe-wait", "1")
     assert code == 0, run.get("error")
     assert run["vehicle_lock"]["backend"] == "pymavlink" and v.dropped_mavlink2 == 0
     _downloaded(out, served[2], run, v)
