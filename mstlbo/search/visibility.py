@@ -88,6 +88,15 @@ def _jit(fn):
     return njit(cache=True, nogil=True)(fn) if njit is not None else fn
 
 
+def _jit_leaf(fn):
+    """_jit without numba's reference counting inside (_nrt=False): for the tests of a point, segment or occluder that
+    allocate nothing and only read the arrays they are given, called millions of times a search; each call counted
+    every array argument in and out (a fifth of a town's search, issue 33)."""
+    if _AOT is not None:
+        return _AOT.get(fn)
+    return njit(cache=True, nogil=True, _nrt=False)(fn) if njit is not None else fn
+
+
 # ---------------------------------------------------------------- primitives
 
 @_jit
@@ -181,7 +190,7 @@ def _point_level(px, py, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, p
                            ny, start, items, pstart, pitems, cap)
 
 
-@_jit
+@_jit_leaf
 def _point_level_at(px, py, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, g0x, g0y, cs, nx, ny,
                     start, items, pstart, pitems, cap):
     """_point_level with the grid's parts passed one by one (taking them out of its tuple costs a reference count
@@ -221,7 +230,7 @@ def _point_level_at(px, py, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin
     return level
 
 
-@_jit
+@_jit_leaf
 def _segment_level(ax, ay, bx, by, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, box, g0x, g0y, cs, nx, ny, start, items,
                    stamp, cur, cap):
     """The level of a segment against the open discs, grown footprint edges and the box (its ends
@@ -403,7 +412,7 @@ def _sector_bins():
     return out
 
 
-@_jit
+@_jit_leaf
 def _cover(far, lo, hi, dist):
     """far[k] = min(far[k], dist) for every bin strictly inside the angular interval (lo, hi), lo in
     [0, 2 pi), hi - lo < 2 pi."""
@@ -416,7 +425,7 @@ def _cover(far, lo, hi, dist):
             far[kk] = dist
 
 
-@_jit
+@_jit_leaf
 def _occlude_disk(far, ox, oy, x, y, r, shrink):
     rr = r - shrink
     if rr <= 0.0:
@@ -430,7 +439,7 @@ def _occlude_disk(far, ox, oy, x, y, r, shrink):
     _cover(far, (mid - half) % TWO_PI, (mid - half) % TWO_PI + 2.0 * half, dd + rr)
 
 
-@_jit
+@_jit_leaf
 def _occlude_triangle(far, ox, oy, tri, tri_in, tri_rho, t, depth):
     rho = tri_rho[t]
     if rho <= depth:
@@ -609,7 +618,7 @@ def _add_node(state, x, y, ang, level, circ):
     return (px, py, pang, plevel, pcirc, head, circ_next, circ_head, expanded, e_to, e_kind, e_next, e_w, e_level, counts), v
 
 
-@_jit
+@_jit_leaf
 def _own_blocked(px, py, e_prev, e_next, ex0, ey0, ex1, ey1, eceil, margin, cap):
     """Whether a point of a corner's circle lies inside its own grown footprint, closer than the margin to one
     of the corner's two edges, with a ceiling at or above ``cap`` (_point_level would say the same)."""
