@@ -590,32 +590,41 @@ def _new_state(ccx, ccy, start_level, goal_level):
 
 
 @_jit
-def _add_edge(state, a, b, w, kind, level):
+def _reserve(state, nodes, edges):
+    """``state`` with room for ``nodes`` more nodes and ``edges`` more edges: its node and edge arrays doubled until they
+    fit (_put_node and _put_edge then only write; the graph's other arrays never grow)."""
     px, py, pang, plevel, pcirc, head, circ_next, circ_head, expanded, e_to, e_kind, e_next, e_w, e_level, counts = state
-    n = counts[1]
-    if n >= len(e_to):
+    while counts[0] + nodes > len(px):
+        v = len(px)
+        px, py, pang, plevel = _grow_f(px, v, 0.0), _grow_f(py, v, 0.0), _grow_f(pang, v, 0.0), _grow_f(plevel, v, 0.0)
+        pcirc, head, circ_next = _grow_i(pcirc, v), _grow_i(head, v), _grow_i(circ_next, v)
+    while counts[1] + edges > len(e_to):
+        n = len(e_to)
         e_to, e_kind, e_next = _grow_i(e_to, n), _grow_i(e_kind, n), _grow_i(e_next, n)
         e_w, e_level = _grow_f(e_w, n, 0.0), _grow_f(e_level, n, 0.0)
+    return (px, py, pang, plevel, pcirc, head, circ_next, circ_head, expanded, e_to, e_kind, e_next, e_w, e_level, counts)
+
+
+@_jit_leaf
+def _put_edge(e_to, e_kind, e_next, e_w, e_level, head, counts, a, b, w, kind, level):
+    """Edge a -> b (of length w, kind and level) into the graph's arrays, which have room for it (_reserve)."""
+    n = counts[1]
     e_to[n], e_w[n], e_kind[n], e_level[n] = b, w, kind, level
     e_next[n] = head[a]
     head[a] = n
     counts[1] = n + 1
-    return (px, py, pang, plevel, pcirc, head, circ_next, circ_head, expanded, e_to, e_kind, e_next, e_w, e_level, counts)
 
 
-@_jit
-def _add_node(state, x, y, ang, level, circ):
-    px, py, pang, plevel, pcirc, head, circ_next, circ_head, expanded, e_to, e_kind, e_next, e_w, e_level, counts = state
+@_jit_leaf
+def _put_node(px, py, pang, plevel, pcirc, head, circ_next, circ_head, counts, x, y, ang, level, circ):
+    """A tangent point of circle ``circ`` into the graph's arrays, which have room for it (_reserve); its node."""
     v = counts[0]
-    if v >= len(px):
-        px, py, pang, plevel = _grow_f(px, v, 0.0), _grow_f(py, v, 0.0), _grow_f(pang, v, 0.0), _grow_f(plevel, v, 0.0)
-        pcirc, head, circ_next = _grow_i(pcirc, v), _grow_i(head, v), _grow_i(circ_next, v)
     px[v], py[v], pang[v], plevel[v], pcirc[v] = x, y, ang, level, circ
     head[v] = -1
     circ_next[v] = circ_head[circ]
     circ_head[circ] = v
     counts[0] = v + 1
-    return (px, py, pang, plevel, pcirc, head, circ_next, circ_head, expanded, e_to, e_kind, e_next, e_w, e_level, counts), v
+    return v
 
 
 @_jit_leaf
@@ -657,7 +666,7 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
     K = n_circ - 2
     counts = state[14]
     # Taken out of the graph's tuple once (the tuple's arrays, read inside the loops, cost a reference count each
-    # time); _add_node and _add_edge grow only the node and edge arrays, never these.
+    # time); _reserve grows only the node and edge arrays, never these.
     expanded = state[8]
     expanded[c] = True
     g0x, g0y, cs, gnx, gny, gstart, gitems, gpstart, gpitems = grid
@@ -765,7 +774,11 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
                     kept_d[kept] = d
                     kept += 1
     # The tangents kept, into the graph in the order found (the nodes and edges as if added one by one above: the
-    # loops above leave the graph's tuple alone, which each assignment inside them cost 15 reference counts).
+    # loops above leave the graph's tuple alone, which each assignment inside them cost 15 reference counts), room made
+    # for all of them first, so that each is only written (a call with the graph's tuple counted its 15 arrays in and
+    # out: 632,000 of them across a 10,000-obstacle town).
+    state = _reserve(state, 2 * kept, 2 * kept)
+    px, py, pang, plevel, pcirc, head, circ_next, circ_head, _exp, e_to, e_kind, e_next, e_w, e_level, _counts = state
     for k in range(kept):
         ax_, ay_, nx_, ny_ = kept_f[k, 0], kept_f[k, 1], kept_f[k, 2], kept_f[k, 3]
         bx_, by_, n2x, n2y = kept_f[k, 4], kept_f[k, 5], kept_f[k, 6], kept_f[k, 7]
@@ -774,17 +787,18 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
         if c >= K:
             a_ = c - K  # start (0) or goal (1)
         else:
-            state, a_ = _add_node(state, ax_, ay_, math.atan2(ny_, nx_) % TWO_PI, la, c)
+            a_ = _put_node(px, py, pang, plevel, pcirc, head, circ_next, circ_head, counts, ax_, ay_,
+                           math.atan2(ny_, nx_) % TWO_PI, la, c)
         if d >= K:
             b_ = d - K
         else:
-            state, b_ = _add_node(state, bx_, by_, math.atan2(n2y, n2x) % TWO_PI, lb, d)
+            b_ = _put_node(px, py, pang, plevel, pcirc, head, circ_next, circ_head, counts, bx_, by_,
+                           math.atan2(n2y, n2x) % TWO_PI, lb, d)
         w = math.hypot(bx_ - ax_, by_ - ay_)
-        state = _add_edge(state, a_, b_, w, 0, level)
-        state = _add_edge(state, b_, a_, w, 0, level)
+        _put_edge(e_to, e_kind, e_next, e_w, e_level, head, counts, a_, b_, w, 0, level)
+        _put_edge(e_to, e_kind, e_next, e_w, e_level, head, counts, b_, a_, w, 0, level)
     # Arcs between angularly consecutive tangent points of c (of every level), with their levels.
     if c < K:
-        circ_head, circ_next, pang, plevel = state[7], state[6], state[2], state[3]
         m = 0
         v = circ_head[c]
         while v >= 0:
@@ -802,6 +816,8 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
                 ang[k] = pang[on[k]]
             on = on[np.argsort(ang, kind="mergesort")]
             cap = min(cact[c], top_cap)
+            state = _reserve(state, 0, 2 * m)
+            e_to, e_kind, e_next, e_w, e_level = state[9], state[10], state[11], state[12], state[13]
             for k in range(m):
                 a_, b_ = on[k], on[(k + 1) % m]
                 t0 = pang[a_]
@@ -814,8 +830,8 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
                 if level >= cap:
                     continue
                 w = ccr[c] * dt
-                state = _add_edge(state, a_, b_, w, 1, level)
-                state = _add_edge(state, b_, a_, w, -1, level)
+                _put_edge(e_to, e_kind, e_next, e_w, e_level, head, counts, a_, b_, w, 1, level)
+                _put_edge(e_to, e_kind, e_next, e_w, e_level, head, counts, b_, a_, w, -1, level)
     return state
 
 
