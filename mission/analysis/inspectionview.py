@@ -16,6 +16,8 @@ its class ids.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 COVERAGE = "world/inspection/coverage"
@@ -103,13 +105,23 @@ def log_surface(rec, faces, planned=()) -> None:
 
     rec.log(COVERAGE, rr.AnnotationContext([rr.AnnotationInfo(id=k, label=name, color=rgb) for k, name, rgb in CLASSES]),
             static=True)
-    points = np.vstack([f.points for f in faces])
-    radii = np.concatenate([np.full(len(f.points), 0.5 * np.sqrt(f.cell_m2)) for f in faces]).astype(np.float32)
+    radii = np.concatenate([np.full(len(f.points), _half_cell(f)) for f in faces]).astype(np.float32)
+    # drawn their radius out from the surface: a structure that is also an obstacle (a mast) is a solid cylinder
+    # there, which hid half of each point
+    points = np.vstack([f.points for f in faces]) + np.vstack([f.normals for f in faces]) * radii[:, None]
     rec.log(COVERAGE, rr.Points3D(points, radii=radii), static=True)
     if len(planned):
         rec.log(PLANNED, rr.Points3D(np.array([q["enu"] for q in planned], float), colors=[PLANNED_RGB], radii=[0.12],
                                      labels=[f"{k}: {q['target']} {q['face']}" for k, q in enumerate(planned)], show_labels=False),
                 static=True)
+
+
+def _half_cell(f) -> float:
+    """Half the longer side of a face's grid cell (rows up a wall or round a pole are farther apart than its columns)."""
+    rows = max(1, int(f.shape[0]))
+    up = (float(f.v.max()) - float(f.v.min())) / (rows - 1) if rows > 1 and len(f.v) else math.sqrt(f.cell_m2)
+    up = up if up > 1e-9 else math.sqrt(f.cell_m2)
+    return 0.5 * max(up, f.cell_m2 / up)
 
 
 def log_coverage(rec, t: float, classes) -> None:
