@@ -270,3 +270,16 @@ def test_a_photo_that_finds_the_queue_full_is_kept_and_drawn_after_what_came_bef
     assert not stream.offer("GLOBAL_POSITION_INT", {**pos, "_rx": 2.5})  # full: a position is dropped
     assert stream.offer("CAMERA_FEEDBACK", photo)  # a photo is not
     assert stream.stats.dropped == 1 and len(stream._late) == 1
+
+
+def test_a_mavlink1_vehicle_s_photos_reach_the_viewer_through_pymavlink(tmp_path, hut):
+    """The other link (pymavlink, MAVLink 1 as the Solo's SoloLink sends it) hears CAMERA_FEEDBACK too: every photo
+    drawn and painted, the frustums in the viewer's file."""
+    sc, plan = hut
+    planned = json.loads(plan.read_text())["inspection"]["photos"]
+    sink_file, port = tmp_path / "sink.rrd", free_port()
+    with rerun_sink(port, sink_file), FakeVehicle(home=HOME, time_scale=TIME_SCALE, mavlink1=True) as v:
+        code, run = fly(v, plan, tmp_path / "run", "--mavlink", "1", "--live", url(port))
+    assert code == 0 and v.photos == len(planned), (run.get("error"), v.photos)
+    assert run["live"]["photos"] == len(planned) and run["live"]["coverage_left"] == 0, run["live"]
+    assert sorted(photos_drawn(chunks(sink_file))) == list(range(len(planned)))
