@@ -67,6 +67,7 @@ DEFAULT_PARAMS = {"FENCE_ENABLE": 0.0, "FENCE_TYPE": 7.0, "FENCE_ALT_MAX": 100.0
                   "FENCE_TOTAL": 0.0, "RTL_ALT": 1500.0, "BATT_FS_LOW_ACT": 0.0, "FS_THR_ENABLE": 0.0, "FS_GCS_ENABLE": 0.0,
                   "WPNAV_ACCEL": 250.0}  # 4.x's, whatever the firmware (3.5-4.0's 100: a test sets it); without it
 # every flight's read of it waited out its 3 s (a test pops it to fly a vehicle that does not answer for it)
+MAX_STEP_S = 0.25  # vehicle seconds one tick may advance (a normal tick at 10x: 0.05)
 PREARM_BIT = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 EKF_GOOD = (mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_VELOCITY_VERT
             | mavlink.EKF_POS_HORIZ_ABS | mavlink.EKF_POS_VERT_ABS)
@@ -288,9 +289,12 @@ class FakeVehicle:
             last = self._tick(last)
 
     def _tick(self, last: float) -> float:
-        """Advance the simulation by the wall time since ``last`` (times time_scale) and send what is due."""
+        """Advance the simulation by the wall time since ``last`` (times time_scale), at most MAX_STEP_S, and send
+        what is due. A thread starved for a moment (a busy 2-core machine, another thread holding the GIL) lets its
+        clock fall behind, as SITL's does, rather than jump: a 0.2 s stall at 10x used to be a 2 s gap in every
+        stream, which failed the analysis' telemetry_complete check of a flight that had none."""
         now = time.monotonic()
-        self._advance((now - last) * self.time_scale)
+        self._advance(min((now - last) * self.time_scale, MAX_STEP_S))
         self._flush(now)
         return now
 
