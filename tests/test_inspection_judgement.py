@@ -109,6 +109,27 @@ def flown_log(tmp_path, hall, name="flight.BIN", **kw):
     return log
 
 
+def flown_run(tmp_path, hall):
+    """A run directory as a SITL flight leaves it (plan.json, flown.csv at 10 Hz, run.json and its .BIN), the kinematic
+    flight of flown_log with planned photo 3 not taken."""
+    sc, doc, path_enu, plan = hall
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "plan.json").write_text(plan.read_text())
+    flown_log(run, hall, name="00000001.BIN", drop=(3,))
+    frames = keyframes(path_enu)
+    t0 = BOOT_S + 0.95
+    boot = np.arange(t0, frames[-1, 0] + 0.5, 0.1)
+    x = sample(frames, boot)
+    lat, lon, alt = sc.frame.to_geodetic(x[:, 0], x[:, 1], x[:, 2])
+    rows = [",".join(COLUMNS)] + [f"{a - t0:.3f},{b:.8f},{c:.8f},{d:.3f},{e[0]:.3f},{e[1]:.3f},{d:.3f},0,0,0,3,,,,,,"
+                                  for a, b, c, d, e in zip(boot, lat, lon, alt, x)]
+    (run / "flown.csv").write_text("\n".join(rows) + "\n")
+    (run / "run.json").write_text(json.dumps({"sitl": {"files": {"dataflash_log": "00000001.BIN"}},
+                                              "flight": {"t0_boot_ms": int(round(t0 * 1000))}}))
+    return run
+
+
 def judged(tmp_path, hall, **kw):
     sc, doc, _, _ = hall
     log = flown_log(tmp_path, hall, **kw)
@@ -320,21 +341,8 @@ def test_a_log_with_another_mission_is_refused_in_one_line_pointing_at_inspectio
 def test_a_flown_run_s_report_judges_its_photos_and_keeps_them_in_the_geo_files(tmp_path, hall):
     """A run directory as a SITL flight leaves it (plan.json, flown.csv, run.json and its .BIN): the analysis judges
     the photos from the .BIN, fails on a missing one, and plan.geojson/plan.kml keep the planned photos."""
-    sc, doc, path_enu, plan = hall
-    run = tmp_path / "run"
-    run.mkdir()
-    (run / "plan.json").write_text(plan.read_text())
-    flown_log(run, hall, name="00000001.BIN", drop=(3,))
-    frames = keyframes(path_enu)
-    t0 = BOOT_S + 0.95
-    boot = np.arange(t0, frames[-1, 0] + 0.5, 0.1)
-    x = sample(frames, boot)
-    lat, lon, alt = sc.frame.to_geodetic(x[:, 0], x[:, 1], x[:, 2])
-    rows = [",".join(COLUMNS)] + [f"{a - t0:.3f},{b:.8f},{c:.8f},{d:.3f},{e[0]:.3f},{e[1]:.3f},{d:.3f},0,0,0,3,,,,,,"
-                                  for a, b, c, d, e in zip(boot, lat, lon, alt, x)]
-    (run / "flown.csv").write_text("\n".join(rows) + "\n")
-    (run / "run.json").write_text(json.dumps({"sitl": {"files": {"dataflash_log": "00000001.BIN"}},
-                                              "flight": {"t0_boot_ms": int(round(t0 * 1000))}}))
+    doc = hall[1]
+    run = flown_run(tmp_path, hall)
     a = analyze_and_report(run)
     r = a.report
     assert r["inspection"]["photos"]["missing"][0]["planned_index"] == 3

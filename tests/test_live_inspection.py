@@ -27,7 +27,7 @@ from mission_plans import HOME
 from rerun_sink import RRD_FILE_HEADER, rerun_sink, url, whole_messages
 from scenario_factory import enu_dict, geo
 from sitl_support import free_port
-from test_inspection_judgement import flown_log, hall  # noqa: F401  (hall: the fixture; its photos' CAM records)
+from test_inspection_judgement import flown_run, hall  # noqa: F401  (hall: the fixture; its photos' CAM records)
 
 TIME_SCALE = 10.0
 BOX = [(20.0, -2.0), (24.0, -2.0), (24.0, 2.0), (20.0, 2.0)]  # a 4 x 4 x 5 m hut, a tree beside the way to it
@@ -175,24 +175,9 @@ def test_the_recording_paints_the_coverage_photo_by_photo_and_ends_with_the_judg
     report.json's coverage says); one frustum per photo taken, at its position."""
     from mission.analysis.recording import write_recording
     from mission.cli.analyze import analyze_and_report
-    from mission.flown import COLUMNS
-    from synthetic_logs import BOOT_S, keyframes, sample
 
-    sc, doc, path_enu, plan = hall
-    run = tmp_path / "run"
-    run.mkdir()
-    (run / "plan.json").write_text(plan.read_text())
-    flown_log(run, hall, name="00000001.BIN", drop=(3,))
-    frames = keyframes(path_enu)
-    t0 = BOOT_S + 0.95
-    boot = np.arange(t0, frames[-1, 0] + 0.5, 0.1)
-    x = sample(frames, boot)
-    lat, lon, alt = sc.frame.to_geodetic(x[:, 0], x[:, 1], x[:, 2])
-    rows = [",".join(COLUMNS)] + [f"{a - t0:.3f},{b:.8f},{c:.8f},{d:.3f},{e[0]:.3f},{e[1]:.3f},{d:.3f},0,0,0,3,,,,,,"
-                                  for a, b, c, d, e in zip(boot, lat, lon, alt, x)]
-    (run / "flown.csv").write_text("\n".join(rows) + "\n")
-    (run / "run.json").write_text(json.dumps({"sitl": {"files": {"dataflash_log": "00000001.BIN"}},
-                                              "flight": {"t0_boot_ms": int(round(t0 * 1000))}}))
+    sc, doc = hall[:2]
+    run = flown_run(tmp_path, hall)
     a = analyze_and_report(run)
     j = a.inspection
     assert len(j.photos) == len(doc["inspection"]["photos"]) - 1
