@@ -490,7 +490,6 @@ UNSEEN_MIN_SHARE = 0.002
 UNSEEN_YAW_DEG = 30.0
 UNSEEN_SAY_SHARE = 0.05
 BOUND_SLACK = 1.0  # the cheap bound's slack over the judgement's GSD limit (_unseen_bound)
-GIMBAL_UP_DEG = 20.0  # the simulated gimbal's MNT_ANGMAX_TIL (sitl/gimbal.py): the most a photo may pitch up
 
 
 def _fill_note(scan: Scan, kept: int) -> str:
@@ -672,7 +671,7 @@ def _unseen_rows(planning: Scenario, rows_z: np.ndarray):
         yield float(z), float(rows[np.argmin(np.abs(rows - z))])
 
 
-def _aim(aim: float, z: float, dist: float, up: float = GIMBAL_UP_DEG) -> float:
+def _aim(aim: float, z: float, dist: float, up: float) -> float:
     """The pitch (whole degrees, at most ``up`` up: the spacing's up_deg) towards a row at ``aim`` from ``z``,
     ``dist`` away."""
     return float(round(min(math.floor(up), max(-90.0, math.degrees(math.atan2(aim - z, dist))))))
