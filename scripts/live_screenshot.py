@@ -30,46 +30,31 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from fakevehicle import FakeVehicle  # noqa: E402
 from mission_plans import AROUND, HOME, write_plan  # noqa: E402
 from rerun_sink import _listening, url  # noqa: E402
-from screenshots import _free_display, _stop, missing_tools, press  # noqa: E402
+from screenshots import live_viewer, missing_tools, press  # noqa: E402
 
-from mission.analysis.viewer import viewer_executable  # noqa: E402
 from mission.cli import main as cli  # noqa: E402
 
 
 def shoot(out: Path, port: int, time_scale: float, warmup: float, at: list[float], clicks: dict | None = None,
           size: str = "1920x1080") -> list[Path]:
-    n = _free_display()
-    display = f":{n}"
-    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", f"{size}x24", "-extension", "Composite", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    viewer = vehicle = None
+    vehicle = None
     shots: list[Path] = []
-    try:
-        while not Path(f"/tmp/.X11-unix/X{n}").exists():
-            time.sleep(0.1)
-        env = {**os.environ, "DISPLAY": display, "WGPU_BACKEND": "vulkan"}
-        env.pop("WAYLAND_DISPLAY", None)
-        subprocess.run(["xdotool", "mousemove", "0", "0"], env=env, timeout=10, check=False)
-        log = open(out.parent / f"{out.stem}-viewer.log", "w")
-        viewer = subprocess.Popen([viewer_executable(), "--port", str(port), "--hide-welcome-screen", "--window-size", size],
-                                  env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-        while not _listening(port):
-            time.sleep(0.1)
-        time.sleep(warmup)  # software Vulkan: the first frame takes 10-30 s
-        vehicle = FakeVehicle(home=HOME, time_scale=time_scale).start()
-        grabs = threading.Thread(target=_grab, args=(vehicle, display, out, at, shots, clicks or {}), daemon=True)
-        grabs.start()
-        with tempfile.TemporaryDirectory(prefix="live-shot-") as work:  # the CLI in the main thread: it handles signals
-            plan = write_plan(Path(work) / "in", AROUND)
-            cli(["--connect", vehicle.url, "--plan", str(plan), "--out", str(Path(work) / "run"), "--no-progress", "--yes",
-                 "--live", url(port)])
-        grabs.join(60)
-    finally:
-        if vehicle is not None:
-            vehicle.stop()
-        if viewer is not None:
-            _stop(viewer)
-        _stop(xvfb)
+    with live_viewer(out, port, size) as display:
+        try:
+            while not _listening(port):
+                time.sleep(0.1)
+            time.sleep(warmup)  # software Vulkan: the first frame takes 10-30 s
+            vehicle = FakeVehicle(home=HOME, time_scale=time_scale).start()
+            grabs = threading.Thread(target=_grab, args=(vehicle, display, out, at, shots, clicks or {}), daemon=True)
+            grabs.start()
+            with tempfile.TemporaryDirectory(prefix="live-shot-") as work:  # the CLI in the main thread: it handles signals
+                plan = write_plan(Path(work) / "in", AROUND)
+                cli(["--connect", vehicle.url, "--plan", str(plan), "--out", str(Path(work) / "run"), "--no-progress",
+                     "--yes", "--live", url(port)])
+            grabs.join(60)
+        finally:
+            if vehicle is not None:
+                vehicle.stop()
     return shots
 
 

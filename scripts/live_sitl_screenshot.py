@@ -29,9 +29,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from screenshots import _free_display, _stop, missing_tools  # noqa: E402
+from screenshots import live_viewer, missing_tools  # noqa: E402
 
-from mission.analysis.viewer import viewer_executable  # noqa: E402
 from sitl.slots import claim_instances, claim_port  # noqa: E402
 
 STARTED = "mission started:"  # the line the command prints as the vehicle takes off (mission.vehicle.fly), not "before the mission started"
@@ -47,45 +46,34 @@ def shoot(out: Path, args: list[str], at: list[float], warmup: float, size: str 
         instance_claim = claim_instances(1, range(1, 64))
         assert instance_claim is not None, "no SITL instance free"
         args = [*args, "--instance", str(instance_claim.values[0])]
-    n = _free_display()
-    display = f":{n}"
-    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", f"{size}x24", "-extension", "Composite", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    viewer = cli = None
+    cli = None
     shots: list[Path] = []
     try:
-        while not Path(f"/tmp/.X11-unix/X{n}").exists():
-            time.sleep(0.1)
-        env = {**os.environ, "DISPLAY": display, "WGPU_BACKEND": "vulkan"}
-        env.pop("WAYLAND_DISPLAY", None)
-        subprocess.run(["xdotool", "mousemove", "0", "0"], env=env, timeout=10, check=False)
-        log = open(out.parent / f"{out.stem}-viewer.log", "w")
-        viewer = subprocess.Popen([viewer_executable(), "--port", str(port), "--hide-welcome-screen", "--window-size", size],
-                                  env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-        time.sleep(warmup)  # software Vulkan: the first frame takes 10-30 s
-        command = [*(["nice", "-n", str(nice)] if nice else []), sys.executable, "-m", "mission.cli", *args,
-                   "--live", f"rerun+http://127.0.0.1:{port}/proxy"]
-        print(" ".join(command), flush=True)
-        cli_env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-        cli = subprocess.Popen(command, cwd=ROOT, env=cli_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        started = threading.Event()
-        grabs = threading.Thread(target=_grab, args=(started, display, out, at, shots, scroll), daemon=True)
-        grabs.start()
-        with open(out.parent / f"{out.stem}-cli.log", "w") as cli_log:
-            for line in cli.stdout:
-                cli_log.write(line)
-                cli_log.flush()
-                if STARTED in line:
-                    started.set()
-        code = cli.wait()
-        grabs.join(5)
+        with live_viewer(out, port, size) as display:
+            try:
+                time.sleep(warmup)  # software Vulkan: the first frame takes 10-30 s
+                command = [*(["nice", "-n", str(nice)] if nice else []), sys.executable, "-m", "mission.cli", *args,
+                           "--live", f"rerun+http://127.0.0.1:{port}/proxy"]
+                print(" ".join(command), flush=True)
+                cli_env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+                cli = subprocess.Popen(command, cwd=ROOT, env=cli_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                       text=True)
+                started = threading.Event()
+                grabs = threading.Thread(target=_grab, args=(started, display, out, at, shots, scroll), daemon=True)
+                grabs.start()
+                with open(out.parent / f"{out.stem}-cli.log", "w") as cli_log:
+                    for line in cli.stdout:
+                        cli_log.write(line)
+                        cli_log.flush()
+                        if STARTED in line:
+                            started.set()
+                code = cli.wait()
+                grabs.join(5)
+            finally:
+                if cli is not None and cli.poll() is None:
+                    cli.terminate()
+                    cli.wait(30)
     finally:
-        if cli is not None and cli.poll() is None:
-            cli.terminate()
-            cli.wait(30)
-        if viewer is not None:
-            _stop(viewer)
-        _stop(xvfb)
         port_claim.release()
         if instance_claim is not None:
             instance_claim.release()

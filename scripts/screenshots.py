@@ -16,6 +16,7 @@ one line when a tool is missing.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shutil
 import subprocess
@@ -55,6 +56,32 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.kill()
             proc.wait(timeout=10)
 
+
+
+@contextlib.contextmanager
+def live_viewer(out: Path, port: int, size: str):
+    """A headless X display (Xvfb, ``size``) with a rerun viewer on it listening on ``port`` for a live stream (its
+    log beside ``out``, OUT's stem-viewer.log); yields the display's name, both stopped after. For the screenshots of
+    a live flight (scripts/live_screenshot.py, scripts/live_sitl_screenshot.py)."""
+    n = _free_display()
+    display = f":{n}"
+    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", f"{size}x24", "-extension", "Composite", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    viewer = None
+    try:
+        while not Path(f"/tmp/.X11-unix/X{n}").exists():
+            time.sleep(0.1)
+        env = {**os.environ, "DISPLAY": display, "WGPU_BACKEND": "vulkan"}
+        env.pop("WAYLAND_DISPLAY", None)
+        subprocess.run(["xdotool", "mousemove", "0", "0"], env=env, timeout=10, check=False)
+        log = open(out.parent / f"{out.stem}-viewer.log", "w")
+        viewer = subprocess.Popen([viewer_executable(), "--port", str(port), "--hide-welcome-screen", "--window-size", size],
+                                  env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        yield display
+    finally:
+        if viewer is not None:
+            _stop(viewer)
+        _stop(xvfb)
 
 def press(env: dict, x: int, y: int) -> None:
     """A slow press at x, y with a nudge while held: at the one or two frames a second of software rendering, a
