@@ -19,6 +19,13 @@ class UsageError(Exception):
     """Bad input or a missing prerequisite: printed as one line, exit code 2."""
 
 
+def check_gimbal_args(args) -> None:
+    """--sitl-gimbal mavlink: only with --sitl (the flight checks it, and the command line before an inspection is
+    planned, which --plan-only never flies)."""
+    if getattr(args, "sitl_gimbal", None) == "mavlink" and not args.sitl:
+        raise UsageError("--sitl-gimbal mavlink: only with --sitl (it is SITL's simulated gimbal)")
+
+
 def die(message: str, code: int = EXIT_USAGE) -> int:
     print(f"plan-and-fly: {message}", file=sys.stderr)
     return code

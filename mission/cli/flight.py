@@ -30,8 +30,8 @@ from ..vehicle.recorder import Recorder
 from ..vehicle.safety import (SafetyError, check_home, check_plan, check_rtl, check_takeoff, confirm_async,
                               cornering, failsafe_returns, flight_summary, path_length, rtl_altitude)
 from ..vehicle.upload import UploadError, upload_verified
-from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError, die, plan_figure_of, plan_from_args,
-                     run_dir_for, say, write_mission_files, write_plan_files)
+from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError, check_gimbal_args, die, plan_figure_of,
+                     plan_from_args, run_dir_for, say, write_mission_files, write_plan_files)
 from .rundir import RunRecord
 
 READY_TIMEOUT_S = 120.0
@@ -132,11 +132,6 @@ def _check_args(args) -> None:
             raise UsageError(str(exc)) from None
     check_gimbal_args(args)
 
-
-def check_gimbal_args(args) -> None:
-    """--sitl-gimbal mavlink: only with --sitl."""
-    if getattr(args, "sitl_gimbal", None) == "mavlink" and not args.sitl:
-        raise UsageError("--sitl-gimbal mavlink: only with --sitl (it is SITL's simulated gimbal)")
 
 
 def _claim_gimbal_instance(args):

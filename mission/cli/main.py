@@ -31,8 +31,8 @@ from mstlbo.cost.problem import COLLISION_MODELS
 from mstlbo.world.scenario import ScenarioError, load_scenario
 
 from ..items import DEFAULT_END, DEFAULT_SPEED_M_S, END_ACTIONS, build_mission
-from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UsageError, die, plan_from_args, run_dir_for, stdout_to_devnull,
-                     write_plan_files)
+from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UsageError, check_gimbal_args, die, plan_from_args, run_dir_for,
+                     stdout_to_devnull, write_plan_files)
 
 # The subcommands, each with the one line `plan-and-fly --help` gives it (each has its own --help).
 SUBCOMMANDS = {
@@ -186,8 +186,7 @@ def run_main(argv) -> int:
         raise UsageError("--plan and --scenario together: a plan.json carries its own scenario, which would be flown")
     from .inspection import asked, inspect_only
 
-    if getattr(args, "sitl_gimbal", None) == "mavlink" and not args.sitl:  # the flight's own check is not reached
-        raise UsageError("--sitl-gimbal mavlink: only with --sitl (it is SITL's simulated gimbal)")
+    check_gimbal_args(args)  # here too: --plan-only never reaches the flight's own check
     if asked(args):  # a structure scan (mstlbo.inspection): planned, then flown unless --plan-only
         if args.plan:
             raise UsageError("--plan with an inspection's flags (--inspect, --camera, --gsd, ... or the scenario's 'inspect' "
