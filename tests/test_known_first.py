@@ -100,20 +100,34 @@ def test_the_corridor_tightened_first_gives_the_optimum_and_the_best_known_path_
                                                                                                   start, goal):
     """A town's corridor (flights whose ellipse cuts the town: the bound is finite) with the bound tightened first and
     without (KNOWN_FIRST_WEIGHTS empty): the same reference optimum (length, exactness), the same best feasible path
-    known; and tightened, below the corridor's bound."""
+    known; and tightened, below the corridor's bound (as the branch and bound left it: best_known may tighten it
+    further, _tightened_at_best_known)."""
     sc = _town(n, seed, start, goal)
     out = []
     for weights in (om.KNOWN_FIRST_WEIGHTS, ()):
         monkeypatch.setattr(om, "_SEARCHES", {})
         monkeypatch.setattr(corridor, "_CORRIDORS", {})
         monkeypatch.setattr(om, "KNOWN_FIRST_WEIGHTS", weights)
+        seen = _tightened_at_best_known(monkeypatch)
         lane = corridor.corridor(sc)
-        out.append((lane, om.tightened(lane.reference, bound=lane.bound)))
+        out.append((lane, seen[-1]))
     (a, tight), (b, none) = out
     assert none is None and tight is not None and tight < a.bound and a.bound == b.bound
     assert a.optimum.length == pytest.approx(b.optimum.length, abs=1e-9) and a.optimum.exact == b.optimum.exact
     assert a.known.length == pytest.approx(b.known.length, abs=1e-9) and a.known.length <= tight
     assert a.optimum.upper == pytest.approx(b.optimum.upper, abs=1e-9)
+
+
+def _tightened_at_best_known(monkeypatch) -> list:
+    """What om.tightened said of the scene each time corridor.best_known was called, at its start."""
+    seen, real = [], corridor.best_known
+
+    def best_known(scene, opt, bound):
+        seen.append(om.tightened(scene, bound=bound))
+        return real(scene, opt, bound)
+
+    monkeypatch.setattr(corridor, "best_known", best_known)
+    return seen
 
 
 def test_where_the_best_known_path_is_longer_than_the_tightened_bound_the_corridor_searches_within_its_own(monkeypatch):
@@ -138,7 +152,40 @@ def test_where_the_best_known_path_is_longer_than_the_tightened_bound_the_corrid
     real_forget = om.forget_tightened
     monkeypatch.setattr(om, "_tighten_first", too_tight)
     monkeypatch.setattr(om, "forget_tightened", lambda: (forgotten.append(len(om._SEARCHES)), real_forget()))
+    seen = _tightened_at_best_known(monkeypatch)
     lane = corridor.corridor(sc)
-    assert len(forgotten) == 1 and om.tightened(lane.reference, bound=lane.bound) is None and lane.bound == loose.bound
+    assert len(forgotten) == 1 and len(seen) == 2 and seen[-1] is None and lane.bound == loose.bound
     assert lane.optimum.length == pytest.approx(loose.optimum.length, abs=1e-9)
     assert lane.known.length == pytest.approx(loose.known.length, abs=1e-9)
+
+
+@pytest.mark.parametrize("seed, goal", [(4525, (8, 6)), (4525, (7, 2)), (4526, (8, 6)), (4532, (8, 6))])
+def test_the_path_round_every_obstacle_is_searched_only_for_one_shorter_than_the_best_known(monkeypatch, seed, goal):
+    """Where best_known searches the path round every obstacle after the branch and bound (SEARCH_ALL_BELOW), it looks
+    only for one shorter than the best path known (the shared search tightened to its length): the same best known
+    path as the search without that bound (here it is the path round every obstacle, 4525, or another, 4526 and
+    4532), found testing fewer tangents; the round-every-obstacle answer where it is shorter, else none. Towns of 400
+    obstacles with seeds used nowhere else (4525, 4526, 4532)."""
+    sc = _town(400, seed, (0, 0), goal)
+    out = []
+    for bounded in (True, False):
+        monkeypatch.setattr(om, "_SEARCHES", {})
+        monkeypatch.setattr(corridor, "_CORRIDORS", {})
+        tightened_to = []
+        real = om.tighten_shared if bounded else (lambda *args: None)
+        monkeypatch.setattr(om, "tighten_shared", lambda s, b, length, *rest: (tightened_to.append(length), real(s, b, length, *rest)))
+        lane = corridor.corridor(sc)
+        graph = om._entry(lane.reference, "auto", lane.bound)[0].__self__
+        out.append((lane, graph, tightened_to, om.searched(lane.reference, bound=lane.bound)[-math.inf], graph.bound))
+    (a, ga, ta, inf_a, bound_a), (b, gb, tb, inf_b, _) = out
+    # The bound: the best path known before that search (the path found then may be shorter still).
+    assert len(ta) == len(tb) == 1 and bound_a == ta[0]
+    assert a.known.length * (1 + 1e-9) <= ta[0] * (1 + 1e-12)
+    assert (a.known.level == -math.inf) == (a.known.length * (1 + 1e-9) < ta[0] * (1 - 1e-12))
+    assert a.known.length == b.known.length and a.known.level == b.known.level
+    np.testing.assert_array_equal(a.known.points, b.known.points)
+    assert ga.counts[2] <= gb.counts[2] and ga.counts[4] < gb.counts[4]  # circles expanded, tangents tested
+    if inf_b[0] < ta[0]:
+        assert inf_a[0] == inf_b[0]
+    else:
+        assert isinstance(inf_a, ValueError)

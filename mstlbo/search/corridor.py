@@ -278,8 +278,8 @@ def _corridor(planning) -> Corridor:
         opt, scene, bound = reference_optimum(planning)
     except ValueError:
         opt, scene, bound = None, planning, math.inf
+    tight = tightened(scene, bound=bound)  # (before best_known, which may tighten it further)
     known = best_known(scene, opt, bound)
-    tight = tightened(scene, bound=bound)
     if tight is not None and (known is None or known.length > tight):
         # The best path known is longer than the one the bound was tightened to (whose length, climbing over what it
         # crosses, was not among the levels' own): searched again within the corridor's bounds themselves, as before.
@@ -309,9 +309,10 @@ def best_known(scene, opt, bound: float):
     """The shortest feasible path known (mstlbo.search.known.known_path) over every 2D path the reference searched
     on ``scene`` (each level's, climbing over what it crosses), those no longer than ``bound`` (the others
     may cross what was cut); the path round every obstacle searched too where it could be shorter
-    (SEARCH_ALL_BELOW). None where there is none."""
+    (SEARCH_ALL_BELOW), only for one shorter than the best known (the shared search's bound tightened to it
+    for good). None where there is none."""
     from .known import known_path
-    from .optimum import shortest_round
+    from .optimum import shortest_round, tighten_shared
 
     if opt is None:
         return None
@@ -335,6 +336,11 @@ def best_known(scene, opt, bound: float):
         dz = float(scene.goal[2] - scene.start[2])
         floor = math.hypot(answers[min(answers)][0], dz)
         if best is None or floor < best.length * (1.0 - SEARCH_ALL_BELOW):
+            if best is not None:
+                # Only a path shorter than the best known can take its place, and its 2D length is shorter still:
+                # the search stops there (it expands the circles of no path longer; on an unseen 10,000-obstacle
+                # town's corner to corner, seed 3391, 2.8 -> 1.8 s).
+                tighten_shared(scene, bound, best.length * (1.0 + 1e-9))
             try:
                 consider(-math.inf, *shortest_round(scene, "all", bound=bound))
             except ValueError:

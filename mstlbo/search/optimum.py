@@ -472,6 +472,16 @@ def _tighten_first(scenario: Scenario, method: str, bound: float, top_level: flo
         graph.tighten((u + max(length - chords, 0.0)) * (1.0 + 1e-9))
 
 
+def tighten_shared(scenario: Scenario, bound: float, length: float, method: str = "auto") -> None:
+    """From now on the shared indexed search of (scenario, method, bound) looks only for paths no longer than
+    ``length`` (Levels.tighten), where there is one: a feasible path that long is known, so no longer one is of use
+    (the reasoning of _tighten_first)."""
+    entry = _entry(scenario, method, bound)
+    graph = None if entry is None else getattr(entry[0], "__self__", None)
+    if graph is not None:
+        graph.tighten(length)
+
+
 def tightened(scenario: Scenario, method: str = "auto", bound: float = math.inf) -> float | None:
     """The bound the shared search for (scenario, method, bound) was tightened to (_tighten_first), or None where
     it was not: a level it found no path at was then none shorter than a feasible path known."""
