@@ -128,3 +128,42 @@ def test_the_reference_computed_beside_the_polish_is_the_one_computed_after_it()
     assert out["forks"] == [6, 3, 4, 3]  # the 2 polishes and the reference beside them; then the failing one
     assert out["same"] and out["there"]
     assert out["raised"] == "no collision-free path: the test's"
+
+
+# In a fresh interpreter, as above: an Alongside not waited for (a map's plan.json scenario), offered to the exploring
+# runs' workers, where a single polish runs alone; the plan the same as without it.
+OFFERED_EARLY = """
+import json
+import numpy as np
+from mstlbo.optimise import restarts
+from mstlbo.optimise.algorithms import ALGORITHMS
+from mstlbo.cost.problem import PathProblem
+from mstlbo.world.generate import random_mixed_scenario_dict
+from mstlbo.world.scenario import scenario_from_dict
+
+forks = []
+real = restarts._forked_map
+restarts._forked_map = lambda fn, jobs, workers: forks.append(len(jobs)) or real(fn, jobs, workers)
+problem = PathProblem(scenario_from_dict(random_mixed_scenario_dict(5), "mixed"))
+out = {}
+for name in ("beside", "none"):
+    beside = restarts.Alongside(lambda: "encoded", wait=False) if name == "beside" else None
+    r = restarts.explore_then_polish(ALGORITHMS["mstlbo"], problem, 3000, 7, runs=3, polish=0.3, polish_top=1, workers=2,
+                                     alongside=beside)
+    out[name] = {"x": r.x.tolist(), "cost": r.cost, "fes": r.fes, "forks": forks[:],
+                 "computed": beside is not None and beside.computed() and beside.value() == "encoded"}
+    forks.clear()
+print(json.dumps(out))
+"""
+
+
+def test_an_alongside_not_waited_for_is_offered_to_the_exploring_runs_too():
+    """Where the polish is a single run (a map's corridor: restarts._placed_runs forks nothing for it), an Alongside not
+    waited for goes to the exploring runs' first free worker: computed beside them, and the same plan as without it."""
+    done = subprocess.run([sys.executable, "-c", OFFERED_EARLY], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out["beside"]["forks"] == [4] and out["none"]["forks"] == [3]  # 3 exploring runs (and it); the polish alone
+    assert out["beside"]["computed"]
+    assert out["beside"]["x"] == out["none"]["x"] and out["beside"]["cost"] == out["none"]["cost"]
+    assert out["beside"]["fes"] == out["none"]["fes"]

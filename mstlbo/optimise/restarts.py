@@ -56,11 +56,12 @@ GIVE_UP_SHARE = 0.5
 
 
 def _independent_runs(algorithm, problem, max_fes, seed, runs, progress, routes, options, workers=1,
-                      give_up: float | None = None, random_runs: bool = True) -> list[OptimizeResult]:
+                      give_up: float | None = None, random_runs: bool = True,
+                      alongside: Alongside | None = None) -> list[OptimizeResult]:
     """The ``runs`` runs of with_restarts (its callers check ``runs``), each with its history placed;
     ``give_up``: the runs from random paths stop after that share of theirs without a penalty-free path
     (budget.Evaluator); ``random_runs`` False: only the runs started from ``routes`` run (the others' shares
-    are not spent)."""
+    are not spent); ``alongside``: _placed_runs'."""
     jobs = []
     for j, share in enumerate(budget_shares(max_fes, runs)):
         opts = options
@@ -72,7 +73,7 @@ def _independent_runs(algorithm, problem, max_fes, seed, runs, progress, routes,
         elif give_up is not None:
             opts = {**options, "give_up": give_up}
         jobs.append((problem, share, None if seed is None else [seed, j], opts))
-    return _placed_runs(algorithm, jobs, 0, 0, float("inf"), progress, max_fes, workers)
+    return _placed_runs(algorithm, jobs, 0, 0, float("inf"), progress, max_fes, workers, alongside)
 
 
 class Alongside:
@@ -112,7 +113,7 @@ def _placed_runs(algorithm, jobs, offset: int, iterations: int, best: float, pro
     """The runs ``jobs`` ((problem, max_fes, seed, options) each) one after another, each placed after
     the ones before it in the budget (from ``offset`` evaluations and ``iterations`` iterations, the
     best so far ``best``); ``workers`` of them at once where side_by_side can (the same results), and
-    then ``alongside`` too, by the first worker free."""
+    then ``alongside`` too, by the first worker free (where no worker has computed it yet)."""
     results = []
     forked = side_by_side(workers, len(jobs))
 
@@ -129,7 +130,8 @@ def _placed_runs(algorithm, jobs, offset: int, iterations: int, best: float, pro
         return algorithm(problem, max_fes=share, seed=seed, progress=tick, **opts)
 
     if forked:
-        tasks = [(run, *job) for job in jobs] + ([(alongside.run,)] if alongside is not None else [])
+        beside = alongside is not None and not alongside.computed()
+        tasks = [(run, *job) for job in jobs] + ([(alongside.run,)] if beside else [])
         for k, r in enumerate(_forked_map(_call, tasks, workers)):
             if k < len(jobs):
                 placed(r)
@@ -244,8 +246,12 @@ def explore_then_polish(algorithm, problem, max_fes: int, seed=None, runs: int =
                                                    for r in routes) else None
     if not random_runs and not routes:
         raise ValueError("random_runs=False needs routes to start from")
+    # An Alongside not waited for is offered to the exploring runs' first free worker too (a map's: its two runs, from
+    # the best known path and from the way round what cannot be flown over, end a second or more apart corner to
+    # corner, where its single polish runs alone, with nothing beside it); the polishes take it where it is not done.
+    early = alongside if alongside is not None and not alongside.wait else None
     explored = _independent_runs(algorithm, problem, explore_fes, seed, runs, progress, routes, options, workers, give_up,
-                                 random_runs)
+                                 random_runs, early)
     popts = {**options, **(polish_options or {})}
     n = _population(algorithm, popts)
     ranked = _ranked(explored)

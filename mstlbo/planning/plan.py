@@ -249,8 +249,9 @@ def plan_scenario(scenario: Scenario, options: PlanOptions = PlanOptions()) -> P
         # Where the runs can start from the best known path, the map cut to the ellipse of its length; else the whole.
         follows = corridor.follows(lane, planning.n_waypoints)
         # plan.json's scenario (a town's 2.3 MB of indented JSON, 0.1-0.2 s) encoded by the first worker free beside the
-        # polishes, where they run side by side (corner to corner across a town one outlasts the other by a second or
-        # more), and taken only where it is done when they are (a short flight's polishes end about together).
+        # exploring runs or the polishes, where they run side by side (corner to corner across a town one exploring run
+        # outlasts the other by a second or more; its single polish runs alone), and taken only where it is done when
+        # they are (a short flight's runs end about together).
         encoded = Alongside(lambda: scenario_json(scenario), wait=False)
         problem, result = optimise(corridor.with_waypoints(lane.planning if follows else planning, planning.n_waypoints),
                                    o.algorithm, o.seed, o.max_fes, o.collision, progress=o.progress, restarts=o.restarts,
