@@ -487,6 +487,7 @@ def _horizon(ox, oy, shrink, dx, dy, dr, tri, tri_in, tri_rho, margin, far, grid
     cj, _ = _cell_range(oy, oy, g0y, cs, ny)
     rings = int(reach / cs) + 1
     w = TWO_PI / BINS
+    open_bin = 0
     for ring in range(rings + 1):
         for ix in range(ci - ring, ci + ring + 1):
             if ix < 0 or ix >= nx:
@@ -517,7 +518,15 @@ def _horizon(ox, oy, shrink, dx, dy, dr, tri, tri_in, tri_rho, margin, far, grid
                         _occlude_disk(far, ox, oy, dx[k], dy[k], dr[k], shrink)
                     else:
                         _occlude_triangle(far, ox, oy, tri, tri_in, tri_rho, k - n_disk, depth)
-        if far.max() <= ring * cs:
+        # Every bin closed within this ring? (far.max() <= ring * cs, found the sooner from the bin that was open last
+        # time: the bins only close, and one open then is likely open still. far.max() over the 1,024 bins each ring
+        # was 2.5 % of a town's search.)
+        limit = ring * cs
+        for i in range(BINS):
+            if far[(open_bin + i) % BINS] > limit:
+                open_bin = (open_bin + i) % BINS
+                break
+        else:
             break
 
 
@@ -525,6 +534,39 @@ def _horizon(ox, oy, shrink, dx, dy, dr, tri, tri_in, tri_rho, margin, far, grid
 # ---------------------------------------------------------------- the search
 
 BLOCK = 32  # consecutive circles whose tangents an expansion passes over together where the bound rules out all of them
+
+
+def _spatial_order(ccx, ccy, cell) -> np.ndarray:
+    """The circles' numbers along a Z-order curve over cells of ``cell`` metres (the grid's): BLOCK consecutive ones
+    lie near each other, so that a block's box is small and is often hidden whole behind a building (_block_hidden).
+    In the circles' own order (the trees, then the footprints' corners) a block's box spans a street or a town."""
+    ix = np.floor((ccx - ccx.min()) / cell).astype(np.int64)
+    iy = np.floor((ccy - ccy.min()) / cell).astype(np.int64)
+    key = np.zeros(len(ccx), np.int64)
+    for b in range(21):  # the bits interleaved (2 x 21 bits: cells of a grid 2 million wide)
+        key |= ((ix >> b) & 1) << (2 * b) | ((iy >> b) & 1) << (2 * b + 1)
+    return np.argsort(key, kind="stable").astype(np.int64)
+
+
+@_jit_leaf
+def _block_hidden(cx, cy, x0, y0, x1, y1, near, coarse) -> bool:
+    """Whether every circle whose centre lies in the box (x0, y0)-(x1, y1), ``near`` or more from (cx, cy), is hidden by
+    the coarse horizon (_expand's ``coarse``) as its own test would find it: both horizons are nearer than ``near``
+    over every sector the box spans as seen from the centre. Not where the
+    centre is in the box or the box spans the bearing 0 (its sectors wrap round)."""
+    if near <= 0.0 or (x1 > cx and y0 <= cy <= y1):
+        return False
+    p_lo, p_hi = 4.0, 0.0
+    for x, y in ((x0, y0), (x1, y0), (x0, y1), (x1, y1)):
+        p = _diamond(x - cx, y - cy)
+        p_lo, p_hi = min(p_lo, p), max(p_hi, p)
+    lo = min(int(p_lo * (SECTORS / 4.0)), SECTORS - 1)
+    hi = min(int(p_hi * (SECTORS / 4.0)), SECTORS - 1)
+    limit = near * (1.0 - 1e-9)  # (a circle's own distance, rounded, may be below the box's)
+    for j in range(lo, hi + 1):
+        if max(coarse[0, j], coarse[1, j]) >= limit:
+            return False
+    return True
 
 
 def _blocks(ccx, ccy, ccr, sdist, gdist) -> np.ndarray:
@@ -641,8 +683,8 @@ def _own_blocked(px, py, e_prev, e_next, ex0, ey0, ex1, ey1, eceil, margin, cap)
 
 @_jit
 def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid,
-            tri, tri_in, tri_rho, ostart, oitems, obound, top_cap, stamp, bound, sdist, gdist, own_prev, own_next, blocks, far_small,
-            far_big, floor, coarse, sectors):
+            tri, tri_in, tri_rho, ostart, oitems, obound, top_cap, stamp, bound, sdist, gdist, own_prev, own_next, blocks, order,
+            far_small, far_big, floor, coarse, sectors, r_max):
     """Every edge of circle c, for every level: its tangents to each circle not expanded yet (the
     others made theirs with c) and the arcs between angularly consecutive tangent points of c, each
     with its level; those whose level is at or above ``top_cap`` or the ceiling of one of their
@@ -651,17 +693,19 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
     least min(|s c| + |d g|, |s d| + |c g|) + |c d| - 2 (r_c + r_d) long (``sdist``, ``gdist``: each
     circle's centre's distance to start and goal). ``own_prev``/``own_next``: a building corner's circle's
     two footprint edges (-1: not a corner's), which rule out most of its tangent points in two distances
-    (_own_blocked) before a point's whole cell is tested. ``blocks``: per BLOCK consecutive circles, their
-    centres' bounding box and the least |s d| - 2 r_d and |d g| - 2 r_d (_blocks), so that a block none of whose
-    circles the bound lets through is passed over whole: the bound above, with |c d| at least the distance
-    from c to the box, is no more than any of its circles' own. ``floor``: where the search expanding c is exact A* at
+    (_own_blocked) before a point's whole cell is tested. ``blocks``: per BLOCK circles consecutive in ``order``
+    (_spatial_order: near each other), their centres' bounding box and the least |s d| - 2 r_d and |d g| - 2 r_d
+    (_blocks), so that a block none of whose circles the bound lets through is passed over whole: the bound above,
+    with |c d| at least the distance from c to the box, is no more than any of its circles' own; and so is a block
+    that the horizon hides whole (_block_hidden). The tangents kept are put in the graph in the order of their
+    circles' numbers, as the loop over the circles in that order put them before. ``floor``: where the search expanding c is exact A* at
     the graph's top level, the distance plus heuristic of the node of c it popped (a little less, for rounding; else
     -inf): a path reaches a point p of c or of a circle not expanded yet no sooner than ``floor`` - |p g| (_search),
     which bounds it more tightly than |s p| once the search has detoured. ``coarse`` (2, SECTORS): filled here, per
     sector of the bearings (_diamond), the farthest of ``far_small``'s and ``far_big``'s horizons over the bins
     ``sectors`` gives it (its own and its neighbours', with a bin to spare), so that most circles hidden behind
     the horizon are passed over without the arc tangent of their bearing (the same ones: where a sector's horizon
-    does not hide a circle, its bin's is tested)."""
+    does not hide a circle, its bin's is tested). ``r_max``: the largest of ``ccr`` (_search's, once a search)."""
     n_circ = len(ccr)
     K = n_circ - 2
     counts = state[14]
@@ -672,7 +716,6 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
     g0x, g0y, cs, gnx, gny, gstart, gitems, gpstart, gpitems = grid
     counts[2] += 1
     small = max(margin, 0.0)  # corner circles, start and goal
-    r_max = ccr.max()
     # Tangents from c to every circle not expanded yet, but for those hidden behind an obstacle that
     # cannot be overflown, for every tangent (two horizons: circles as small as the margin's, and the rest).
     _horizon(ccx[c], ccy[c], max(ccr[c], small) + TOLERANCE, dx, dy, dr, tri, tri_in, tri_rho, margin, far_small, grid,
@@ -693,12 +736,15 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
     kept_f = np.empty((256, 11))
     kept_d = np.empty(256, np.int64)
     for blk in range(len(blocks)):
+        qx, qy = min(max(cx0, blocks[blk, 0]), blocks[blk, 2]), min(max(cy0, blocks[blk, 1]), blocks[blk, 3])
+        near = math.hypot(cx0 - qx, cy0 - qy)
         if bound < np.inf:
-            qx, qy = min(max(cx0, blocks[blk, 0]), blocks[blk, 2]), min(max(cy0, blocks[blk, 1]), blocks[blk, 3])
-            if (min(s_c + blocks[blk, 5], gdist[c] + blocks[blk, 4]) + math.hypot(cx0 - qx, cy0 - qy) - 2.0 * ccr[c]
-                    > bound + slack):
+            if min(s_c + blocks[blk, 5], gdist[c] + blocks[blk, 4]) + near - 2.0 * ccr[c] > bound + slack:
                 continue
-        for d in range(blk * BLOCK, min((blk + 1) * BLOCK, n_circ)):
+        if _block_hidden(cx0, cy0, blocks[blk, 0], blocks[blk, 1], blocks[blk, 2], blocks[blk, 3], near, coarse):
+            continue
+        for i in range(blk * BLOCK, min((blk + 1) * BLOCK, n_circ)):
+            d = order[i]
             if d == c or expanded[d]:
                 continue
             bx0, by0 = ccx[d] - ccx[c], ccy[d] - ccy[c]
@@ -773,6 +819,10 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
                     kept_f[kept, 8], kept_f[kept, 9], kept_f[kept, 10] = la, lb, level
                     kept_d[kept] = d
                     kept += 1
+    if kept > 1:  # in the order of the circles' numbers (stable: each circle's tangents in the order tested)
+        by = np.argsort(kept_d[:kept], kind="mergesort")
+        kept_f[:kept] = kept_f[by]
+        kept_d[:kept] = kept_d[by]
     # The tangents kept, into the graph in the order found (the nodes and edges as if added one by one above: the
     # loops above leave the graph's tuple alone, which each assignment inside them cost 15 reference counts), room made
     # for all of them first, so that each is only written (a call with the graph's tuple counted its 15 arrays in and
@@ -837,8 +887,8 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
 
 @_jit
 def _search(t, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil, box, grid,
-            tri, tri_in, tri_rho, ostart, oitems, obound, top_cap, stamp, bound, sdist, gdist, own_prev, own_next, blocks, weight, most,
-            at_top):
+            tri, tri_in, tri_rho, ostart, oitems, obound, top_cap, stamp, bound, sdist, gdist, own_prev, own_next, blocks, order, weight,
+            most, at_top):
     """A* at level t (the blockers with a ceiling above t kept: the edges of level <= t among the
     circles whose ceiling is above t) over the lazily built graph ``state``, which it extends and
     returns. Circles 0..K-1, K = start (a point), K + 1 = goal. Returns (state, length, pred node,
@@ -859,6 +909,7 @@ def _search(t, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
     far_big = np.empty(BINS)
     coarse = np.empty((2, SECTORS))
     sectors = _sector_bins()
+    r_max = ccr.max()  # (once here: every expansion's horizon for the larger circles needs it)
     n = len(state[0])
     dist = np.full(n, np.inf)
     pred = np.full(n, -1, np.int64)
@@ -911,7 +962,7 @@ def _search(t, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
                 floor = f - (1e-9 * abs(f) + 1e-6)  # over the rounding of the distances summed
             state = _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1, eceil, margin, pe0, pe1, pceil,
                             box, grid, tri, tri_in, tri_rho, ostart, oitems, obound, top_cap, stamp, bound, sdist, gdist, own_prev,
-                            own_next, blocks, far_small, far_big, floor, coarse, sectors)
+                            own_next, blocks, order, far_small, far_big, floor, coarse, sectors, r_max)
             if len(state[0]) > len(dist):
                 m = len(dist)
                 dist, pred, pedge = _grow_f(dist, m, np.inf), _grow_i(pred, m), _grow_i(pedge, m)
@@ -1104,7 +1155,9 @@ class Levels:
         obound = _occluder_bounds(ostart, oitems, dx, dy, dr, tri, tri_in, grid)
         self._head = args + (tri, tri_in, tri_rho, ostart, oitems, obound, float(np.nextafter(top, np.inf)),
                              np.zeros(len(dr) + len(ex0), np.int64))
-        self._tail = (sdist, gdist, own_prev, own_next, _blocks(ccx, ccy, ccr, sdist, gdist))
+        order = _spatial_order(ccx, ccy, grid[2])
+        self._tail = (sdist, gdist, own_prev, own_next, _blocks(ccx[order], ccy[order], ccr[order], sdist[order], gdist[order]),
+                      order)
         self.bound = float(bound)
         self._top = float(top)
         self._state = _new_state(ccx, ccy, self._start_level, self._goal_level)
