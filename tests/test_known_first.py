@@ -99,7 +99,8 @@ def test_a_tightened_search_answers_every_level_as_the_loose_one_within_its_boun
 def test_the_corridor_tightened_first_gives_the_optimum_and_the_best_known_path_of_the_loose_bound(monkeypatch, n, seed,
                                                                                                   start, goal):
     """A town's corridor (flights whose ellipse cuts the town: the bound is finite) with the bound tightened first and
-    without (KNOWN_FIRST_WEIGHTS empty): the same reference optimum (length, exactness), the same best feasible path
+    after the top level (_tighten_to), and without (KNOWN_FIRST_WEIGHTS empty, _tighten_to not called): the same
+    reference optimum (length, exactness), the same best feasible path
     known; and tightened, below the corridor's bound (as the branch and bound left it: best_known may tighten it
     further, _tightened_at_best_known)."""
     sc = _town(n, seed, start, goal)
@@ -108,6 +109,8 @@ def test_the_corridor_tightened_first_gives_the_optimum_and_the_best_known_path_
         monkeypatch.setattr(om, "_SEARCHES", {})
         monkeypatch.setattr(corridor, "_CORRIDORS", {})
         monkeypatch.setattr(om, "KNOWN_FIRST_WEIGHTS", weights)
+        if not weights:
+            monkeypatch.setattr(om, "_tighten_to", lambda *args: None)
         seen = _tightened_at_best_known(monkeypatch)
         lane = corridor.corridor(sc)
         out.append((lane, seen[-1]))
@@ -116,6 +119,14 @@ def test_the_corridor_tightened_first_gives_the_optimum_and_the_best_known_path_
     assert a.optimum.length == pytest.approx(b.optimum.length, abs=1e-9) and a.optimum.exact == b.optimum.exact
     assert a.known.length == pytest.approx(b.known.length, abs=1e-9) and a.known.length <= tight
     assert a.optimum.upper == pytest.approx(b.optimum.upper, abs=1e-9)
+    # Tightened after the top level to its own path's feasible length (the branch and bound's other levels searched
+    # within it), which is below what the weighted searches had found.
+    ref, top = a.reference, om._levels(a.reference)[-1]
+    length, pieces = om.searched(ref, bound=a.bound)[top]
+    dense = om._densified(om._polyline(pieces, ref.start, ref.goal))
+    chords = float(np.hypot(*np.diff(dense[:, :2], axis=0).T).sum())
+    own = (om._upper_bound(ref, dense, *om._crossings(dense, ref, top))[0] + max(length - chords, 0.0)) * (1 + 1e-9)
+    assert tight <= own * (1 + 1e-12) and a.known.length <= tight
 
 
 def _tightened_at_best_known(monkeypatch) -> list:

@@ -182,6 +182,13 @@ def optimum(scenario: Scenario, method: str = "auto", bound: float = math.inf, k
         return math.hypot(found[known[j]][0], climb(j))
 
     visit(len(ts) - 1, (length2d, pieces))
+    if known_first and math.isfinite(bound):
+        # The top level's path, climbing over what it crosses, is a feasible path (_upper_bound): the branch and bound's
+        # other levels (here and beside, _LevelsAhead) and best_known search within its length (_tighten_first's
+        # reasoning: no longer path is of use; the top level's plateau is a candidate no longer than it).
+        top_length, _, top_dense, top_enter, top_crossed = found[len(ts) - 1]
+        if top_dense is not None:
+            _tighten_to(scenario, method, bound, top_dense, (top_enter, top_crossed), top_length)
     if levels_ahead and math.isfinite(bound) and found[len(ts) - 1][2] is not None:
         ahead = _LevelsAhead.start(search, ts, ceilings[len(ts) - 1])
     try:
@@ -463,13 +470,23 @@ def _tighten_first(scenario: Scenario, method: str, bound: float, top_level: flo
             length, pieces = graph.search(top_level, weight, most)
         except ValueError:  # none within the bound, or it gave up
             continue
-        polyline = _polyline(pieces, scenario.start, scenario.goal)
-        dense = _densified(polyline)
-        u = _upper_bound(scenario, dense, *_crossings(dense, scenario, top_level))[0]
-        # The polyline's chords are a little shorter than the arcs: the path with its arcs is at most that much
-        # longer (a horizontal length added adds at most as much to a 3D one); and a margin for rounding.
-        chords = float(np.hypot(*np.diff(dense[:, :2], axis=0).T).sum())
-        graph.tighten((u + max(length - chords, 0.0)) * (1.0 + 1e-9))
+        dense = _densified(_polyline(pieces, scenario.start, scenario.goal))
+        _tighten_to(scenario, method, bound, dense, _crossings(dense, scenario, top_level), length)
+
+
+def _tighten_to(scenario: Scenario, method: str, bound: float, dense: np.ndarray, crossings, length: float) -> None:
+    """Tighten the shared indexed search of (scenario, method, bound), where there is one, to the feasible 3D path over
+    ``dense`` (a 2D path, densified, whose length with its arcs is ``length``; ``crossings``: its _crossings at the
+    level it was searched at) that _upper_bound makes."""
+    entry = _entry(scenario, method, bound)
+    graph = None if entry is None else getattr(entry[0], "__self__", None)
+    if graph is None:
+        return
+    u = _upper_bound(scenario, dense, *crossings)[0]
+    # The polyline's chords are a little shorter than the arcs: the path with its arcs is at most that much
+    # longer (a horizontal length added adds at most as much to a 3D one); and a margin for rounding.
+    chords = float(np.hypot(*np.diff(dense[:, :2], axis=0).T).sum())
+    graph.tighten((u + max(length - chords, 0.0)) * (1.0 + 1e-9))
 
 
 def tighten_shared(scenario: Scenario, bound: float, length: float, method: str = "auto") -> None:
