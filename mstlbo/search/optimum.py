@@ -460,9 +460,8 @@ KNOWN_FIRST_SHARE = 0.05
 def _tighten_first(scenario: Scenario, method: str, bound: float, top_level: float) -> None:
     """Tighten the shared indexed search's bound (key: scenario, method, bound) to the shortest feasible path found
     by weighted searches at the top level (KNOWN_FIRST_WEIGHTS), where nothing was searched on it yet."""
-    entry = _entry(scenario, method, bound)
-    graph = None if entry is None else getattr(entry[0], "__self__", None)  # the indexed search's Levels
-    if graph is None or entry[1]:
+    graph = _indexed(scenario, method, bound)
+    if graph is None or _entry(scenario, method, bound)[1]:
         return
     most = max(int(KNOWN_FIRST_SHARE * len(graph._circles[0])), 1)
     for weight in KNOWN_FIRST_WEIGHTS:
@@ -478,8 +477,7 @@ def _tighten_to(scenario: Scenario, method: str, bound: float, dense: np.ndarray
     """Tighten the shared indexed search of (scenario, method, bound), where there is one, to the feasible 3D path over
     ``dense`` (a 2D path, densified, whose length with its arcs is ``length``; ``crossings``: its _crossings at the
     level it was searched at) that _upper_bound makes."""
-    entry = _entry(scenario, method, bound)
-    graph = None if entry is None else getattr(entry[0], "__self__", None)
+    graph = _indexed(scenario, method, bound)
     if graph is None:
         return
     u = _upper_bound(scenario, dense, *crossings)[0]
@@ -493,17 +491,21 @@ def tighten_shared(scenario: Scenario, bound: float, length: float, method: str 
     """From now on the shared indexed search of (scenario, method, bound) looks only for paths no longer than
     ``length`` (Levels.tighten), where there is one: a feasible path that long is known, so no longer one is of use
     (the reasoning of _tighten_first)."""
-    entry = _entry(scenario, method, bound)
-    graph = None if entry is None else getattr(entry[0], "__self__", None)
+    graph = _indexed(scenario, method, bound)
     if graph is not None:
         graph.tighten(length)
 
 
-def tightened(scenario: Scenario, method: str = "auto", bound: float = math.inf) -> float | None:
-    """The bound the shared search for (scenario, method, bound) was tightened to (_tighten_first), or None where
-    it was not: a level it found no path at was then none shorter than a feasible path known."""
+def _indexed(scenario: Scenario, method: str, bound: float):
+    """The shared search's Levels graph for (scenario, method, bound), where it is the indexed one; else None."""
     entry = _entry(scenario, method, bound)
-    graph = None if entry is None else getattr(entry[0], "__self__", None)
+    return None if entry is None else getattr(entry[0], "__self__", None)
+
+
+def tightened(scenario: Scenario, method: str = "auto", bound: float = math.inf) -> float | None:
+    """The bound the shared search for (scenario, method, bound) was tightened to (_tighten_first, _tighten_to,
+    tighten_shared), or None where it was not: a level it found no path at was then none shorter than a feasible path known."""
+    graph = _indexed(scenario, method, bound)
     return graph.bound if graph is not None and graph.bound < bound else None
 
 
