@@ -27,12 +27,13 @@ takes K^2 tangents each tested against K obstacles. Here:
   distance beyond which a bearing is closed (_horizon).
 * *Bounded*: paths longer than ``bound`` are not searched for: the tangents between two circles that no
   such path can use are never made (the bound on a path through both, from their centres' distances to
-  start and goal, is tested for BLOCK consecutive circles at once first: a block whose bound is above it
-  is passed over whole), and nor are the nodes beyond it. The bound may be tightened between searches
+  start and goal, is tested for BLOCK circles near each other at once first, _spatial_order: a block whose
+  bound is above it is passed over whole, and so is one the horizon hides over every sector its box spans,
+  _block_hidden), and nor are the nodes beyond it. The bound may be tightened between searches
   (Levels.tighten: the circles expanded from then on make fewer tangents, those made before stay, each a
   free one); mstlbo.search.optimum tightens it to the length of a feasible path that weighted A* finds
   first (Levels.search's ``weight``: a path at most that many times the shortest, found expanding far
-  fewer circles). An exact search at the top level bounds the way to the circle it expands, and to those not
+  fewer circles), then to the top level's own path's, then (for the path round every obstacle) the best known. An exact search at the top level bounds the way to the circle it expands, and to those not
   expanded yet, by A*'s own order too (no sooner than the popped node's distance plus heuristic, less the
   heuristic there: _search), which once the search has detoured rules out more of those tangents; and a circle's
   bearing is tested against the horizon of its sector first (_diamond, SECTORS), its arc tangent and bin only
@@ -533,7 +534,7 @@ def _horizon(ox, oy, shrink, dx, dy, dr, tri, tri_in, tri_rho, margin, far, grid
 
 # ---------------------------------------------------------------- the search
 
-BLOCK = 32  # consecutive circles whose tangents an expansion passes over together where the bound rules out all of them
+BLOCK = 32  # circles near each other whose tangents an expansion passes over together (the bound or the horizon)
 
 
 def _spatial_order(ccx, ccy, cell) -> np.ndarray:
@@ -552,8 +553,8 @@ def _spatial_order(ccx, ccy, cell) -> np.ndarray:
 def _block_hidden(cx, cy, x0, y0, x1, y1, near, coarse) -> bool:
     """Whether every circle whose centre lies in the box (x0, y0)-(x1, y1), ``near`` or more from (cx, cy), is hidden by
     the coarse horizon (_expand's ``coarse``) as its own test would find it: both horizons are nearer than ``near``
-    over every sector the box spans as seen from the centre. Not where the
-    centre is in the box or the box spans the bearing 0 (its sectors wrap round)."""
+    over every sector the box spans as seen from the centre. Not where the centre is in the box or the box spans the
+    bearing 0 (its sectors wrap round)."""
     if near <= 0.0 or (x1 > cx and y0 <= cy <= y1):
         return False
     p_lo, p_hi = 4.0, 0.0
