@@ -229,8 +229,11 @@ class _LevelsAhead:
     one where it is there or being searched, and searches itself otherwise. On the corner-to-corner flight across
     10,000 obstacles four of the six levels visited after the top one were found beside it."""
 
-    def __init__(self, pid, fd):
-        self.pid, self.fd, self.buf, self.got, self.current = pid, fd, b"", {}, None
+    def __init__(self, pid, fd, first):
+        # current: the level searched there now; the first from the fork on (its "start" may not be read yet: a branch
+        # and bound asking for it at once waits for it, as for any level being searched there, instead of searching
+        # it too).
+        self.pid, self.fd, self.buf, self.got, self.current = pid, fd, b"", {}, first
 
     @classmethod
     def start(cls, search, ts, ceil):
@@ -271,7 +274,7 @@ class _LevelsAhead:
             finally:
                 os._exit(0)
         os.close(w)
-        return cls(pid, r)
+        return cls(pid, r, wanted[0])
 
     def _read(self) -> bool:
         """Wait for what the searcher writes and read it; False once it has ended (answer() reads what is ready
