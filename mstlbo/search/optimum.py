@@ -507,7 +507,8 @@ def _indexed(scenario: Scenario, method: str, bound: float):
 
 def tightened(scenario: Scenario, method: str = "auto", bound: float = math.inf) -> float | None:
     """The bound the shared search for (scenario, method, bound) was tightened to (_tighten_first, _tighten_to,
-    tighten_shared), or None where it was not: a level it found no path at was then none shorter than a feasible path known."""
+    tighten_shared), or None where it was not: a level it found no path at was then none shorter than a feasible
+    path known."""
     graph = _indexed(scenario, method, bound)
     return graph.bound if graph is not None and graph.bound < bound else None
 

@@ -33,7 +33,8 @@ takes K^2 tangents each tested against K obstacles. Here:
   (Levels.tighten: the circles expanded from then on make fewer tangents, those made before stay, each a
   free one); mstlbo.search.optimum tightens it to the length of a feasible path that weighted A* finds
   first (Levels.search's ``weight``: a path at most that many times the shortest, found expanding far
-  fewer circles), then to the top level's own path's, then (for the path round every obstacle) the best known. An exact search at the top level bounds the way to the circle it expands, and to those not
+  fewer circles), then to the top level's own path's, then (for the path round every obstacle) the best
+  known. An exact search at the top level bounds the way to the circle it expands, and to those not
   expanded yet, by A*'s own order too (no sooner than the popped node's distance plus heuristic, less the
   heuristic there: _search), which once the search has detoured rules out more of those tangents; and a circle's
   bearing is tested against the horizon of its sector first (_diamond, SECTORS), its arc tangent and bin only
@@ -699,8 +700,8 @@ def _expand(c, state, ccx, ccy, ccr, cact, dx, dy, dr, dceil, ex0, ey0, ex1, ey1
     (_blocks), so that a block none of whose circles the bound lets through is passed over whole: the bound above,
     with |c d| at least the distance from c to the box, is no more than any of its circles' own; and so is a block
     that the horizon hides whole (_block_hidden). The tangents kept are put in the graph in the order of their
-    circles' numbers, as the loop over the circles in that order put them before. ``floor``: where the search expanding c is exact A* at
-    the graph's top level, the distance plus heuristic of the node of c it popped (a little less, for rounding; else
+    circles' numbers, as the loop over the circles in that order put them before. ``floor``: where the search
+    expanding c is exact A* at the graph's top level, the distance plus heuristic of the node of c it popped (a little less, for rounding; else
     -inf): a path reaches a point p of c or of a circle not expanded yet no sooner than ``floor`` - |p g| (_search),
     which bounds it more tightly than |s p| once the search has detoured. ``coarse`` (2, SECTORS): filled here, per
     sector of the bearings (_diamond), the farthest of ``far_small``'s and ``far_big``'s horizons over the bins
@@ -1152,7 +1153,6 @@ class Levels:
         self._circles = (ccx, ccy, ccr, cact)
         sdist, gdist = np.hypot(ccx - self.start[0], ccy - self.start[1]), np.hypot(ccx - self.goal[0], ccy - self.goal[1])
         own_prev, own_next = _corner_edges(centers[pole_count:], xy0, around, len(ccx), pole_count)
-        oitems = oitems.astype(np.int64)
         obound = _occluder_bounds(ostart, oitems, dx, dy, dr, tri, tri_in, grid)
         self._head = args + (tri, tri_in, tri_rho, ostart, oitems, obound, float(np.nextafter(top, np.inf)),
                              np.zeros(len(dr) + len(ex0), np.int64))
