@@ -57,7 +57,6 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait(timeout=10)
 
 
-
 @contextlib.contextmanager
 def live_viewer(out: Path, port: int, size: str):
     """A headless X display (Xvfb, ``size``) with a rerun viewer on it listening on ``port`` for a live stream (its
@@ -67,7 +66,7 @@ def live_viewer(out: Path, port: int, size: str):
     display = f":{n}"
     xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", f"{size}x24", "-extension", "Composite", "-nolisten", "tcp"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    viewer = None
+    viewer = log = None
     try:
         while not Path(f"/tmp/.X11-unix/X{n}").exists():
             time.sleep(0.1)
@@ -81,7 +80,10 @@ def live_viewer(out: Path, port: int, size: str):
     finally:
         if viewer is not None:
             _stop(viewer)
+        if log is not None:
+            log.close()
         _stop(xvfb)
+
 
 def press(env: dict, x: int, y: int) -> None:
     """A slow press at x, y with a nudge while held: at the one or two frames a second of software rendering, a

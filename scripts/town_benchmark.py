@@ -156,7 +156,7 @@ COMPARISONS = {
 }
 
 
-def compare_random_runs(size: int, first_seed: int, towns: int, what: str = "random-runs") -> None:
+def compare_plans(size: int, first_seed: int, towns: int, what: str = "random-runs") -> None:
     """The corridor's default plan two ways (COMPARISONS[what]: with and without runs from random paths,
     mstlbo.search.corridor.random_runs; or with and without the second-best run's polish, mstlbo.planning.plan._polish_top),
     on ``towns`` unseen towns of ``size`` obstacles, a corner-to-corner flight and a short one each: the plan's length,
@@ -211,10 +211,10 @@ def main() -> int:
     p.add_argument("--compare-towns", type=int, default=6)
     args = p.parse_args()
     if args.compare_random_runs:
-        compare_random_runs(args.compare_random_runs, args.compare_seed, args.compare_towns)
+        compare_plans(args.compare_random_runs, args.compare_seed, args.compare_towns)
         return 0
     if args.compare_second_polish:
-        compare_random_runs(args.compare_second_polish, args.compare_seed, args.compare_towns, "second-polish")
+        compare_plans(args.compare_second_polish, args.compare_seed, args.compare_towns, "second-polish")
         return 0
     if args.repeats < 1 or any(n < 1 for n in args.sizes):
         p.error("--repeats and --sizes must be positive")

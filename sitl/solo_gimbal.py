@@ -272,7 +272,6 @@ class RelayProcess:
         """Start it and wait for its vehicle port; raises OSError with its reason where it could not bind."""
         import os
         import subprocess
-        import sys
 
         from .process import _die_with_parent
 

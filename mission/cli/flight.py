@@ -133,7 +133,6 @@ def _check_args(args) -> None:
     check_gimbal_args(args)
 
 
-
 def _claim_gimbal_instance(args):
     """With --sitl-gimbal mavlink, TCP 5762 (where SITL's simulated gimbal connects, whatever the instance:
     sitl/solo_gimbal.py) claimed for the whole command, and SITL instance 0 too where the flight's own SITL runs
